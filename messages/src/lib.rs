@@ -1,0 +1,344 @@
+//! Message types shared by every NightHawk operator.
+//!
+//! Everything here crosses iceoryx2 shared memory, so every type is `#[repr(C)]`, self-contained
+//! (no pointers, no heap) and [`ZeroCopySend`]. Units are part of field names (`exposure_us`,
+//! `capture_time_ns`, `led_power` as a fraction of the LED's maximum). Enumerations are carried
+//! as integer codes with fallible conversions, because a value read from another process's memory
+//! must never be trusted to be a valid Rust enum discriminant.
+
+use iceoryx2::prelude::ZeroCopySend;
+use serde::Serialize;
+
+/// Largest frame the transport is sized for: 1920x1200 RGB8.
+pub const MAX_FRAME_BYTES: usize = 1920 * 1200 * 3;
+
+/// Pixel layout of a frame's payload.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PixelFormat {
+    Mono8 = 1,
+    /// 16-bit little-endian grey, full range.
+    Mono16 = 2,
+    Rgb8 = 3,
+    Bgr8 = 4,
+}
+
+impl PixelFormat {
+    pub const fn code(self) -> u32 {
+        self as u32
+    }
+
+    pub const fn bytes_per_pixel(self) -> usize {
+        match self {
+            PixelFormat::Mono8 => 1,
+            PixelFormat::Mono16 => 2,
+            PixelFormat::Rgb8 | PixelFormat::Bgr8 => 3,
+        }
+    }
+
+    pub const fn name(self) -> &'static str {
+        match self {
+            PixelFormat::Mono8 => "mono8",
+            PixelFormat::Mono16 => "mono16",
+            PixelFormat::Rgb8 => "rgb8",
+            PixelFormat::Bgr8 => "bgr8",
+        }
+    }
+}
+
+/// A pixel-format code that no [`PixelFormat`] has.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UnknownPixelFormat(pub u32);
+
+impl std::fmt::Display for UnknownPixelFormat {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "unknown pixel format code {} (known: 1 mono8, 2 mono16, 3 rgb8, 4 bgr8)",
+            self.0
+        )
+    }
+}
+
+impl std::error::Error for UnknownPixelFormat {}
+
+impl TryFrom<u32> for PixelFormat {
+    type Error = UnknownPixelFormat;
+    fn try_from(code: u32) -> Result<Self, Self::Error> {
+        match code {
+            1 => Ok(PixelFormat::Mono8),
+            2 => Ok(PixelFormat::Mono16),
+            3 => Ok(PixelFormat::Rgb8),
+            4 => Ok(PixelFormat::Bgr8),
+            other => Err(UnknownPixelFormat(other)),
+        }
+    }
+}
+
+/// Header of a frame; the pixels travel beside it as the sample's `[u8]` slice payload.
+///
+/// `exposure_us`, `gain_db` and `led_power` are the values *in effect while the frame was
+/// exposed*, not the last ones requested: the optimiser matches scores to its asks by them.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
+#[repr(C)]
+pub struct FrameHeader {
+    pub seq: u64,
+    /// Start of exposure, nanoseconds on the source's clock (sim time for simulated cameras).
+    pub capture_time_ns: u64,
+    pub width: u32,
+    pub height: u32,
+    /// Bytes from the start of one row to the next (≥ width × bytes per pixel).
+    pub stride_bytes: u32,
+    /// A [`PixelFormat`] code.
+    pub pixel_format: u32,
+    pub exposure_us: f64,
+    pub gain_db: f32,
+    /// LED power in effect, fraction of the LED's maximum in [0, 1].
+    pub led_power: f32,
+}
+
+impl Default for FrameHeader {
+    fn default() -> Self {
+        Self {
+            seq: 0,
+            capture_time_ns: 0,
+            width: 0,
+            height: 0,
+            stride_bytes: 0,
+            pixel_format: PixelFormat::Mono8.code(),
+            exposure_us: 0.0,
+            gain_db: 0.0,
+            led_power: 0.0,
+        }
+    }
+}
+
+impl FrameHeader {
+    pub fn format(&self) -> Result<PixelFormat, UnknownPixelFormat> {
+        PixelFormat::try_from(self.pixel_format)
+    }
+
+    /// Payload length this header describes, or `None` if the format code is invalid.
+    pub fn payload_len(&self) -> Option<usize> {
+        self.format().ok()?;
+        (self.stride_bytes as usize).checked_mul(self.height as usize)
+    }
+}
+
+/// The image utility of one frame, with the settings that frame was exposed with.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[repr(C)]
+pub struct Score {
+    /// Sequence number of the scored frame.
+    pub frame_seq: u64,
+    pub capture_time_ns: u64,
+    pub exposure_us: f64,
+    pub gain_db: f32,
+    pub led_power: f32,
+    /// The objective the scorer is configured for (higher is better). Never NaN: a frame that
+    /// cannot be scored is not published.
+    pub value: f64,
+    /// Mean R2D2 repeatability over the frame; NaN for scorers that do not compute it.
+    pub mean_repeatability: f64,
+    /// Mean R2D2 reliability over the frame; NaN for scorers that do not compute it.
+    pub mean_reliability: f64,
+    /// Time from the frame's arrival at the scorer to this score, microseconds.
+    pub latency_us: f64,
+}
+
+/// Exposure and gain for a camera to apply from its next possible frame on.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[repr(C)]
+pub struct CameraControl {
+    pub seq: u64,
+    pub exposure_us: f64,
+    pub gain_db: f32,
+    /// 1: the camera runs its own auto-exposure and `exposure_us` is ignored.
+    pub auto_exposure: u8,
+    pub _reserved: [u8; 3],
+}
+
+/// A joint LED + camera setting asked for by the optimiser.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[repr(C)]
+pub struct Setpoint {
+    pub seq: u64,
+    /// Fraction of the LED's maximum in [0, 1].
+    pub led_power: f32,
+    pub gain_db: f32,
+    pub exposure_us: f64,
+}
+
+/// Why a trigger fired.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TriggerReason {
+    Startup = 1,
+    /// The score fell below the optimum by more than the tolerance for k frames in a row.
+    Degraded = 2,
+    /// Somebody asked for it (a command).
+    Command = 3,
+}
+
+impl TryFrom<u32> for TriggerReason {
+    type Error = u32;
+    fn try_from(code: u32) -> Result<Self, u32> {
+        match code {
+            1 => Ok(TriggerReason::Startup),
+            2 => Ok(TriggerReason::Degraded),
+            3 => Ok(TriggerReason::Command),
+            other => Err(other),
+        }
+    }
+}
+
+/// A request to (re-)optimise.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[repr(C)]
+pub struct TriggerEvent {
+    pub seq: u64,
+    /// A [`TriggerReason`] code.
+    pub reason: u32,
+    pub _reserved: u32,
+    /// The score of the frame that fired the trigger (NaN at start-up and on command).
+    pub score_value: f64,
+    /// The optimum the trigger was holding (NaN before the first episode).
+    pub optimum_value: f64,
+}
+
+/// State of the optimiser's episode driver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
+pub enum OptimizerState {
+    Normal = 1,
+    Optimizing = 2,
+    Aborted = 3,
+}
+
+impl TryFrom<u32> for OptimizerState {
+    type Error = u32;
+    fn try_from(code: u32) -> Result<Self, u32> {
+        match code {
+            1 => Ok(OptimizerState::Normal),
+            2 => Ok(OptimizerState::Optimizing),
+            3 => Ok(OptimizerState::Aborted),
+            other => Err(other),
+        }
+    }
+}
+
+/// Progress of an optimisation episode, or the optimum it settled on.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[repr(C)]
+pub struct OptimizerStatus {
+    pub episode: u64,
+    /// An [`OptimizerState`] code.
+    pub state: u32,
+    pub evaluations: u32,
+    pub best_led_power: f32,
+    pub best_gain_db: f32,
+    pub best_exposure_us: f64,
+    pub best_value: f64,
+}
+
+/// Every fixed-size message kind an operator port can carry, so a graph can be type-checked
+/// before anything runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MessageKind {
+    Frame,
+    Score,
+    CameraControl,
+    Setpoint,
+    TriggerEvent,
+    OptimizerStatus,
+}
+
+impl MessageKind {
+    pub const fn name(self) -> &'static str {
+        match self {
+            MessageKind::Frame => "Frame",
+            MessageKind::Score => "Score",
+            MessageKind::CameraControl => "CameraControl",
+            MessageKind::Setpoint => "Setpoint",
+            MessageKind::TriggerEvent => "TriggerEvent",
+            MessageKind::OptimizerStatus => "OptimizerStatus",
+        }
+    }
+}
+
+impl std::fmt::Display for MessageKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A fixed-size message that travels by value through a typed port.
+pub trait WireMessage: ZeroCopySend + Copy + std::fmt::Debug + Send + 'static {
+    const KIND: MessageKind;
+    fn into_message(self) -> Message;
+}
+
+/// Any fixed-size message, as an operator receives it from a typed input.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Message {
+    Score(Score),
+    CameraControl(CameraControl),
+    Setpoint(Setpoint),
+    TriggerEvent(TriggerEvent),
+    OptimizerStatus(OptimizerStatus),
+}
+
+macro_rules! wire_messages {
+    ($($kind:ident),* $(,)?) => {$(
+        impl WireMessage for $kind {
+            const KIND: MessageKind = MessageKind::$kind;
+            fn into_message(self) -> Message {
+                Message::$kind(self)
+            }
+        }
+    )*};
+}
+
+wire_messages!(
+    Score,
+    CameraControl,
+    Setpoint,
+    TriggerEvent,
+    OptimizerStatus
+);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pixel_format_codes_round_trip_and_reject_unknown() {
+        for format in [
+            PixelFormat::Mono8,
+            PixelFormat::Mono16,
+            PixelFormat::Rgb8,
+            PixelFormat::Bgr8,
+        ] {
+            assert_eq!(PixelFormat::try_from(format.code()), Ok(format));
+        }
+        assert_eq!(PixelFormat::try_from(9), Err(UnknownPixelFormat(9)));
+    }
+
+    #[test]
+    fn payload_len_uses_stride_not_width() {
+        let header = FrameHeader {
+            width: 10,
+            height: 4,
+            stride_bytes: 16,
+            ..FrameHeader::default()
+        };
+        assert_eq!(header.payload_len(), Some(64));
+        let bad = FrameHeader {
+            pixel_format: 77,
+            ..header
+        };
+        assert_eq!(bad.payload_len(), None);
+    }
+}

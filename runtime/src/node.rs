@@ -1,0 +1,588 @@
+//! One node: its ports, its operator, and the event loop that feeds one to the other.
+
+use std::collections::HashMap;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use nighthawk_messages::{
+    CameraControl, FrameHeader, Message, MessageKind, OptimizerStatus, Score, Setpoint,
+    TriggerEvent, WireMessage,
+};
+use tracing::{debug, error, info, info_span, warn};
+
+use crate::error::{NodeFailure, OperatorError, TransportError};
+use crate::graph::{Graph, NodeSpec, QueuePolicy, RestartPolicy};
+use crate::ports::{
+    control_service_name, create_node, output_service_name, wake_service_name, FrameInput,
+    FrameOutput, FrameSample, IpcNode, MessageInput, Output, ServiceSettings, TypedInput,
+    WakeListener, Waker, CONTROL_READY_BASE, CONTROL_STOP_REQUEST, WAKE_GO, WAKE_STOP,
+};
+use crate::registry::{OperatorInfo, Registry};
+use crate::validate::effective_queue;
+
+/// Longest a node sleeps without looking at its stop flag (signals do not wake the listener).
+const STOP_POLL: Duration = Duration::from_millis(50);
+/// Restarts allowed for a `restart: on-failure` node before its failure stops the graph.
+pub const MAX_RESTARTS: u32 = 3;
+
+/// A frame as an operator sees it: header and pixels, both still in shared memory.
+pub struct Frame<'a> {
+    sample: &'a FrameSample,
+    received_at: Instant,
+}
+
+impl<'a> Frame<'a> {
+    pub fn header(&self) -> &'a FrameHeader {
+        self.sample.user_header()
+    }
+
+    pub fn pixels(&self) -> &'a [u8] {
+        self.sample.payload()
+    }
+
+    /// When the runtime took the frame off its queue, for latency accounting.
+    pub fn received_at(&self) -> Instant {
+        self.received_at
+    }
+}
+
+pub enum InputData<'a> {
+    Frame(Frame<'a>),
+    Message(Message),
+}
+
+pub enum Event<'a> {
+    /// Something arrived on the input named `input`.
+    Input { input: &'a str, data: InputData<'a> },
+    /// The period set with [`Context::set_timer`] has passed.
+    Timer,
+    /// The node is stopping: the last event it sees; flush reports here.
+    Stop,
+}
+
+/// Pre-created output ports, waiting for the operator to take them.
+#[doc(hidden)]
+pub enum OutputPort {
+    Frame(FrameOutput),
+    Score(Output<Score>),
+    CameraControl(Output<CameraControl>),
+    Setpoint(Output<Setpoint>),
+    TriggerEvent(Output<TriggerEvent>),
+    OptimizerStatus(Output<OptimizerStatus>),
+}
+
+/// An output port type an operator can take from its [`Context`].
+pub trait OutputKind: Sized {
+    const KIND: MessageKind;
+    #[doc(hidden)]
+    fn take(port: OutputPort) -> Option<Self>;
+}
+
+impl OutputKind for FrameOutput {
+    const KIND: MessageKind = MessageKind::Frame;
+    fn take(port: OutputPort) -> Option<Self> {
+        match port {
+            OutputPort::Frame(output) => Some(output),
+            _ => None,
+        }
+    }
+}
+
+macro_rules! message_outputs {
+    ($($kind:ident),*) => {
+        $(impl OutputKind for Output<$kind> {
+            const KIND: MessageKind = MessageKind::$kind;
+            fn take(port: OutputPort) -> Option<Self> {
+                match port {
+                    OutputPort::$kind(output) => Some(output),
+                    _ => None,
+                }
+            }
+        })*
+
+        fn open_output(
+            node: &IpcNode,
+            kind: MessageKind,
+            service: &str,
+            settings: ServiceSettings,
+            wakes: &[String],
+        ) -> Result<OutputPort, TransportError> {
+            Ok(match kind {
+                MessageKind::Frame => OutputPort::Frame(FrameOutput::open(node, service, settings, wakes)?),
+                $(MessageKind::$kind => OutputPort::$kind(Output::<$kind>::open(node, service, settings, wakes)?),)*
+            })
+        }
+
+        fn open_message_input(
+            node: &IpcNode,
+            kind: MessageKind,
+            service: &str,
+            settings: ServiceSettings,
+            depth: usize,
+        ) -> Result<Box<dyn MessageInput>, TransportError> {
+            Ok(match kind {
+                MessageKind::Frame => unreachable!("frame inputs are opened as FrameInput"),
+                $(MessageKind::$kind => Box::new(TypedInput::<$kind>::open(node, service, settings, depth)?),)*
+            })
+        }
+    };
+}
+
+message_outputs!(
+    Score,
+    CameraControl,
+    Setpoint,
+    TriggerEvent,
+    OptimizerStatus
+);
+
+/// What an operator can do with the runtime.
+pub struct Context {
+    node_id: String,
+    graph_name: String,
+    outputs: HashMap<String, OutputPort>,
+    timer_period: Option<Duration>,
+    stop_graph_requested: bool,
+}
+
+impl Context {
+    pub fn node_id(&self) -> &str {
+        &self.node_id
+    }
+
+    pub fn graph_name(&self) -> &str {
+        &self.graph_name
+    }
+
+    /// Takes the output port `name`, typed: `ctx.output::<FrameOutput>("frames")` or
+    /// `ctx.output::<Output<Score>>("scores")`. `None` when the graph does not list that output
+    /// (an operator may then skip producing it).
+    pub fn output<T: OutputKind>(&mut self, name: &str) -> Result<Option<T>, OperatorError> {
+        let Some(port) = self.outputs.remove(name) else {
+            return Ok(None);
+        };
+        T::take(port).map(Some).ok_or_else(|| OperatorError::Port {
+            port: name.to_owned(),
+            reason: format!("is not of type {}", T::KIND),
+        })
+    }
+
+    /// Calls the operator with [`Event::Timer`] every `period` (zero: on every loop turn, as
+    /// fast as the node can go); `None` stops the timer.
+    pub fn set_timer(&mut self, period: Option<Duration>) {
+        self.timer_period = period;
+    }
+
+    /// Asks the launcher to stop the whole graph (for example, the mission is over). The node
+    /// keeps running until the launcher stops it in order.
+    pub fn stop_graph(&mut self) {
+        self.stop_graph_requested = true;
+    }
+}
+
+enum InputPort {
+    Frame(FrameInput),
+    Message(Box<dyn MessageInput>),
+}
+
+struct BoundInput {
+    name: String,
+    policy: QueuePolicy,
+    port: InputPort,
+    /// Samples a `latest` input skipped because a newer one was already waiting.
+    superseded: u64,
+    malformed: u64,
+}
+
+/// Settings of the service behind `producer/output`, computed from the graph alone.
+pub fn service_settings(
+    graph: &Graph,
+    registry: &Registry,
+    producer: &str,
+    output: &str,
+) -> Option<(MessageKind, ServiceSettings)> {
+    let kind = registry
+        .get(&graph.node(producer)?.operator)?
+        .output(output)?
+        .kind;
+    let mut policy = None;
+    let mut max_depth = 1;
+    let mut consumers = 0;
+    for (_, input) in graph.consumers_of(producer, output) {
+        let (input_policy, depth) = effective_queue(input, kind);
+        policy = Some(input_policy);
+        max_depth = max_depth.max(depth);
+        consumers += 1;
+    }
+    let policy = policy.unwrap_or(match kind {
+        MessageKind::Frame => QueuePolicy::Latest,
+        _ => QueuePolicy::Lossless,
+    });
+    Some((
+        kind,
+        ServiceSettings {
+            policy,
+            max_depth,
+            consumers,
+        },
+    ))
+}
+
+/// How a node learns it should stop: the launcher's flag (threads) or a signal (processes).
+#[derive(Clone, Default)]
+pub struct StopFlag(Arc<AtomicBool>);
+
+impl StopFlag {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    pub fn set(&self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
+    pub fn is_set(&self) -> bool {
+        self.0.load(Ordering::SeqCst)
+    }
+    pub fn shared(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.0)
+    }
+}
+
+struct NodePorts {
+    node: IpcNode,
+    wake: WakeListener,
+    control: Waker,
+    inputs: Vec<BoundInput>,
+}
+
+fn open_ports(
+    graph: &Graph,
+    registry: &Registry,
+    spec: &NodeSpec,
+    info: &OperatorInfo,
+) -> Result<NodePorts, TransportError> {
+    let node = create_node(&format!("{}/{}", graph.name, spec.id))?;
+    let wake = WakeListener::open(&node, &wake_service_name(&graph.name, &spec.id))?;
+    let control = Waker::open(&node, &control_service_name(&graph.name))?;
+    let mut inputs = Vec::new();
+    for input in &spec.inputs {
+        let Some(declared) = info.input(&input.name) else {
+            continue;
+        };
+        let Some((_, settings)) =
+            service_settings(graph, registry, &input.source.node, &input.source.output)
+        else {
+            continue;
+        };
+        let (policy, depth) = effective_queue(input, declared.kind);
+        let service = output_service_name(&graph.name, &input.source.node, &input.source.output);
+        let port = match declared.kind {
+            MessageKind::Frame => {
+                InputPort::Frame(FrameInput::open(&node, &service, settings, depth)?)
+            }
+            kind => InputPort::Message(open_message_input(&node, kind, &service, settings, depth)?),
+        };
+        inputs.push(BoundInput {
+            name: input.name.clone(),
+            policy,
+            port,
+            superseded: 0,
+            malformed: 0,
+        });
+    }
+    Ok(NodePorts {
+        node,
+        wake,
+        control,
+        inputs,
+    })
+}
+
+fn open_outputs(
+    graph: &Graph,
+    registry: &Registry,
+    spec: &NodeSpec,
+    node: &IpcNode,
+) -> Result<HashMap<String, OutputPort>, TransportError> {
+    let mut outputs = HashMap::new();
+    for output in &spec.outputs {
+        let Some((kind, settings)) = service_settings(graph, registry, &spec.id, &output.name)
+        else {
+            continue;
+        };
+        let wakes: Vec<String> = graph
+            .consumers_of(&spec.id, &output.name)
+            .map(|(consumer, _)| wake_service_name(&graph.name, &consumer.id))
+            .collect();
+        let service = output_service_name(&graph.name, &spec.id, &output.name);
+        outputs.insert(
+            output.name.clone(),
+            open_output(node, kind, &service, settings, &wakes)?,
+        );
+    }
+    Ok(outputs)
+}
+
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| (*s).to_owned())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "panic with a non-string payload".to_owned())
+}
+
+/// Runs node `index` of `graph` until it is stopped; used for thread and process nodes alike.
+pub fn run_node(
+    graph: &Graph,
+    registry: &Registry,
+    index: usize,
+    stop: &StopFlag,
+) -> Result<(), NodeFailure> {
+    let spec = &graph.nodes[index];
+    let failure = |reason: String| NodeFailure {
+        node: spec.id.clone(),
+        reason,
+    };
+    let _span = info_span!("node", id = %spec.id, operator = %spec.operator).entered();
+    let info = registry
+        .get(&spec.operator)
+        .ok_or_else(|| failure(format!("unknown operator `{}`", spec.operator)))?;
+
+    let mut ports = open_ports(graph, registry, spec, info).map_err(|e| failure(e.to_string()))?;
+    let mut restarts = 0;
+    let mut announced = false;
+    loop {
+        let attempt = catch_unwind(AssertUnwindSafe(|| {
+            run_operator(
+                graph,
+                registry,
+                spec,
+                info,
+                index,
+                &mut ports,
+                stop,
+                &mut announced,
+            )
+        }));
+        let reason = match attempt {
+            Ok(Ok(())) => return Ok(()),
+            Ok(Err(error)) => error.to_string(),
+            Err(payload) => format!("panicked: {}", panic_message(payload.as_ref())),
+        };
+        if spec.restart == RestartPolicy::OnFailure && restarts < MAX_RESTARTS && !stop.is_set() {
+            restarts += 1;
+            warn!(
+                restart = restarts,
+                max = MAX_RESTARTS,
+                "{reason}; restarting the operator"
+            );
+            std::thread::sleep(Duration::from_millis(100 * u64::from(restarts)));
+            continue;
+        }
+        error!("{reason}");
+        return Err(failure(reason));
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_operator(
+    graph: &Graph,
+    registry: &Registry,
+    spec: &NodeSpec,
+    info: &OperatorInfo,
+    index: usize,
+    ports: &mut NodePorts,
+    stop: &StopFlag,
+    announced: &mut bool,
+) -> Result<(), OperatorError> {
+    let mut ctx = Context {
+        node_id: spec.id.clone(),
+        graph_name: graph.name.clone(),
+        outputs: open_outputs(graph, registry, spec, &ports.node)?,
+        timer_period: None,
+        stop_graph_requested: false,
+    };
+    let mut operator = (info.construct)(&spec.params, &mut ctx)?;
+
+    if !*announced {
+        // Every port exists before anyone sends: no lossless message is published into a void.
+        ports
+            .control
+            .notify(iceoryx2::prelude::EventId::new(CONTROL_READY_BASE + index))?;
+        let mut go = false;
+        while !go {
+            if stop.is_set() {
+                return Ok(());
+            }
+            ports.wake.wait(STOP_POLL, |id| {
+                if id == WAKE_GO {
+                    go = true;
+                } else if id == WAKE_STOP {
+                    stop.set();
+                }
+            })?;
+        }
+        *announced = true;
+        debug!("running");
+    }
+
+    let mut next_tick = ctx.timer_period.map(|period| Instant::now() + period);
+    let mut stop_reported = false;
+    loop {
+        if ctx.stop_graph_requested && !stop_reported {
+            ports.control.notify(CONTROL_STOP_REQUEST)?;
+            stop_reported = true;
+        }
+        if stop.is_set() {
+            break;
+        }
+        let timeout = match next_tick {
+            Some(deadline) => deadline
+                .saturating_duration_since(Instant::now())
+                .min(STOP_POLL),
+            None => STOP_POLL,
+        };
+        ports.wake.wait(timeout, |id| {
+            if id == WAKE_STOP {
+                stop.set();
+            }
+        })?;
+        for input in &mut ports.inputs {
+            deliver(input, operator.as_mut(), &mut ctx)?;
+        }
+        if let Some(deadline) = next_tick {
+            if Instant::now() >= deadline {
+                operator.on_event(Event::Timer, &mut ctx)?;
+                next_tick = ctx.timer_period.map(|period| {
+                    let next = deadline + period;
+                    // A slow operator skips ticks instead of bursting to catch up.
+                    if next < Instant::now() {
+                        Instant::now() + period
+                    } else {
+                        next
+                    }
+                });
+            }
+        } else {
+            next_tick = ctx.timer_period.map(|period| Instant::now() + period);
+        }
+    }
+    for input in &ports.inputs {
+        if input.superseded > 0 || input.malformed > 0 {
+            info!(
+                input = %input.name,
+                superseded = input.superseded,
+                malformed = input.malformed,
+                "input statistics"
+            );
+        }
+    }
+    operator.on_event(Event::Stop, &mut ctx)
+}
+
+fn deliver(
+    input: &mut BoundInput,
+    operator: &mut dyn crate::registry::DynOperator,
+    ctx: &mut Context,
+) -> Result<(), OperatorError> {
+    match &input.port {
+        InputPort::Frame(port) => {
+            let mut pending = port.receive()?;
+            while let Some(sample) = pending {
+                let next = port.receive()?;
+                if input.policy == QueuePolicy::Latest && next.is_some() {
+                    input.superseded += 1;
+                    pending = next;
+                    continue;
+                }
+                if sample.user_header().payload_len() != Some(sample.payload().len()) {
+                    input.malformed += 1;
+                    warn!(
+                        input = %input.name,
+                        header = ?sample.user_header(),
+                        bytes = sample.payload().len(),
+                        "dropping a frame whose header does not describe its payload"
+                    );
+                } else {
+                    let frame = Frame {
+                        sample: &sample,
+                        received_at: Instant::now(),
+                    };
+                    operator.on_event(
+                        Event::Input {
+                            input: &input.name,
+                            data: InputData::Frame(frame),
+                        },
+                        ctx,
+                    )?;
+                }
+                pending = next;
+            }
+        }
+        InputPort::Message(port) => {
+            let mut pending = port.receive()?;
+            while let Some(message) = pending {
+                let next = port.receive()?;
+                if input.policy == QueuePolicy::Latest && next.is_some() {
+                    input.superseded += 1;
+                    pending = next;
+                    continue;
+                }
+                operator.on_event(
+                    Event::Input {
+                        input: &input.name,
+                        data: InputData::Message(message),
+                    },
+                    ctx,
+                )?;
+                pending = next;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Lets operators name the message they expect on an input without a `match` per kind.
+pub fn expect_message<T: WireMessage + TryFromMessage>(
+    input: &str,
+    data: InputData<'_>,
+) -> Result<T, OperatorError> {
+    match data {
+        InputData::Message(message) => {
+            T::try_from_message(message).ok_or_else(|| OperatorError::BadInput {
+                input: input.to_owned(),
+                reason: format!("expected {}", T::KIND),
+            })
+        }
+        InputData::Frame(_) => Err(OperatorError::BadInput {
+            input: input.to_owned(),
+            reason: format!("expected {}, got a frame", T::KIND),
+        }),
+    }
+}
+
+pub trait TryFromMessage: Sized {
+    fn try_from_message(message: Message) -> Option<Self>;
+}
+
+macro_rules! try_from_message {
+    ($($kind:ident),*) => {$(
+        impl TryFromMessage for $kind {
+            fn try_from_message(message: Message) -> Option<Self> {
+                match message {
+                    Message::$kind(value) => Some(value),
+                    _ => None,
+                }
+            }
+        }
+    )*};
+}
+
+try_from_message!(
+    Score,
+    CameraControl,
+    Setpoint,
+    TriggerEvent,
+    OptimizerStatus
+);

@@ -1,0 +1,465 @@
+//! Typed iceoryx2 ports. Every output is one publish-subscribe service named
+//! `<graph>/<node>/<output>`; every node owns one event service `<graph>/<node>/_wake` that its
+//! producers notify after each send, so a node sleeps until it has work.
+
+use std::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::sample_mut::SampleMut;
+use nighthawk_messages::{FrameHeader, Message, WireMessage, MAX_FRAME_BYTES};
+
+use crate::error::TransportError;
+use crate::graph::QueuePolicy;
+
+pub type IpcNode = iceoryx2::node::Node<ipc::Service>;
+
+/// Event ids on a node's wake service.
+pub const WAKE_DATA: EventId = EventId::new(0);
+pub(crate) const WAKE_STOP: EventId = EventId::new(1);
+pub(crate) const WAKE_GO: EventId = EventId::new(2);
+/// Event ids on the launcher's control service; READY is offset by the node's index.
+pub(crate) const CONTROL_STOP_REQUEST: EventId = EventId::new(1);
+pub(crate) const CONTROL_READY_BASE: usize = 1000;
+const EVENT_ID_MAX: usize = 8191;
+/// Monitors, benchmarks and tests may attach beside the graph's own consumers.
+const SPARE_SUBSCRIBERS: usize = 4;
+
+/// Settings both ends of one output's service must agree on; derived from the graph alone, so
+/// every process computes the same.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServiceSettings {
+    pub policy: QueuePolicy,
+    pub max_depth: usize,
+    pub consumers: usize,
+}
+
+pub fn output_service_name(graph: &str, node: &str, output: &str) -> String {
+    format!("{graph}/{node}/{output}")
+}
+
+pub fn wake_service_name(graph: &str, node: &str) -> String {
+    format!("{graph}/{node}/_wake")
+}
+
+pub fn control_service_name(graph: &str) -> String {
+    format!("{graph}/_control")
+}
+
+fn service_name(name: &str) -> Result<ServiceName, TransportError> {
+    ServiceName::new(name).map_err(|error| TransportError::Service {
+        service: name.to_owned(),
+        reason: format!("invalid service name: {error:?}"),
+    })
+}
+
+pub fn create_node(name: &str) -> Result<IpcNode, TransportError> {
+    let node_name = NodeName::new(name).map_err(|error| TransportError::Node {
+        name: name.to_owned(),
+        reason: format!("{error:?}"),
+    })?;
+    NodeBuilder::new()
+        .name(&node_name)
+        // Signals are the launcher's business: it stops nodes in order.
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|error| TransportError::Node {
+            name: name.to_owned(),
+            reason: format!("{error:?}"),
+        })
+}
+
+type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
+fn event_service(node: &IpcNode, name: &str) -> Result<EventFactory, TransportError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .event_id_max_value(EVENT_ID_MAX)
+        .max_notifiers(64)
+        .max_listeners(4)
+        .max_nodes(64)
+        .open_or_create()
+        .map_err(|error| TransportError::Service {
+            service: name.to_owned(),
+            reason: format!("{error:?}"),
+        })
+}
+
+/// Wakes another node (or the launcher).
+pub struct Waker {
+    notifier: Notifier<ipc::Service>,
+    service: String,
+}
+
+impl Waker {
+    pub fn open(node: &IpcNode, service: &str) -> Result<Self, TransportError> {
+        let notifier = event_service(node, service)?
+            .notifier_builder()
+            .create()
+            .map_err(|error| TransportError::Port {
+                service: service.to_owned(),
+                reason: format!("{error:?}"),
+            })?;
+        Ok(Self {
+            notifier,
+            service: service.to_owned(),
+        })
+    }
+
+    pub fn notify(&self, id: EventId) -> Result<(), TransportError> {
+        self.notifier
+            .notify_with_custom_event_id(id)
+            .map(drop)
+            .map_err(|error| TransportError::Send {
+                service: self.service.clone(),
+                reason: format!("{error:?}"),
+            })
+    }
+}
+
+/// A node's own wake listener.
+pub struct WakeListener {
+    listener: Listener<ipc::Service>,
+    service: String,
+}
+
+impl WakeListener {
+    pub fn open(node: &IpcNode, service: &str) -> Result<Self, TransportError> {
+        let listener = event_service(node, service)?
+            .listener_builder()
+            .create()
+            .map_err(|error| TransportError::Port {
+                service: service.to_owned(),
+                reason: format!("{error:?}"),
+            })?;
+        Ok(Self {
+            listener,
+            service: service.to_owned(),
+        })
+    }
+
+    /// Waits up to `timeout` (zero: just polls) and returns the event ids that arrived.
+    pub fn wait(
+        &self,
+        timeout: Duration,
+        mut on_id: impl FnMut(EventId),
+    ) -> Result<(), TransportError> {
+        let result = if timeout.is_zero() {
+            self.listener.try_wait(|activation| on_id(activation.id))
+        } else {
+            self.listener
+                .timed_wait(|activation| on_id(activation.id), timeout)
+        };
+        result.map(drop).map_err(|error| TransportError::Wait {
+            node: self.service.clone(),
+            reason: format!("{error:?}"),
+        })
+    }
+}
+
+fn open_consumer_wakers(
+    node: &IpcNode,
+    consumers: &[String],
+) -> Result<Vec<Waker>, TransportError> {
+    consumers
+        .iter()
+        .map(|service| Waker::open(node, service))
+        .collect()
+}
+
+fn notify_all(wakers: &[Waker]) -> Result<(), TransportError> {
+    wakers.iter().try_for_each(|waker| waker.notify(WAKE_DATA))
+}
+
+fn backpressure(policy: QueuePolicy) -> BackpressureStrategy {
+    match policy {
+        QueuePolicy::Latest => BackpressureStrategy::DiscardData,
+        QueuePolicy::Lossless => BackpressureStrategy::RetryUntilDelivered,
+    }
+}
+
+macro_rules! configure_service {
+    ($builder:expr, $settings:expr) => {
+        $builder
+            .enable_safe_overflow($settings.policy == QueuePolicy::Latest)
+            .subscriber_max_buffer_size($settings.max_depth.max(1))
+            .subscriber_max_borrowed_samples(2)
+            .history_size(0)
+            .max_subscribers($settings.consumers + SPARE_SUBSCRIBERS)
+            .max_publishers(2)
+            .max_nodes($settings.consumers + SPARE_SUBSCRIBERS + 2)
+    };
+}
+
+type FrameService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    ipc::Service,
+    [u8],
+    FrameHeader,
+>;
+type MessageService<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+
+fn frame_service(
+    node: &IpcNode,
+    name: &str,
+    settings: ServiceSettings,
+) -> Result<FrameService, TransportError> {
+    configure_service!(
+        node.service_builder(&service_name(name)?)
+            .publish_subscribe::<[u8]>()
+            .user_header::<FrameHeader>(),
+        settings
+    )
+    .open_or_create()
+    .map_err(|error| TransportError::Service {
+        service: name.to_owned(),
+        reason: format!(
+            "{error:?} (a stale service from a crashed run? `nighthawk clean` removes it)"
+        ),
+    })
+}
+
+fn message_service<T: WireMessage>(
+    node: &IpcNode,
+    name: &str,
+    settings: ServiceSettings,
+) -> Result<MessageService<T>, TransportError> {
+    configure_service!(
+        node.service_builder(&service_name(name)?)
+            .publish_subscribe::<T>(),
+        settings
+    )
+    .open_or_create()
+    .map_err(|error| TransportError::Service {
+        service: name.to_owned(),
+        reason: format!(
+            "{error:?} (a stale service from a crashed run? `nighthawk clean` removes it)"
+        ),
+    })
+}
+
+/// Publishes frames written in place into shared memory.
+pub struct FrameOutput {
+    publisher: Publisher<ipc::Service, [u8], FrameHeader>,
+    wakers: Vec<Waker>,
+    service: String,
+}
+
+/// A frame being written in shared memory; nothing is copied when it is sent.
+pub struct FrameLoan<'a> {
+    sample: SampleMut<ipc::Service, [u8], FrameHeader>,
+    output: &'a FrameOutput,
+}
+
+impl FrameLoan<'_> {
+    pub fn header_mut(&mut self) -> &mut FrameHeader {
+        self.sample.user_header_mut()
+    }
+
+    pub fn pixels_mut(&mut self) -> &mut [u8] {
+        self.sample.payload_mut()
+    }
+
+    pub fn send(self) -> Result<(), TransportError> {
+        let output = self.output;
+        self.sample.send().map_err(|error| TransportError::Send {
+            service: output.service.clone(),
+            reason: format!("{error:?}"),
+        })?;
+        notify_all(&output.wakers)
+    }
+}
+
+impl FrameOutput {
+    pub fn open(
+        node: &IpcNode,
+        service: &str,
+        settings: ServiceSettings,
+        consumer_wakes: &[String],
+    ) -> Result<Self, TransportError> {
+        let publisher = frame_service(node, service, settings)?
+            .publisher_builder()
+            // Start at VGA and grow in powers of two: a Full-HD RGB camera does not cost every
+            // small stream its memory.
+            .initial_max_slice_len(640 * 480)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .max_loaned_samples(2)
+            .backpressure_strategy(backpressure(settings.policy))
+            .create()
+            .map_err(|error| TransportError::Port {
+                service: service.to_owned(),
+                reason: format!("{error:?}"),
+            })?;
+        Ok(Self {
+            publisher,
+            wakers: open_consumer_wakers(node, consumer_wakes)?,
+            service: service.to_owned(),
+        })
+    }
+
+    /// Loans a zeroed frame sized for `header` (`stride_bytes × height` bytes).
+    pub fn loan(&self, header: FrameHeader) -> Result<FrameLoan<'_>, TransportError> {
+        let bytes = header.payload_len().ok_or_else(|| TransportError::Send {
+            service: self.service.clone(),
+            reason: format!(
+                "frame header has an unknown pixel format code {}",
+                header.pixel_format
+            ),
+        })?;
+        if bytes > MAX_FRAME_BYTES {
+            return Err(TransportError::FrameTooLarge {
+                service: self.service.clone(),
+                bytes,
+                max: MAX_FRAME_BYTES,
+            });
+        }
+        let mut sample =
+            self.publisher
+                .loan_slice(bytes)
+                .map_err(|error| TransportError::Send {
+                    service: self.service.clone(),
+                    reason: format!("cannot loan {bytes} bytes: {error:?}"),
+                })?;
+        *sample.user_header_mut() = header;
+        Ok(FrameLoan {
+            sample,
+            output: self,
+        })
+    }
+
+    pub fn service(&self) -> &str {
+        &self.service
+    }
+}
+
+/// Publishes fixed-size messages.
+pub struct Output<T: WireMessage> {
+    publisher: Publisher<ipc::Service, T, ()>,
+    wakers: Vec<Waker>,
+    service: String,
+}
+
+impl<T: WireMessage> Output<T> {
+    pub fn open(
+        node: &IpcNode,
+        service: &str,
+        settings: ServiceSettings,
+        consumer_wakes: &[String],
+    ) -> Result<Self, TransportError> {
+        let publisher = message_service::<T>(node, service, settings)?
+            .publisher_builder()
+            .max_loaned_samples(2)
+            .backpressure_strategy(backpressure(settings.policy))
+            .create()
+            .map_err(|error| TransportError::Port {
+                service: service.to_owned(),
+                reason: format!("{error:?}"),
+            })?;
+        Ok(Self {
+            publisher,
+            wakers: open_consumer_wakers(node, consumer_wakes)?,
+            service: service.to_owned(),
+        })
+    }
+
+    pub fn send(&self, message: T) -> Result<(), TransportError> {
+        self.publisher
+            .send_copy(message)
+            .map_err(|error| TransportError::Send {
+                service: self.service.clone(),
+                reason: format!("{error:?}"),
+            })?;
+        notify_all(&self.wakers)
+    }
+}
+
+pub type FrameSample = Sample<ipc::Service, [u8], FrameHeader>;
+
+/// Receives frames; the sample stays in shared memory until dropped.
+pub struct FrameInput {
+    subscriber: Subscriber<ipc::Service, [u8], FrameHeader>,
+    service: String,
+}
+
+impl FrameInput {
+    pub fn open(
+        node: &IpcNode,
+        service: &str,
+        settings: ServiceSettings,
+        depth: usize,
+    ) -> Result<Self, TransportError> {
+        let subscriber = frame_service(node, service, settings)?
+            .subscriber_builder()
+            .buffer_size(depth.max(1))
+            .create()
+            .map_err(|error| TransportError::Port {
+                service: service.to_owned(),
+                reason: format!("{error:?}"),
+            })?;
+        Ok(Self {
+            subscriber,
+            service: service.to_owned(),
+        })
+    }
+
+    pub fn receive(&self) -> Result<Option<FrameSample>, TransportError> {
+        self.subscriber
+            .receive()
+            .map_err(|error| TransportError::Receive {
+                service: self.service.clone(),
+                reason: format!("{error:?}"),
+            })
+    }
+}
+
+/// A typed message input behind one interface, whatever its message type.
+pub trait MessageInput {
+    fn receive(&self) -> Result<Option<Message>, TransportError>;
+}
+
+pub struct TypedInput<T: WireMessage> {
+    subscriber: Subscriber<ipc::Service, T, ()>,
+    service: String,
+}
+
+impl<T: WireMessage> TypedInput<T> {
+    pub fn open(
+        node: &IpcNode,
+        service: &str,
+        settings: ServiceSettings,
+        depth: usize,
+    ) -> Result<Self, TransportError> {
+        let subscriber = message_service::<T>(node, service, settings)?
+            .subscriber_builder()
+            .buffer_size(depth.max(1))
+            .create()
+            .map_err(|error| TransportError::Port {
+                service: service.to_owned(),
+                reason: format!("{error:?}"),
+            })?;
+        Ok(Self {
+            subscriber,
+            service: service.to_owned(),
+        })
+    }
+
+    pub fn receive_typed(&self) -> Result<Option<T>, TransportError> {
+        self.subscriber
+            .receive()
+            .map(|sample| sample.map(|sample| *sample.payload()))
+            .map_err(|error| TransportError::Receive {
+                service: self.service.clone(),
+                reason: format!("{error:?}"),
+            })
+    }
+}
+
+impl<T: WireMessage> MessageInput for TypedInput<T> {
+    fn receive(&self) -> Result<Option<Message>, TransportError> {
+        Ok(self.receive_typed()?.map(WireMessage::into_message))
+    }
+}

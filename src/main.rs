@@ -1,0 +1,231 @@
+//! `nighthawk`: the command line over the NightHawk libraries.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context as _, Result};
+use clap::{Parser, Subcommand};
+use nighthawk_runtime::{
+    graph::Graph, launcher, registry::param_docs, validate::effective_queue, GraphErrors,
+    LaunchOptions, Registry, RunError, StopCause,
+};
+
+mod bench;
+
+#[derive(Parser)]
+#[command(
+    name = "nighthawk",
+    version,
+    about = "Keeps a robot's camera useful in the dark"
+)]
+struct Cli {
+    /// More logging (-v debug, -vv trace); RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    verbose: u8,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a dataflow graph until Ctrl-C or until a node ends the mission.
+    Run {
+        /// The graph file.
+        #[arg(default_value = "dataflow.yaml")]
+        file: PathBuf,
+    },
+    /// Validate a graph file and print its nodes and edges.
+    Check { file: PathBuf },
+    /// List every operator with its inputs, outputs and params.
+    Operators {
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run one node of a graph in this process (the launcher starts `process: isolated` nodes so).
+    #[command(hide = true)]
+    Node {
+        #[arg(long)]
+        graph: PathBuf,
+        #[arg(long)]
+        node: String,
+    },
+    /// Remove shared-memory resources left by NightHawk processes that were killed.
+    Clean,
+    /// Benchmarks that print a table.
+    Bench {
+        #[command(subcommand)]
+        which: bench::Which,
+    },
+}
+
+fn registry() -> Registry {
+    let mut registry = Registry::new();
+    registry
+        .register::<nighthawk_debug::PatternSource>()
+        .register::<nighthawk_debug::CheckSink>();
+    registry
+}
+
+fn init_logging(verbose: u8) {
+    let default = match verbose {
+        0 => "info",
+        1 => "debug",
+        _ => "trace",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+}
+
+fn load(file: &Path, registry: &Registry) -> Result<Graph, GraphErrors> {
+    nighthawk_runtime::load_and_validate(file, registry)
+}
+
+fn print_graph(graph: &Graph, registry: &Registry) {
+    println!(
+        "graph `{}` ({}): {} nodes",
+        graph.name,
+        graph.file.display(),
+        graph.nodes.len()
+    );
+    for node in &graph.nodes {
+        let mode = match node.process {
+            nighthawk_runtime::ProcessMode::Thread => "thread",
+            nighthawk_runtime::ProcessMode::Isolated => "isolated process",
+        };
+        let restart = match node.restart {
+            nighthawk_runtime::RestartPolicy::Never => "",
+            nighthawk_runtime::RestartPolicy::OnFailure => ", restart on failure",
+        };
+        println!("  {:<12} {:<20} {mode}{restart}", node.id, node.operator);
+    }
+    println!("edges:");
+    for node in &graph.nodes {
+        let Some(info) = registry.get(&node.operator) else {
+            continue;
+        };
+        for input in &node.inputs {
+            let Some(declared) = info.input(&input.name) else {
+                continue;
+            };
+            let (policy, depth) = effective_queue(input, declared.kind);
+            println!(
+                "  {:<24} -> {:<24} {:<16} {policy}, depth {depth}",
+                input.source.to_string(),
+                format!("{}/{}", node.id, input.name),
+                declared.kind.name(),
+            );
+        }
+    }
+}
+
+fn print_operators(registry: &Registry, json: bool) -> Result<()> {
+    if json {
+        let list: Vec<_> = registry
+            .iter()
+            .map(|info| {
+                serde_json::json!({
+                    "name": info.name,
+                    "doc": info.doc,
+                    "inputs": info.inputs.iter().map(|p| serde_json::json!({"name": p.name, "type": p.kind.name(), "required": p.required, "doc": p.doc})).collect::<Vec<_>>(),
+                    "outputs": info.outputs.iter().map(|p| serde_json::json!({"name": p.name, "type": p.kind.name(), "doc": p.doc})).collect::<Vec<_>>(),
+                    "params": param_docs(info),
+                })
+            })
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&list)?);
+        return Ok(());
+    }
+    for info in registry.iter() {
+        println!("{}\n  {}", info.name, info.doc);
+        for port in info.inputs {
+            let required = if port.required { "" } else { " (optional)" };
+            println!(
+                "  input  {:<16} {:<16} {}{required}",
+                port.name,
+                port.kind.name(),
+                port.doc
+            );
+        }
+        for port in info.outputs {
+            println!(
+                "  output {:<16} {:<16} {}",
+                port.name,
+                port.kind.name(),
+                port.doc
+            );
+        }
+        for param in param_docs(info) {
+            println!(
+                "  param  {:<16} {:<16} default {:<10} {}",
+                param.name,
+                param.type_name,
+                param.default.as_deref().unwrap_or("-"),
+                param.doc
+            );
+        }
+        println!();
+    }
+    Ok(())
+}
+
+fn run(file: &Path, registry: &Registry) -> Result<()> {
+    let graph = load(file, registry)?;
+    let exe = std::env::current_exe()
+        .context("cannot find the nighthawk executable for isolated nodes")?;
+    tracing::info!(graph = %graph.name, nodes = graph.nodes.len(), "starting");
+    match launcher::run_graph(&graph, registry, &LaunchOptions::new(exe)) {
+        Ok(StopCause::Signal) => eprintln!("stopped by signal; every node stopped cleanly"),
+        Ok(StopCause::Requested) => eprintln!("finished; every node stopped cleanly"),
+        Err(RunError::NodesFailed(failures)) => {
+            for failure in &failures {
+                eprintln!("error: {failure}");
+            }
+            anyhow::bail!("{} node(s) failed; the graph was stopped", failures.len());
+        }
+        Err(other) => return Err(other.into()),
+    }
+    Ok(())
+}
+
+fn clean() -> Result<()> {
+    let node = nighthawk_runtime::ports::create_node("nighthawk-clean")?;
+    let state = node.try_cleanup_dead_nodes();
+    println!(
+        "removed resources of {} dead node(s); {} could not be removed",
+        state.cleanups, state.failed_cleanups
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging(cli.verbose);
+    let registry = registry();
+    let result = match cli.command {
+        Command::Run { file } => run(&file, &registry),
+        Command::Check { file } => load(&file, &registry)
+            .map(|graph| print_graph(&graph, &registry))
+            .map_err(Into::into),
+        Command::Operators { json } => print_operators(&registry, json),
+        Command::Node { graph, node } => load(&graph, &registry)
+            .map_err(anyhow::Error::from)
+            .and_then(|graph| {
+                launcher::run_isolated_node(&graph, &registry, &node).map_err(Into::into)
+            }),
+        Command::Clean => clean(),
+        Command::Bench { which } => bench::run(which),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("{error:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
