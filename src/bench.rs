@@ -32,6 +32,9 @@ pub enum Which {
         frames: usize,
         #[arg(long, value_enum)]
         mode: Mode,
+        /// Busy-poll for samples instead of sleeping on the wake event.
+        #[arg(long)]
+        spin: bool,
     },
 }
 
@@ -109,7 +112,7 @@ fn names(service: &str) -> (String, String) {
 
 /// The receiving end, in a thread or in a peer process. Returns per-frame latencies and the time
 /// from the first to the last frame.
-fn receive(service: &str, frames: usize, mode: Mode) -> Result<(Vec<f64>, Duration)> {
+fn receive(service: &str, frames: usize, mode: Mode, spin: bool) -> Result<(Vec<f64>, Duration)> {
     let node = create_node(&format!("bench-rx-{}", std::process::id()))?;
     let (rx_wake, tx_wake) = names(service);
     let input = FrameInput::open(&node, service, settings(mode), settings(mode).max_depth)?;
@@ -126,7 +129,11 @@ fn receive(service: &str, frames: usize, mode: Mode) -> Result<(Vec<f64>, Durati
         if Instant::now() > deadline {
             bail!("receiver timed out after {received} of {total} frames");
         }
-        wake.wait(Duration::from_millis(100), |_| {})?;
+        if spin {
+            std::hint::spin_loop();
+        } else {
+            wake.wait(Duration::from_millis(100), |_| {})?;
+        }
         while let Some(sample) = input.receive()? {
             let now = monotonic_ns();
             let stamp = sample.user_header().capture_time_ns;
@@ -177,7 +184,7 @@ fn send(service: &str, size: &Size, frames: usize, mode: Mode) -> Result<()> {
 fn iceoryx_threads(size: &Size, frames: usize, mode: Mode) -> Result<Measurement> {
     let service = format!("bench/{}/t{}", std::process::id(), size.width);
     let rx_service = service.clone();
-    let receiver = std::thread::spawn(move || receive(&rx_service, frames, mode));
+    let receiver = std::thread::spawn(move || receive(&rx_service, frames, mode, false));
     send(&service, size, frames, mode)?;
     let (latencies, elapsed) = receiver
         .join()
@@ -186,7 +193,20 @@ fn iceoryx_threads(size: &Size, frames: usize, mode: Mode) -> Result<Measurement
 }
 
 fn iceoryx_processes(size: &Size, frames: usize, mode: Mode) -> Result<Measurement> {
-    let service = format!("bench/{}/p{}", std::process::id(), size.width);
+    iceoryx_peer_process(size, frames, mode, false)
+}
+
+fn iceoryx_processes_spinning(size: &Size, frames: usize, mode: Mode) -> Result<Measurement> {
+    iceoryx_peer_process(size, frames, mode, true)
+}
+
+fn iceoryx_peer_process(size: &Size, frames: usize, mode: Mode, spin: bool) -> Result<Measurement> {
+    let service = format!(
+        "bench/{}/p{}{}",
+        std::process::id(),
+        size.width,
+        if spin { "s" } else { "" }
+    );
     let exe = std::env::current_exe().context("cannot find the nighthawk executable")?;
     let mut child = Command::new(exe)
         .args(["bench", "transport-peer", "--service", &service, "--frames"])
@@ -196,6 +216,7 @@ fn iceoryx_processes(size: &Size, frames: usize, mode: Mode) -> Result<Measureme
             Mode::Latency => "latency",
             Mode::Throughput => "throughput",
         })
+        .args(spin.then_some("--spin"))
         .stdout(Stdio::piped())
         .spawn()
         .context("cannot start the receiving process")?;
@@ -263,8 +284,9 @@ pub fn run(which: Which) -> Result<()> {
             service,
             frames,
             mode,
+            spin,
         } => {
-            let (latencies, elapsed) = receive(&service, frames, mode)?;
+            let (latencies, elapsed) = receive(&service, frames, mode, spin)?;
             println!(
                 "{}",
                 serde_json::to_string(&summarize(latencies, elapsed, frames))?
@@ -282,9 +304,10 @@ pub fn run(which: Which) -> Result<()> {
                 "", "", "", "", "", ""
             );
             type Transport = fn(&Size, usize, Mode) -> Result<Measurement>;
-            let transports: [(&str, Transport); 3] = [
-                ("iceoryx2, threads", iceoryx_threads),
-                ("iceoryx2, processes", iceoryx_processes),
+            let transports: [(&str, Transport); 4] = [
+                ("iceoryx2, threads, event", iceoryx_threads),
+                ("iceoryx2, processes, event", iceoryx_processes),
+                ("iceoryx2, processes, polling", iceoryx_processes_spinning),
                 ("Vec clone + channel", copy_channel),
             ];
             for size in &SIZES {

@@ -80,6 +80,13 @@ fn init_logging(verbose: u8) {
         .with_writer(std::io::stderr)
         .with_target(false)
         .init();
+    // iceoryx2 logs to stdout by itself (for example that it uses its default config); our own
+    // errors say what matters.
+    iceoryx2::prelude::set_log_level(match verbose {
+        0 => iceoryx2::prelude::LogLevel::Error,
+        1 => iceoryx2::prelude::LogLevel::Warn,
+        _ => iceoryx2::prelude::LogLevel::Debug,
+    });
 }
 
 fn load(file: &Path, registry: &Registry) -> Result<Graph, GraphErrors> {

@@ -68,6 +68,9 @@ pub struct PatternParams {
     pub exposure_us: f64,
     /// LED power written into every header, fraction of maximum.
     pub led_power: f32,
+    /// Panic deliberately after this many frames (0: never), to rehearse failure reporting and
+    /// `restart: on-failure` on an installation.
+    pub panic_after_frames: u64,
 }
 
 impl Default for PatternParams {
@@ -80,6 +83,7 @@ impl Default for PatternParams {
             frames: 0,
             exposure_us: 1000.0,
             led_power: 0.0,
+            panic_after_frames: 0,
         }
     }
 }
@@ -137,6 +141,12 @@ impl Operator for PatternSource {
         if self.params.frames > 0 && self.seq >= self.params.frames {
             ctx.stop_graph();
             return Ok(());
+        }
+        if self.params.panic_after_frames > 0 && self.seq == self.params.panic_after_frames {
+            panic!(
+                "deliberate panic after {} frames (panic_after_frames)",
+                self.seq
+            );
         }
         let format = PixelFormat::from(self.params.format);
         let header = FrameHeader {

@@ -1,0 +1,1 @@
+//! Bayesian optimiser (being written).
