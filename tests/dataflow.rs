@@ -175,7 +175,7 @@ nodes:
         ),
     );
     let before = shm_entries();
-    let mut child = nighthawk()
+    let child = nighthawk()
         .arg("run")
         .arg(&graph)
         .stdout(Stdio::piped())

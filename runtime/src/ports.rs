@@ -154,10 +154,14 @@ impl WakeListener {
             self.listener
                 .timed_wait(|activation| on_id(activation.id), timeout)
         };
-        result.map(drop).map_err(|error| TransportError::Wait {
-            node: self.service.clone(),
-            reason: format!("{error:?}"),
-        })
+        match result {
+            // A signal interrupted the wait; the caller looks at its stop flag next.
+            Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(error) => Err(TransportError::Wait {
+                node: self.service.clone(),
+                reason: format!("{error:?}"),
+            }),
+        }
     }
 }
 

@@ -59,14 +59,24 @@ pub fn validate(graph: &Graph, registry: &Registry) -> Result<(), Vec<Diagnostic
         };
 
         if let Err(problem) = (info.check_params)(&node.params) {
-            let location = problem.start_mark().map_or_else(
-                || node.location.clone(),
-                |mark| Location {
-                    file: graph.file.clone(),
-                    line: mark.line(),
-                    column: mark.column(),
-                },
-            );
+            // marked-yaml leaves unknown-field errors without a position: find the key ourselves.
+            let unknown_key_span = match &*problem {
+                marked_yaml::Error::UnknownFieldError(field, _, _) => {
+                    find_key_span(&node.params, field)
+                }
+                _ => None,
+            };
+            let location = unknown_key_span
+                .and_then(|span| span.start().copied())
+                .or_else(|| problem.start_mark())
+                .map_or_else(
+                    || node.location.clone(),
+                    |mark| Location {
+                        file: graph.file.clone(),
+                        line: mark.line(),
+                        column: mark.column(),
+                    },
+                );
             let (kind, help) = match &*problem {
                 marked_yaml::Error::UnknownFieldError(_, expected, _) => (
                     DiagnosticKind::UnknownParam,
@@ -242,6 +252,23 @@ pub fn validate(graph: &Graph, registry: &Registry) -> Result<(), Vec<Diagnostic
         Ok(())
     } else {
         Err(diagnostics)
+    }
+}
+
+/// The first mapping key named `field` anywhere under `node` (params may nest).
+fn find_key_span(node: &marked_yaml::Node, field: &str) -> Option<marked_yaml::Span> {
+    match node {
+        marked_yaml::Node::Mapping(mapping) => mapping.iter().find_map(|(key, value)| {
+            if key.as_str() == field {
+                Some(key.span().clone())
+            } else {
+                find_key_span(value, field)
+            }
+        }),
+        marked_yaml::Node::Sequence(sequence) => {
+            sequence.iter().find_map(|item| find_key_span(item, field))
+        }
+        marked_yaml::Node::Scalar(_) => None,
     }
 }
 

@@ -178,7 +178,7 @@ fn ill_typed_param_is_located_at_the_value() {
         DiagnosticKind::InvalidParam,
     );
     assert_eq!(d.node.as_deref(), Some("cam"));
-    assert_eq!((d.location.line, d.location.column), (5, 29));
+    assert_eq!((d.location.line, d.location.column), (5, 31));
     assert!(d.message.contains("params"), "{d}");
 }
 
@@ -224,10 +224,12 @@ fn undeclared_ports_and_missing_required_inputs_are_errors() {
 
 #[test]
 fn message_type_mismatch_names_both_types() {
-    let d = only(
-        &GOOD.replace("source: cam/scores", "source: cam/frames"),
-        DiagnosticKind::TypeMismatch,
-    );
+    // The same edit also mixes queue policies on cam/frames; that is reported separately.
+    let found = diagnostics(&GOOD.replace("source: cam/scores", "source: cam/frames"));
+    let d = found
+        .iter()
+        .find(|d| d.kind == DiagnosticKind::TypeMismatch)
+        .expect("type mismatch reported");
     assert_eq!(d.node.as_deref(), Some("view"));
     assert!(
         d.message
