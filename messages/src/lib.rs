@@ -151,6 +151,9 @@ pub struct Score {
 #[repr(C)]
 pub struct CameraControl {
     pub seq: u64,
+    /// The frame this decision was made after; a lockstep simulator renders the next frame only
+    /// once it has it, which makes closed-loop runs reproducible.
+    pub frame_seq: u64,
     pub exposure_us: f64,
     pub gain_db: f32,
     /// 1: the camera runs its own auto-exposure and `exposure_us` is ignored.
@@ -163,10 +166,51 @@ pub struct CameraControl {
 #[repr(C)]
 pub struct Setpoint {
     pub seq: u64,
+    /// The frame whose score this setpoint answers.
+    pub frame_seq: u64,
     /// Fraction of the LED's maximum in [0, 1].
     pub led_power: f32,
     pub gain_db: f32,
     pub exposure_us: f64,
+}
+
+/// LED power for a light driver that listens on a port (the simulated LED, a Zenoh LED node).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[repr(C)]
+pub struct LedCommand {
+    pub seq: u64,
+    pub frame_seq: u64,
+    /// Fraction of the LED's maximum in [0, 1].
+    pub led_power: f32,
+    pub _reserved: u32,
+}
+
+/// What the robot should do with its walk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RobotAction {
+    Pause = 1,
+    Resume = 2,
+}
+
+impl TryFrom<u32> for RobotAction {
+    type Error = u32;
+    fn try_from(code: u32) -> Result<Self, u32> {
+        match code {
+            1 => Ok(RobotAction::Pause),
+            2 => Ok(RobotAction::Resume),
+            other => Err(other),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[repr(C)]
+pub struct RobotCommand {
+    pub seq: u64,
+    /// A [`RobotAction`] code.
+    pub action: u32,
+    pub _reserved: u32,
 }
 
 /// Why a trigger fired.
@@ -252,6 +296,8 @@ pub enum MessageKind {
     Setpoint,
     TriggerEvent,
     OptimizerStatus,
+    LedCommand,
+    RobotCommand,
 }
 
 impl MessageKind {
@@ -263,6 +309,8 @@ impl MessageKind {
             MessageKind::Setpoint => "Setpoint",
             MessageKind::TriggerEvent => "TriggerEvent",
             MessageKind::OptimizerStatus => "OptimizerStatus",
+            MessageKind::LedCommand => "LedCommand",
+            MessageKind::RobotCommand => "RobotCommand",
         }
     }
 }
@@ -288,6 +336,8 @@ pub enum Message {
     Setpoint(Setpoint),
     TriggerEvent(TriggerEvent),
     OptimizerStatus(OptimizerStatus),
+    LedCommand(LedCommand),
+    RobotCommand(RobotCommand),
 }
 
 macro_rules! wire_messages {
@@ -306,7 +356,9 @@ wire_messages!(
     CameraControl,
     Setpoint,
     TriggerEvent,
-    OptimizerStatus
+    OptimizerStatus,
+    LedCommand,
+    RobotCommand
 );
 
 #[cfg(test)]

@@ -7,8 +7,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use nighthawk_messages::{
-    CameraControl, FrameHeader, Message, MessageKind, OptimizerStatus, Score, Setpoint,
-    TriggerEvent, WireMessage,
+    CameraControl, FrameHeader, LedCommand, Message, MessageKind, OptimizerStatus, RobotCommand,
+    Score, Setpoint, TriggerEvent, WireMessage,
 };
 use tracing::{debug, error, info, info_span, warn};
 
@@ -71,6 +71,8 @@ pub enum OutputPort {
     Setpoint(Output<Setpoint>),
     TriggerEvent(Output<TriggerEvent>),
     OptimizerStatus(Output<OptimizerStatus>),
+    LedCommand(Output<LedCommand>),
+    RobotCommand(Output<RobotCommand>),
 }
 
 /// An output port type an operator can take from its [`Context`].
@@ -135,7 +137,9 @@ message_outputs!(
     CameraControl,
     Setpoint,
     TriggerEvent,
-    OptimizerStatus
+    OptimizerStatus,
+    LedCommand,
+    RobotCommand
 );
 
 /// What an operator can do with the runtime.
@@ -584,5 +588,7 @@ try_from_message!(
     CameraControl,
     Setpoint,
     TriggerEvent,
-    OptimizerStatus
+    OptimizerStatus,
+    LedCommand,
+    RobotCommand
 );

@@ -1,0 +1,4 @@
+//! Frame sources. `capture/sim` is the physically based simulated culvert; hardware cameras live
+//! in `hw-bridge/`.
+
+pub mod sim;

@@ -1,0 +1,350 @@
+//! Image formation: rays from a pinhole camera into the culvert, surface radiance under daylight,
+//! ambient light and the LED, and the sensor that turns radiance into digital numbers.
+//!
+//! The camera only translates along the pipe axis, so every ray's hit on the wall (angle, offset
+//! along the axis, distance, LED beam and incidence angles) is the same in the camera's frame for
+//! the whole mission: it is computed once, and a frame costs a texture lookup and some arithmetic
+//! per pixel.
+
+use std::f32::consts::PI;
+
+use super::noise::{splitmix64, NormalTable};
+use super::world::{Tile, Wall};
+
+/// What the rays need to know of the scene's geometry (metres, the pipe axis is the z axis).
+#[derive(Debug, Clone, Copy)]
+pub struct Geometry {
+    pub width: usize,
+    pub height: usize,
+    pub hfov_rad: f32,
+    pub pitch_down_rad: f32,
+    pub radius_m: f32,
+    /// Camera centre relative to the axis (x right, y up).
+    pub camera_xy_m: [f32; 2],
+    /// LED position relative to the camera.
+    pub led_offset_m: [f32; 2],
+    pub led_beam_exponent: f32,
+    pub specular_exponent: f32,
+}
+
+/// Per-pixel quantities that do not change while the camera moves along the axis.
+#[derive(Debug, Clone, Copy, Default)]
+struct Ray {
+    dir: [f32; 3],
+    /// Wall hit: texture column (texels around), offset along the axis, LED diffuse factor
+    /// (cos^n α · cos β / d²) and specular factor.
+    wall_u: f32,
+    wall_dz_m: f32,
+    wall_led: f32,
+    wall_spec: f32,
+    /// Ground hit (outside the pipe, `NaN` when the ray does not go down).
+    ground_x_m: f32,
+    ground_dz_m: f32,
+    ground_led: f32,
+}
+
+pub struct Optics {
+    geometry: Geometry,
+    rays: Vec<Ray>,
+}
+
+fn normalize(v: [f32; 3]) -> [f32; 3] {
+    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    [v[0] / n, v[1] / n, v[2] / n]
+}
+
+fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// LED diffuse factor and Blinn–Phong specular factor for a surface point seen along `dir`.
+pub(super) fn led_factors(
+    point: [f32; 3],
+    normal: [f32; 3],
+    dir: [f32; 3],
+    led: [f32; 3],
+    forward: [f32; 3],
+    g: &Geometry,
+) -> (f32, f32) {
+    let to_led = [led[0] - point[0], led[1] - point[1], led[2] - point[2]];
+    let distance_sq = dot(to_led, to_led).max(1e-6);
+    let to_led = normalize(to_led);
+    let cos_beam = (-dot(to_led, forward)).max(0.0);
+    let cos_incidence = dot(normal, to_led).max(0.0);
+    let beam = cos_beam.powf(g.led_beam_exponent);
+    let diffuse = beam * cos_incidence / distance_sq;
+    let view = [-dir[0], -dir[1], -dir[2]];
+    let half = normalize([
+        to_led[0] + view[0],
+        to_led[1] + view[1],
+        to_led[2] + view[2],
+    ]);
+    let lobe = dot(normal, half).max(0.0).powf(g.specular_exponent) * (g.specular_exponent + 8.0)
+        / (8.0 * PI);
+    (diffuse, beam * cos_incidence * lobe / distance_sq)
+}
+
+impl Optics {
+    pub fn new(geometry: Geometry, wall_columns: usize) -> Optics {
+        let g = geometry;
+        let focal = (g.width as f32 / 2.0) / (g.hfov_rad / 2.0).tan();
+        let (sin_p, cos_p) = g.pitch_down_rad.sin_cos();
+        let forward = [0.0, -sin_p, cos_p];
+        let up = [0.0, cos_p, sin_p];
+        let origin = [g.camera_xy_m[0], g.camera_xy_m[1], 0.0];
+        let led = [
+            origin[0] + g.led_offset_m[0],
+            origin[1] + g.led_offset_m[1],
+            0.0,
+        ];
+        let r = g.radius_m;
+        let mut rays = Vec::with_capacity(g.width * g.height);
+        for row in 0..g.height {
+            for column in 0..g.width {
+                let x = (column as f32 + 0.5 - g.width as f32 / 2.0) / focal;
+                let y = (g.height as f32 / 2.0 - row as f32 - 0.5) / focal;
+                let dir = normalize([
+                    forward[0] + x + y * up[0],
+                    forward[1] + y * up[1],
+                    forward[2] + y * up[2],
+                ]);
+                let mut ray = Ray {
+                    dir,
+                    ground_x_m: f32::NAN,
+                    ground_dz_m: f32::NAN,
+                    ..Ray::default()
+                };
+                // Inside the cylinder x² + y² = r²: the positive root of the 2-D quadratic.
+                let a = dir[0] * dir[0] + dir[1] * dir[1];
+                if a > 1e-9 {
+                    let b = 2.0 * (origin[0] * dir[0] + origin[1] * dir[1]);
+                    let c = origin[0] * origin[0] + origin[1] * origin[1] - r * r;
+                    let t = (-b + (b * b - 4.0 * a * c).max(0.0).sqrt()) / (2.0 * a);
+                    let point = [origin[0] + t * dir[0], origin[1] + t * dir[1], t * dir[2]];
+                    let normal = [-point[0] / r, -point[1] / r, 0.0];
+                    // Angle 0 at the invert (bottom), as in the texture.
+                    let angle = (point[0])
+                        .atan2(-point[1])
+                        .rem_euclid(std::f32::consts::TAU);
+                    ray.wall_u = angle / std::f32::consts::TAU * wall_columns as f32;
+                    ray.wall_dz_m = point[2];
+                    (ray.wall_led, ray.wall_spec) =
+                        led_factors(point, normal, dir, led, forward, &g);
+                } else {
+                    ray.wall_dz_m = f32::INFINITY;
+                }
+                // Ground plane at the invert's level, outside the pipe.
+                if dir[1] < -1e-6 {
+                    let t = (-r - origin[1]) / dir[1];
+                    let point = [origin[0] + t * dir[0], -r, t * dir[2]];
+                    ray.ground_x_m = point[0];
+                    ray.ground_dz_m = point[2];
+                    ray.ground_led = led_factors(point, [0.0, 1.0, 0.0], dir, led, forward, &g).0;
+                }
+                rays.push(ray);
+            }
+        }
+        Optics { geometry, rays }
+    }
+}
+
+/// Light in the scene for one sub-frame sample.
+#[derive(Debug, Clone, Copy)]
+pub struct Lighting {
+    pub daylight_w_m2: f32,
+    /// LED radiant intensity on its axis, W/sr (power × efficiency × (n+1)/2π).
+    pub led_intensity_w_sr: f32,
+    pub specular_strength: f32,
+}
+
+pub struct Scene<'a> {
+    pub wall: &'a Wall,
+    pub ground: &'a Tile,
+    pub headwall: &'a Tile,
+    pub length_m: f32,
+    /// Ambient irradiance along the pipe, one value per `ambient_step_m`.
+    pub ambient_w_m2: &'a [f32],
+    pub ambient_step_m: f32,
+}
+
+impl Scene<'_> {
+    #[inline]
+    fn ambient(&self, z_m: f32) -> f32 {
+        let index = (z_m / self.ambient_step_m).clamp(0.0, (self.ambient_w_m2.len() - 1) as f32);
+        let i0 = index as usize;
+        let i1 = (i0 + 1).min(self.ambient_w_m2.len() - 1);
+        let f = index - i0 as f32;
+        self.ambient_w_m2[i0] * (1.0 - f) + self.ambient_w_m2[i1] * f
+    }
+}
+
+/// Sensor model parameters.
+#[derive(Debug, Clone, Copy)]
+pub struct Sensor {
+    /// Photo-electrons per unit radiance (W/m²/sr) per second of exposure: QE, pixel area and
+    /// aperture folded into one number.
+    pub electrons_per_radiance_s: f32,
+    pub full_well_e: f32,
+    pub read_noise_e: f32,
+    pub dark_current_e_s: f32,
+    pub gain_db: f32,
+    /// 1 is linear; 2.2 is a display gamma.
+    pub gamma: f32,
+}
+
+/// How one frame is exposed.
+pub struct Exposure<'a> {
+    /// Camera position along the axis at each sub-frame sample (metres, 0 = entrance).
+    pub z_samples_m: &'a [f32],
+    pub exposure_s: f32,
+    pub lighting: Lighting,
+    pub noise_seed: u64,
+    pub rgb: bool,
+}
+
+const ALGAE_TINT: [f32; 3] = [0.55, 1.0, 0.45];
+const ALGAE_LUMA: f32 = 0.299 * 0.55 + 0.587 * 1.0 + 0.114 * 0.45;
+const HEADWALL_HALF_WIDTH_M: f32 = 3.0;
+const HEADWALL_TOP_M: f32 = 1.5;
+
+impl Optics {
+    /// Radiance (per channel) of pixel `index` with the camera at `z_m`.
+    #[inline]
+    fn radiance(
+        &self,
+        index: usize,
+        z_m: f32,
+        scene: &Scene<'_>,
+        light: &Lighting,
+        rgb: bool,
+    ) -> [f32; 3] {
+        let ray = &self.rays[index];
+        let g = &self.geometry;
+        let led = light.led_intensity_w_sr;
+        let sky = [
+            light.daylight_w_m2 / PI * 1.1,
+            light.daylight_w_m2 / PI * 1.2,
+            light.daylight_w_m2 / PI * 1.4,
+        ];
+        let outside_ground = |led_factor: f32| {
+            let albedo = scene.ground.sample(ray.ground_x_m, z_m + ray.ground_dz_m);
+            let value = albedo / PI * (light.daylight_w_m2 + led * led_factor);
+            [value * 0.95, value, value * 0.85]
+        };
+        let beyond = || {
+            if ray.dir[1] < -1e-6 {
+                outside_ground(0.0)
+            } else {
+                sky
+            }
+        };
+        let wall = |hit_z: f32| {
+            let (albedo, wet, algae) = scene.wall.sample(ray.wall_u, hit_z);
+            let irradiance = scene.ambient(hit_z) + led * ray.wall_led;
+            let specular = light.specular_strength * wet * led * ray.wall_spec;
+            if rgb {
+                let mut out = [0.0; 3];
+                for (channel, value) in out.iter_mut().enumerate() {
+                    let tint = 1.0 + (ALGAE_TINT[channel] - 1.0) * algae;
+                    *value = albedo * tint / PI * irradiance + specular;
+                }
+                out
+            } else {
+                let value =
+                    albedo * (1.0 + (ALGAE_LUMA - 1.0) * algae) / PI * irradiance + specular;
+                [value; 3]
+            }
+        };
+
+        if z_m >= 0.0 && z_m <= scene.length_m {
+            let hit = z_m + ray.wall_dz_m;
+            return if hit <= scene.length_m {
+                wall(hit)
+            } else {
+                beyond()
+            };
+        }
+        if z_m > scene.length_m || ray.dir[2] <= 1e-6 {
+            return beyond();
+        }
+        // Outside, before the entrance: the headwall at z = 0 with the pipe's mouth in it.
+        let t_wall = -z_m / ray.dir[2];
+        let x = g.camera_xy_m[0] + t_wall * ray.dir[0];
+        let y = g.camera_xy_m[1] + t_wall * ray.dir[1];
+        let ground_first = ray.ground_dz_m.is_finite() && ray.ground_dz_m < t_wall * ray.dir[2];
+        if ground_first {
+            return outside_ground(ray.ground_led);
+        }
+        if x * x + y * y < g.radius_m * g.radius_m {
+            let hit = z_m + ray.wall_dz_m;
+            return if hit < 0.0 {
+                beyond()
+            } else if hit <= scene.length_m {
+                wall(hit)
+            } else {
+                beyond()
+            };
+        }
+        if x.abs() < HEADWALL_HALF_WIDTH_M && y < HEADWALL_TOP_M {
+            let albedo = scene
+                .headwall
+                .sample(x + HEADWALL_HALF_WIDTH_M, y + g.radius_m);
+            let distance_sq = t_wall * t_wall;
+            let cos_incidence = ray.dir[2];
+            let led_irradiance =
+                led * ray.dir[2].powf(g.led_beam_exponent) * cos_incidence / distance_sq;
+            let value = albedo / PI * (0.5 * light.daylight_w_m2 + led_irradiance);
+            return [value; 3];
+        }
+        beyond()
+    }
+
+    /// Renders rows `rows` of one frame into `out` (8-bit, 1 or 3 bytes per pixel) and returns
+    /// the sum of the output values, for the frame's mean.
+    pub fn expose(
+        &self,
+        scene: &Scene<'_>,
+        sensor: &Sensor,
+        exposure: &Exposure<'_>,
+        normals: &NormalTable,
+        rows: std::ops::Range<usize>,
+        out: &mut [u8],
+    ) -> u64 {
+        let width = self.geometry.width;
+        let channels = if exposure.rgb { 3 } else { 1 };
+        let samples = exposure.z_samples_m.len().max(1) as f32;
+        let to_electrons = sensor.electrons_per_radiance_s * exposure.exposure_s / samples;
+        let dark_e = sensor.dark_current_e_s * exposure.exposure_s;
+        let dn_per_e = 255.0 / sensor.full_well_e * 10f32.powf(sensor.gain_db / 20.0);
+        let inverse_gamma = 1.0 / sensor.gamma;
+        let mut sum = 0u64;
+        for (offset, pixel) in out.chunks_exact_mut(channels).enumerate() {
+            let index = rows.start * width + offset;
+            let mut radiance = [0.0f32; 3];
+            for &z in exposure.z_samples_m {
+                let sample = self.radiance(index, z, scene, &exposure.lighting, exposure.rgb);
+                for channel in 0..channels {
+                    radiance[channel] += sample[channel];
+                }
+            }
+            let mut bits =
+                splitmix64(exposure.noise_seed ^ (index as u64).wrapping_mul(0x9E37_79B9));
+            for (channel, value) in pixel.iter_mut().enumerate() {
+                let mean_e = radiance[channel] * to_electrons + dark_e;
+                let shot = normals.get(bits) * mean_e.sqrt();
+                let read = normals.get(bits >> 16) * sensor.read_noise_e;
+                if channel + 1 < channels {
+                    bits = splitmix64(bits);
+                }
+                let electrons = (mean_e + shot + read).clamp(0.0, sensor.full_well_e);
+                let mut dn = electrons * dn_per_e;
+                if inverse_gamma != 1.0 {
+                    dn = 255.0 * (dn / 255.0).min(1.0).powf(inverse_gamma);
+                }
+                *value = dn.round().clamp(0.0, 255.0) as u8;
+                sum += *value as u64;
+            }
+        }
+        sum
+    }
+}
