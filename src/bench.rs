@@ -23,6 +23,12 @@ pub enum Which {
         #[arg(long, default_value_t = 500)]
         frames: usize,
     },
+    /// Simulator render speed at 640x480 Mono8, with and without motion blur.
+    Sim {
+        /// Frames per measurement.
+        #[arg(long, default_value_t = 200)]
+        frames: u64,
+    },
     /// The receiving end of the cross-process measurement (started by `bench transport`).
     #[command(hide = true)]
     TransportPeer {
@@ -278,8 +284,75 @@ fn copy_channel(size: &Size, frames: usize, mode: Mode) -> Result<Measurement> {
     Ok(summarize(latencies, elapsed, frames))
 }
 
+/// CPU time of this process (all threads), seconds.
+fn process_cpu_s() -> f64 {
+    let mut now = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime only writes into the timespec we own.
+    unsafe {
+        libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut now);
+    }
+    now.tv_sec as f64 + now.tv_nsec as f64 / 1e9
+}
+
+fn bench_sim(frames: u64) -> Result<()> {
+    use nighthawk_capture::sim::{SimConfig, Simulator};
+    println!("simulator render speed, 640x480 Mono8, walking inside the pipe, 15 ms exposure, LED at 50 %, {frames} frames per row");
+    println!(
+        "(CPU ms/frame counts only this process: it is what frames/s would be on an idle machine)"
+    );
+    println!(
+        "| {:<26} | {:>7} | {:>15} | {:>15} | {:>14} |",
+        "blur", "threads", "frames/s (wall)", "wall ms/frame", "CPU ms/frame"
+    );
+    println!(
+        "|{:-<28}|{:-<9}|{:-<17}|{:-<17}|{:-<16}|",
+        "", "", "", "", ""
+    );
+    for blur_samples in [1, 4] {
+        for threads in [1, 2] {
+            let config = SimConfig {
+                blur_samples,
+                threads,
+                led_power: 0.5,
+                // Long enough that the walk during the exposure calls for all 4 blur samples.
+                exposure_us: 15_000.0,
+                ..SimConfig::default()
+            };
+            let mut sim = Simulator::new(config)?;
+            sim.set_position_m(10.0);
+            let mut pixels = vec![0u8; sim.frame_bytes()];
+            sim.render(&mut pixels);
+            let started = Instant::now();
+            let cpu_started = process_cpu_s();
+            for _ in 0..frames {
+                std::hint::black_box(sim.render(&mut pixels));
+            }
+            let seconds = started.elapsed().as_secs_f64();
+            let cpu_seconds = process_cpu_s() - cpu_started;
+            let label = if blur_samples == 1 {
+                "none".to_owned()
+            } else {
+                format!("{blur_samples} sub-frame samples")
+            };
+            println!(
+                "| {:<26} | {:>7} | {:>15.0} | {:>15.2} | {:>14.2} |",
+                label,
+                threads,
+                frames as f64 / seconds,
+                seconds * 1000.0 / frames as f64,
+                cpu_seconds * 1000.0 / frames as f64
+            );
+        }
+    }
+    Ok(())
+}
+
 pub fn run(which: Which) -> Result<()> {
     match which {
+        Which::Sim { frames } => bench_sim(frames),
         Which::TransportPeer {
             service,
             frames,

@@ -11,6 +11,7 @@ use nighthawk_runtime::{
 };
 
 mod bench;
+mod sim_cmd;
 
 #[derive(Parser)]
 #[command(
@@ -52,6 +53,8 @@ enum Command {
     },
     /// Remove shared-memory resources left by NightHawk processes that were killed.
     Clean,
+    /// Render simulated frames to PNG files with per-frame metadata, for inspection.
+    Sim(sim_cmd::SimArgs),
     /// Benchmarks that print a table.
     Bench {
         #[command(subcommand)]
@@ -63,7 +66,8 @@ fn registry() -> Registry {
     let mut registry = Registry::new();
     registry
         .register::<nighthawk_debug::PatternSource>()
-        .register::<nighthawk_debug::CheckSink>();
+        .register::<nighthawk_debug::CheckSink>()
+        .register::<nighthawk_capture::SimCamera>();
     registry
 }
 
@@ -226,6 +230,7 @@ fn main() -> ExitCode {
                 launcher::run_isolated_node(&graph, &registry, &node).map_err(Into::into)
             }),
         Command::Clean => clean(),
+        Command::Sim(args) => sim_cmd::run(args),
         Command::Bench { which } => bench::run(which),
     };
     match result {

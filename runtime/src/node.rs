@@ -145,6 +145,7 @@ message_outputs!(
 /// What an operator can do with the runtime.
 pub struct Context {
     node_id: String,
+    wired_inputs: Vec<String>,
     graph_name: String,
     outputs: HashMap<String, OutputPort>,
     timer_period: Option<Duration>,
@@ -158,6 +159,11 @@ impl Context {
 
     pub fn graph_name(&self) -> &str {
         &self.graph_name
+    }
+
+    /// Whether the graph feeds the input `name` (optional inputs may be left unwired).
+    pub fn is_wired(&self, name: &str) -> bool {
+        self.wired_inputs.iter().any(|input| input == name)
     }
 
     /// Takes the output port `name`, typed: `ctx.output::<FrameOutput>("frames")` or
@@ -402,6 +408,7 @@ fn run_operator(
 ) -> Result<(), OperatorError> {
     let mut ctx = Context {
         node_id: spec.id.clone(),
+        wired_inputs: spec.inputs.iter().map(|input| input.name.clone()).collect(),
         graph_name: graph.name.clone(),
         outputs: open_outputs(graph, registry, spec, &ports.node)?,
         timer_period: None,

@@ -59,24 +59,8 @@ pub fn validate(graph: &Graph, registry: &Registry) -> Result<(), Vec<Diagnostic
         };
 
         if let Err(problem) = (info.check_params)(&node.params) {
-            // marked-yaml leaves unknown-field errors without a position: find the key ourselves.
-            let unknown_key_span = match &*problem {
-                marked_yaml::Error::UnknownFieldError(field, _, _) => {
-                    find_key_span(&node.params, field)
-                }
-                _ => None,
-            };
-            let location = unknown_key_span
-                .and_then(|span| span.start().copied())
-                .or_else(|| problem.start_mark())
-                .map_or_else(
-                    || node.location.clone(),
-                    |mark| Location {
-                        file: graph.file.clone(),
-                        line: mark.line(),
-                        column: mark.column(),
-                    },
-                );
+            let location = param_error_location(&graph.file, &node.params, &problem)
+                .unwrap_or_else(|| node.location.clone());
             let (kind, help) = match &*problem {
                 marked_yaml::Error::UnknownFieldError(_, expected, _) => (
                     DiagnosticKind::UnknownParam,
@@ -253,6 +237,27 @@ pub fn validate(graph: &Graph, registry: &Registry) -> Result<(), Vec<Diagnostic
     } else {
         Err(diagnostics)
     }
+}
+
+/// Where in `file` a params deserialisation error points, if anywhere. marked-yaml leaves
+/// unknown-field errors without a position, so the offending key is looked up in `params`.
+pub fn param_error_location(
+    file: &std::path::Path,
+    params: &marked_yaml::Node,
+    error: &marked_yaml::FromNodeError,
+) -> Option<Location> {
+    let unknown_key_span = match &**error {
+        marked_yaml::Error::UnknownFieldError(field, _, _) => find_key_span(params, field),
+        _ => None,
+    };
+    unknown_key_span
+        .and_then(|span| span.start().copied())
+        .or_else(|| error.start_mark())
+        .map(|mark| Location {
+            file: file.to_path_buf(),
+            line: mark.line(),
+            column: mark.column(),
+        })
 }
 
 /// The first mapping key named `field` anywhere under `node` (params may nest).

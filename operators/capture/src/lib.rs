@@ -2,3 +2,6 @@
 //! in `hw-bridge/`.
 
 pub mod sim;
+mod sim_operator;
+
+pub use sim_operator::SimCamera;

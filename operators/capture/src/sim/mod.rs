@@ -12,7 +12,6 @@ use nighthawk_messages::{FrameHeader, PixelFormat};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use noise::NormalTable;
 use optics::{Exposure, Geometry, Lighting, Optics, Scene, Sensor};
 use world::{Tile, Wall, WallSpec};
 
@@ -23,10 +22,31 @@ pub enum SimPixelFormat {
     Rgb8,
 }
 
-/// Everything the simulated world, camera and LED are made of. Units are in the names.
+/// How simulated time advances.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum SimMode {
+    /// Frames at `fps` on the wall clock, whether or not anyone keeps up.
+    Realtime,
+    /// One frame at a time, when the graph has dealt with the previous one (reproducible).
+    Lockstep,
+}
+
+/// Everything the simulated world, camera and LED are made of, and how `capture/sim` runs it.
+/// Units are in the names.
 #[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
+    /// realtime, or lockstep: the next frame is rendered once the input `advance` (or, if only
+    /// it is wired, `control`) reports the previous frame's seq.
+    pub mode: SimMode,
+    /// Ask the graph to stop when the robot has walked out of the far end.
+    pub stop_at_end: bool,
+    /// Lockstep only: render anyway after waiting this long for the graph, milliseconds.
+    pub lockstep_timeout_ms: u64,
+    /// Lockstep only: sim time between a frame's start and the moment a command sent in answer
+    /// to it reaches the LED, milliseconds.
+    pub control_delay_ms: f32,
     /// World seed: same seed, same culvert, same noise, bit for bit.
     pub seed: u64,
     /// Pipe length, metres.
@@ -51,7 +71,7 @@ pub struct SimConfig {
     pub pixel_format: SimPixelFormat,
     /// Frames per second; the exposure can never exceed the frame period minus the readout margin.
     pub fps: f32,
-    /// Texture resolution of the wall, millimetres per texel.
+    /// Texture resolution of the wall, millimetres per texel (fine grain is added at a quarter of it).
     pub texture_mm: f32,
     /// Joints between pipe segments every so many metres.
     pub joint_spacing_m: f32,
@@ -109,6 +129,10 @@ pub struct SimConfig {
 impl Default for SimConfig {
     fn default() -> Self {
         Self {
+            mode: SimMode::Realtime,
+            stop_at_end: true,
+            lockstep_timeout_ms: 2000,
+            control_delay_ms: 10.0,
             seed: 7,
             pipe_length_m: 66.0,
             pipe_diameter_m: 1.0,
@@ -122,7 +146,7 @@ impl Default for SimConfig {
             height: 480,
             pixel_format: SimPixelFormat::Mono8,
             fps: 30.0,
-            texture_mm: 2.5,
+            texture_mm: 5.0,
             joint_spacing_m: 1.2,
             water_depth_m: 0.05,
             wet_fraction: 0.25,
@@ -375,7 +399,6 @@ pub struct Simulator {
     headwall: Tile,
     ambient: Vec<f32>,
     optics: Optics,
-    normals: NormalTable,
     frame: u64,
     /// Camera position at the start of the next exposure.
     z_m: f64,
@@ -407,8 +430,8 @@ impl Simulator {
             },
             threads,
         );
-        let ground = Tile::generate(config.seed ^ 0x6E0, 0.005, 800, true);
-        let headwall = Tile::generate(config.seed ^ 0x4EAD, 0.005, 800, false);
+        let ground = Tile::generate(config.seed ^ 0x6E0, 0.005, 1024, true);
+        let headwall = Tile::generate(config.seed ^ 0x4EAD, 0.005, 1024, false);
         let steps = (config.pipe_length_m / AMBIENT_STEP_M).ceil() as usize + 1;
         let ambient = (0..steps)
             .map(|i| {
@@ -428,7 +451,7 @@ impl Simulator {
                 led_beam_exponent: config.led_beam_exponent,
                 specular_exponent: 40.0,
             },
-            wall.columns,
+            &wall,
         );
         let exposure_us = config
             .exposure_us
@@ -452,7 +475,6 @@ impl Simulator {
             headwall,
             ambient,
             optics,
-            normals: NormalTable::new(),
             config,
         })
     }
@@ -550,7 +572,8 @@ impl Simulator {
         };
         let motion_m = speed * exposure_s;
         let texel_m = config.texture_mm as f64 / 1000.0;
-        let samples = ((motion_m / (0.5 * texel_m)).ceil() as u32).clamp(1, config.blur_samples);
+        // One sample per fine-grain texel of motion: more would blur nothing further.
+        let samples = ((motion_m / (0.25 * texel_m)).ceil() as u32).clamp(1, config.blur_samples);
         let z_samples: Vec<f32> = (0..samples)
             .map(|s| (self.z_m + motion_m * (s as f64 + 0.5) / samples as f64) as f32)
             .collect();
@@ -595,7 +618,7 @@ impl Simulator {
         let row_bytes = width * if rgb { 3 } else { 1 };
         let threads = (config.threads as usize).min(height);
         let rows_per_thread = height.div_ceil(threads);
-        let (optics, normals) = (&self.optics, &self.normals);
+        let optics = &self.optics;
         let sum: u64 = std::thread::scope(|scope| {
             let handles: Vec<_> = pixels[..row_bytes * height]
                 .chunks_mut(rows_per_thread * row_bytes)
@@ -604,7 +627,7 @@ impl Simulator {
                     let (scene, sensor, exposure) = (&scene, &sensor, &exposure);
                     let start = chunk * rows_per_thread;
                     let rows = start..(start + out.len() / row_bytes);
-                    scope.spawn(move || optics.expose(scene, sensor, exposure, normals, rows, out))
+                    scope.spawn(move || optics.expose(scene, sensor, exposure, rows, out))
                 })
                 .collect();
             handles.into_iter().map(|h| h.join().unwrap_or(0)).sum()

@@ -8,13 +8,28 @@ pub fn splitmix64(mut x: u64) -> u64 {
     x ^ (x >> 31)
 }
 
-/// A uniform value in [0, 1) for an integer lattice point.
+/// A uniform value in [0, 1) for an integer lattice point. One multiply-xorshift round is
+/// plenty for texture noise and keeps world generation fast.
 #[inline]
 pub fn hash2(seed: u64, x: i64, y: i64) -> f32 {
-    let h = splitmix64(
-        seed ^ splitmix64((x as u64).wrapping_mul(0x1656_67B1) ^ (y as u64).rotate_left(32)),
-    );
+    let mut h = seed
+        ^ (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+    h ^= h >> 32;
+    h = h.wrapping_mul(0xD6E8_FEB8_6659_FD93);
+    h ^= h >> 32;
     (h >> 40) as f32 / (1u64 << 24) as f32
+}
+
+/// `floor` without a libm call (x86-64's baseline has no rounding instruction).
+#[inline]
+pub fn floor_i64(x: f32) -> i64 {
+    let truncated = x as i64;
+    if (truncated as f32) > x {
+        truncated - 1
+    } else {
+        truncated
+    }
 }
 
 #[inline]
@@ -25,11 +40,18 @@ fn smooth(t: f32) -> f32 {
 /// Value noise in [0, 1] on a unit lattice; `period_x` (in lattice units) makes it wrap in x so
 /// the pipe's texture has no seam around the circumference.
 pub fn value_noise(seed: u64, x: f32, y: f32, period_x: f32) -> f32 {
-    let period = (period_x.round() as i64).max(1);
-    let (x0, y0) = (x.floor(), y.floor());
-    let (fx, fy) = (smooth(x - x0), smooth(y - y0));
-    let (ix, iy) = (x0 as i64, y0 as i64);
-    let wrap = |i: i64| i.rem_euclid(period);
+    let period = ((period_x + 0.5) as i64).max(1);
+    let (ix, iy) = (floor_i64(x), floor_i64(y));
+    let (fx, fy) = (smooth(x - ix as f32), smooth(y - iy as f32));
+    let wrap = |i: i64| {
+        if i >= period {
+            i - period
+        } else if i < 0 {
+            i + period
+        } else {
+            i
+        }
+    };
     let a = hash2(seed, wrap(ix), iy);
     let b = hash2(seed, wrap(ix + 1), iy);
     let c = hash2(seed, wrap(ix), iy + 1);
@@ -57,79 +79,13 @@ pub fn fbm(seed: u64, x: f32, y: f32, octaves: u32, period_x: f32) -> f32 {
     sum / total
 }
 
-/// 65 536 standard-normal samples, indexed by 16 random bits: two table look-ups per pixel are
-/// much cheaper than Box–Muller, and the tails reach ±4.4σ, enough for sensor noise.
-pub struct NormalTable(Vec<f32>);
-
-impl NormalTable {
-    pub fn new() -> Self {
-        let n = 1usize << 16;
-        Self(
-            (0..n)
-                .map(|i| {
-                    let p = (i as f64 + 0.5) / n as f64;
-                    inverse_normal_cdf(p) as f32
-                })
-                .collect(),
-        )
-    }
-
-    #[inline]
-    pub fn get(&self, bits: u64) -> f32 {
-        self.0[(bits & 0xFFFF) as usize]
-    }
-}
-
-impl Default for NormalTable {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-/// Acklam's rational approximation (relative error < 1.2e-9).
-fn inverse_normal_cdf(p: f64) -> f64 {
-    const A: [f64; 6] = [
-        -3.969683028665376e1,
-        2.209460984245205e2,
-        -2.759285104469687e2,
-        1.383577518672690e2,
-        -3.066479806614716e1,
-        2.506628277459239,
-    ];
-    const B: [f64; 5] = [
-        -5.447609879822406e1,
-        1.615858368580409e2,
-        -1.556989798598866e2,
-        6.680131188771972e1,
-        -1.328068155288572e1,
-    ];
-    const C: [f64; 6] = [
-        -7.784894002430293e-3,
-        -3.223964580411365e-1,
-        -2.400758277161838,
-        -2.549732539343734,
-        4.374664141464968,
-        2.938163982698783,
-    ];
-    const D: [f64; 4] = [
-        7.784695709041462e-3,
-        3.224671290700398e-1,
-        2.445134137142996,
-        3.754408661907416,
-    ];
-    let low = 0.02425;
-    if p < low {
-        let q = (-2.0 * p.ln()).sqrt();
-        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
-            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
-    } else if p <= 1.0 - low {
-        let q = p - 0.5;
-        let r = q * q;
-        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
-            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
-    } else {
-        -inverse_normal_cdf(1.0 - p)
-    }
+/// An approximately standard-normal value from 64 random bits: the Irwin–Hall sum of four
+/// 16-bit uniforms, rescaled to unit variance. Tails stop at ±3.5σ, which sensor noise never
+/// misses, and it costs a few adds where a table lookup would miss the cache.
+#[inline]
+pub fn standard_normal(bits: u64) -> f32 {
+    let sum = (bits & 0xFFFF) + ((bits >> 16) & 0xFFFF) + ((bits >> 32) & 0xFFFF) + (bits >> 48);
+    (sum as f32 / 65536.0 - 2.0) * 3f32.sqrt()
 }
 
 #[cfg(test)]
@@ -137,18 +93,17 @@ mod tests {
     use super::*;
 
     #[test]
-    fn normal_table_has_unit_variance_and_zero_mean() {
-        let table = NormalTable::new();
-        let n = table.0.len() as f64;
-        let mean = table.0.iter().map(|&v| v as f64).sum::<f64>() / n;
-        let variance = table
-            .0
-            .iter()
-            .map(|&v| (v as f64 - mean).powi(2))
-            .sum::<f64>()
-            / n;
-        assert!(mean.abs() < 1e-6, "{mean}");
+    fn standard_normal_has_zero_mean_unit_variance_and_no_skew() {
+        let samples: Vec<f64> = (0..200_000u64)
+            .map(|i| standard_normal(splitmix64(i)) as f64)
+            .collect();
+        let n = samples.len() as f64;
+        let mean = samples.iter().sum::<f64>() / n;
+        let variance = samples.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+        let skew = samples.iter().map(|v| (v - mean).powi(3)).sum::<f64>() / n;
+        assert!(mean.abs() < 0.01, "{mean}");
         assert!((variance - 1.0).abs() < 0.01, "{variance}");
+        assert!(skew.abs() < 0.02, "{skew}");
     }
 
     #[test]

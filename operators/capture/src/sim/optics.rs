@@ -8,8 +8,8 @@
 
 use std::f32::consts::PI;
 
-use super::noise::{splitmix64, NormalTable};
-use super::world::{Tile, Wall};
+use super::noise::{splitmix64, standard_normal};
+use super::world::{Tile, Wall, DETAIL_PER_TEXEL};
 
 /// What the rays need to know of the scene's geometry (metres, the pipe axis is the z axis).
 #[derive(Debug, Clone, Copy)]
@@ -37,6 +37,10 @@ struct Ray {
     wall_dz_m: f32,
     wall_led: f32,
     wall_spec: f32,
+    /// Mip level matching the pixel's footprint on the wall, and how much fine grain survives
+    /// averaging over that footprint.
+    wall_level: u32,
+    wall_grain: f32,
     /// Ground hit (outside the pipe, `NaN` when the ray does not go down).
     ground_x_m: f32,
     ground_dz_m: f32,
@@ -85,7 +89,8 @@ pub(super) fn led_factors(
 }
 
 impl Optics {
-    pub fn new(geometry: Geometry, wall_columns: usize) -> Optics {
+    pub fn new(geometry: Geometry, wall: &Wall) -> Optics {
+        let wall_columns = wall.columns();
         let g = geometry;
         let focal = (g.width as f32 / 2.0) / (g.hfov_rad / 2.0).tan();
         let (sin_p, cos_p) = g.pitch_down_rad.sin_cos();
@@ -128,6 +133,14 @@ impl Optics {
                         .rem_euclid(std::f32::consts::TAU);
                     ray.wall_u = angle / std::f32::consts::TAU * wall_columns as f32;
                     ray.wall_dz_m = point[2];
+                    // The pixel's footprint: its angular size times distance, stretched by the
+                    // grazing angle (geometric mean of the two axes of the ellipse).
+                    let cos_view = (-dot(normal, dir)).max(0.02);
+                    let footprint_m = t / focal / cos_view.sqrt();
+                    let level = (footprint_m / wall.texel_m).max(1.0).log2().floor();
+                    ray.wall_level = (level as u32).min(wall.levels() as u32 - 1);
+                    let detail_m = wall.texel_m / DETAIL_PER_TEXEL;
+                    ray.wall_grain = 0.5 * (detail_m / footprint_m).min(1.0);
                     (ray.wall_led, ray.wall_spec) =
                         led_factors(point, normal, dir, led, forward, &g);
                 } else {
@@ -203,7 +216,6 @@ pub struct Exposure<'a> {
 }
 
 const ALGAE_TINT: [f32; 3] = [0.55, 1.0, 0.45];
-const ALGAE_LUMA: f32 = 0.299 * 0.55 + 0.587 * 1.0 + 0.114 * 0.45;
 const HEADWALL_HALF_WIDTH_M: f32 = 3.0;
 const HEADWALL_TOP_M: f32 = 1.5;
 
@@ -239,7 +251,13 @@ impl Optics {
             }
         };
         let wall = |hit_z: f32| {
-            let (albedo, wet, algae) = scene.wall.sample(ray.wall_u, hit_z);
+            let (albedo, wet, algae) = scene.wall.sample(
+                ray.wall_u,
+                hit_z,
+                ray.wall_level as usize,
+                ray.wall_grain,
+                !rgb,
+            );
             let irradiance = scene.ambient(hit_z) + led * ray.wall_led;
             let specular = light.specular_strength * wet * led * ray.wall_spec;
             if rgb {
@@ -250,8 +268,7 @@ impl Optics {
                 }
                 out
             } else {
-                let value =
-                    albedo * (1.0 + (ALGAE_LUMA - 1.0) * algae) / PI * irradiance + specular;
+                let value = albedo / PI * irradiance + specular;
                 [value; 3]
             }
         };
@@ -306,7 +323,6 @@ impl Optics {
         scene: &Scene<'_>,
         sensor: &Sensor,
         exposure: &Exposure<'_>,
-        normals: &NormalTable,
         rows: std::ops::Range<usize>,
         out: &mut [u8],
     ) -> u64 {
@@ -317,6 +333,7 @@ impl Optics {
         let dark_e = sensor.dark_current_e_s * exposure.exposure_s;
         let dn_per_e = 255.0 / sensor.full_well_e * 10f32.powf(sensor.gain_db / 20.0);
         let inverse_gamma = 1.0 / sensor.gamma;
+        let read_variance = sensor.read_noise_e * sensor.read_noise_e;
         let mut sum = 0u64;
         for (offset, pixel) in out.chunks_exact_mut(channels).enumerate() {
             let index = rows.start * width + offset;
@@ -327,21 +344,20 @@ impl Optics {
                     radiance[channel] += sample[channel];
                 }
             }
-            let mut bits =
-                splitmix64(exposure.noise_seed ^ (index as u64).wrapping_mul(0x9E37_79B9));
+            let mut bits = exposure.noise_seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
             for (channel, value) in pixel.iter_mut().enumerate() {
+                bits = splitmix64(bits);
                 let mean_e = radiance[channel] * to_electrons + dark_e;
-                let shot = normals.get(bits) * mean_e.sqrt();
-                let read = normals.get(bits >> 16) * sensor.read_noise_e;
-                if channel + 1 < channels {
-                    bits = splitmix64(bits);
-                }
-                let electrons = (mean_e + shot + read).clamp(0.0, sensor.full_well_e);
+                // Shot noise (variance = mean) and read noise are independent Gaussians: one
+                // draw with the summed variance.
+                let sigma_e = (mean_e + read_variance).sqrt();
+                let electrons =
+                    (mean_e + sigma_e * standard_normal(bits)).clamp(0.0, sensor.full_well_e);
                 let mut dn = electrons * dn_per_e;
                 if inverse_gamma != 1.0 {
                     dn = 255.0 * (dn / 255.0).min(1.0).powf(inverse_gamma);
                 }
-                *value = dn.round().clamp(0.0, 255.0) as u8;
+                *value = (dn + 0.5).min(255.0) as u8;
                 sum += *value as u64;
             }
         }

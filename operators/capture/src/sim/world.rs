@@ -1,7 +1,7 @@
 //! The culvert's surfaces: procedural concrete unrolled onto the pipe wall, and the tiles used
 //! for the ground and the headwall outside. Everything is a pure function of the seed.
 
-use super::noise::{fbm, hash2, value_noise};
+use super::noise::{fbm, floor_i64, hash2, value_noise};
 
 /// Albedo of the brightest texel value (255): fresh concrete is about 0.4, nothing here is white.
 pub const ALBEDO_SCALE: f32 = 0.8 / 255.0;
@@ -19,72 +19,78 @@ pub struct WallSpec {
     pub seed: u64,
 }
 
-/// The pipe wall unrolled: column = angle around the axis, row = distance along it.
-pub struct Wall {
-    pub columns: usize,
-    pub rows: usize,
-    pub texel_m: f32,
-    /// Albedo × 255 / 0.8 (see [`ALBEDO_SCALE`]).
-    pub albedo: Vec<u8>,
-    /// 0 dry … 255 soaked: scales the specular lobe.
-    pub wet: Vec<u8>,
-    /// 0 none … 255 thick green algae (tints RGB output).
-    pub algae: Vec<u8>,
+/// One resolution of the wall texture, stored in 8×8 tiles: a frame's lookups sweep the wall
+/// diagonally, and tiles keep them in few cache lines and pages.
+struct Level {
+    columns: usize,
+    rows: usize,
+    tiles_per_row: usize,
+    /// Per texel: albedo × 255 / 0.8 (see [`ALBEDO_SCALE`]), wetness (0 dry … 255 soaked,
+    /// scales the specular lobe), algae (0 none … 255 thick, tints RGB output), and the grey
+    /// albedo with the algae's darkening baked in (what a mono camera sees).
+    texels: Vec<[u8; 4]>,
 }
 
-impl Wall {
-    pub fn generate(spec: &WallSpec, threads: usize) -> Wall {
-        let circumference = std::f32::consts::TAU * spec.radius_m;
-        let columns = ((circumference / spec.texel_m).round() as usize).max(8);
-        let rows = ((spec.length_m / spec.texel_m).ceil() as usize).max(2);
-        let mut albedo = vec![0u8; columns * rows];
-        let mut wet = vec![0u8; columns * rows];
-        let mut algae = vec![0u8; columns * rows];
-        let rows_per_chunk = rows.div_ceil(threads.max(1));
-        std::thread::scope(|scope| {
-            for (chunk, ((albedo, wet), algae)) in albedo
-                .chunks_mut(rows_per_chunk * columns)
-                .zip(wet.chunks_mut(rows_per_chunk * columns))
-                .zip(algae.chunks_mut(rows_per_chunk * columns))
-                .enumerate()
-            {
-                scope.spawn(move || {
-                    let first_row = chunk * rows_per_chunk;
-                    for (index, ((albedo, wet), algae)) in albedo
-                        .iter_mut()
-                        .zip(wet.iter_mut())
-                        .zip(algae.iter_mut())
-                        .enumerate()
-                    {
-                        let row = first_row + index / columns;
-                        let column = index % columns;
-                        let texel = wall_texel(spec, column, columns, row);
-                        *albedo = texel.0;
-                        *wet = texel.1;
-                        *algae = texel.2;
-                    }
-                });
-            }
-        });
-        Wall {
+const TILE: usize = 8;
+
+impl Level {
+    fn empty(columns: usize, rows: usize) -> Level {
+        let tiles_per_row = columns.div_ceil(TILE);
+        Level {
             columns,
             rows,
-            texel_m: spec.texel_m,
-            albedo,
-            wet,
-            algae,
+            tiles_per_row,
+            texels: vec![[0u8; 4]; tiles_per_row * rows.div_ceil(TILE) * TILE * TILE],
         }
     }
 
-    /// Bilinear albedo, wetness and algae at `u` texels around and `z_m` along the pipe.
     #[inline]
-    pub fn sample(&self, u: f32, z_m: f32) -> (f32, f32, f32) {
-        let v = (z_m / self.texel_m - 0.5).clamp(0.0, (self.rows - 1) as f32);
+    fn index(&self, row: usize, column: usize) -> usize {
+        let tile = (row / TILE) * self.tiles_per_row + column / TILE;
+        tile * TILE * TILE + (row % TILE) * TILE + column % TILE
+    }
+
+    #[inline]
+    fn texel(&self, row: usize, column: usize) -> [u8; 4] {
+        self.texels[self.index(row, column)]
+    }
+
+    /// The next coarser level: 2×2 box filter, wrapping around the circumference.
+    fn halve(&self) -> Level {
+        let mut coarse = Level::empty(self.columns.div_ceil(2), self.rows.div_ceil(2));
+        for row in 0..coarse.rows {
+            for column in 0..coarse.columns {
+                let mut sum = [0u32; 4];
+                for (dr, dc) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                    let texel = self.texel(
+                        (2 * row + dr).min(self.rows - 1),
+                        (2 * column + dc) % self.columns,
+                    );
+                    for (total, value) in sum.iter_mut().zip(texel) {
+                        *total += value as u32;
+                    }
+                }
+                let index = coarse.index(row, column);
+                coarse.texels[index] = sum.map(|total| ((total + 2) / 4) as u8);
+            }
+        }
+        coarse
+    }
+
+    /// Bilinear lookup of the `N` channels `channels` at `u` columns around and `v` rows along
+    /// (texel centres at +0.5).
+    #[inline]
+    fn bilinear<const N: usize>(&self, u: f32, v: f32, channels: [usize; N]) -> [f32; N] {
+        let v = (v - 0.5).clamp(0.0, (self.rows - 1) as f32);
         let u = u - 0.5;
-        let u0 = u.floor();
-        let fu = u - u0;
-        let column0 = (u0 as isize).rem_euclid(self.columns as isize) as usize;
-        let column1 = if column0 + 1 == self.columns {
+        let column0 = floor_i64(u);
+        let fu = u - column0 as f32;
+        let column0 = if column0 < 0 {
+            self.columns - 1
+        } else {
+            (column0 as usize).min(self.columns - 1)
+        };
+        let column1 = if column0 + 1 >= self.columns {
             0
         } else {
             column0 + 1
@@ -92,23 +98,146 @@ impl Wall {
         let row0 = v as usize;
         let row1 = (row0 + 1).min(self.rows - 1);
         let fv = v - row0 as f32;
-        let at = |map: &[u8]| {
-            let a = map[row0 * self.columns + column0] as f32;
-            let b = map[row0 * self.columns + column1] as f32;
-            let c = map[row1 * self.columns + column0] as f32;
-            let d = map[row1 * self.columns + column1] as f32;
-            (a + (b - a) * fu) + ((c + (d - c) * fu) - (a + (b - a) * fu)) * fv
-        };
-        (
-            at(&self.albedo) * ALBEDO_SCALE,
-            at(&self.wet) / 255.0,
-            at(&self.algae) / 255.0,
-        )
+        let (a, b, c, d) = (
+            self.texel(row0, column0),
+            self.texel(row0, column1),
+            self.texel(row1, column0),
+            self.texel(row1, column1),
+        );
+        channels.map(|i| {
+            let top = a[i] as f32 + (b[i] as f32 - a[i] as f32) * fu;
+            let bottom = c[i] as f32 + (d[i] as f32 - c[i] as f32) * fu;
+            top + (bottom - top) * fv
+        })
+    }
+}
+
+/// The pipe wall unrolled: column = angle around the axis, row = distance along it, with a
+/// mip-map so that a distant pixel averages the wall it covers instead of aliasing one texel.
+pub struct Wall {
+    pub texel_m: f32,
+    levels: Vec<Level>,
+    /// Fine aggregate at a quarter of the texel size, in a small tile that stays in cache: it
+    /// gives close walls their grain without a texture of hundreds of megabytes.
+    detail: Vec<u8>,
+}
+
+const DETAIL_SIZE: usize = 256;
+/// Fine-grain texels per wall texel.
+pub const DETAIL_PER_TEXEL: f32 = 4.0;
+/// Luminance of the algae tint (0.55, 1.0, 0.45) under Rec. 601 weights.
+pub const ALGAE_LUMA: f32 = 0.299 * 0.55 + 0.587 * 1.0 + 0.114 * 0.45;
+
+impl Wall {
+    pub fn generate(spec: &WallSpec, threads: usize) -> Wall {
+        let circumference = std::f32::consts::TAU * spec.radius_m;
+        let columns = ((circumference / spec.texel_m).round() as usize).max(8);
+        let rows = ((spec.length_m / spec.texel_m).ceil() as usize).max(2);
+        let mut base = Level::empty(columns, rows);
+        let tiles_per_row = base.tiles_per_row;
+        // Generate by bands of whole tile rows, one band per thread.
+        let band = tiles_per_row * TILE * TILE;
+        let bands_per_thread = rows.div_ceil(TILE).div_ceil(threads.max(1));
+        std::thread::scope(|scope| {
+            for (chunk, texels) in base.texels.chunks_mut(bands_per_thread * band).enumerate() {
+                scope.spawn(move || {
+                    for (offset, texel) in texels.iter_mut().enumerate() {
+                        let index = chunk * bands_per_thread * band + offset;
+                        let tile = index / (TILE * TILE);
+                        let within = index % (TILE * TILE);
+                        let row = (tile / tiles_per_row) * TILE + within / TILE;
+                        let column = (tile % tiles_per_row) * TILE + within % TILE;
+                        if row < rows && column < columns {
+                            let (albedo, wet, algae) = wall_texel(spec, column, columns, row);
+                            let mono =
+                                albedo as f32 * (1.0 + (ALGAE_LUMA - 1.0) * algae as f32 / 255.0);
+                            *texel = [albedo, wet, algae, (mono + 0.5) as u8];
+                        }
+                    }
+                });
+            }
+        });
+        let mut levels = vec![base];
+        while let Some(last) = levels
+            .last()
+            .filter(|level| level.columns > 8 && level.rows > 8)
+        {
+            let coarser = last.halve();
+            levels.push(coarser);
+        }
+
+        let detail_m = spec.texel_m / DETAIL_PER_TEXEL;
+        let detail_period = DETAIL_SIZE as f32 * detail_m;
+        // About 2.5 cycles per detail texel: grain just above the detail tile's Nyquist limit.
+        let cycles_per_m = 0.4 / detail_m;
+        let detail = (0..DETAIL_SIZE * DETAIL_SIZE)
+            .map(|index| {
+                let (x, y) = (
+                    (index % DETAIL_SIZE) as f32 * detail_m,
+                    (index / DETAIL_SIZE) as f32 * detail_m,
+                );
+                let grain = fbm(
+                    spec.seed ^ 0xA66,
+                    x * cycles_per_m,
+                    y * cycles_per_m,
+                    2,
+                    detail_period * cycles_per_m,
+                );
+                (grain * 255.0 + 0.5) as u8
+            })
+            .collect();
+        Wall {
+            texel_m: spec.texel_m,
+            levels,
+            detail,
+        }
+    }
+
+    /// Texels around the circumference at full resolution.
+    pub fn columns(&self) -> usize {
+        self.levels[0].columns
+    }
+
+    pub fn levels(&self) -> usize {
+        self.levels.len()
+    }
+
+    /// (albedo, wetness, algae) at `u` full-resolution texels around and `z_m` along the pipe,
+    /// from mip level `level`, with fine grain of relative amplitude `grain` (0: none). With
+    /// `mono` the albedo is the grey one with the algae baked in, and algae is 0.
+    #[inline]
+    pub fn sample(
+        &self,
+        u: f32,
+        z_m: f32,
+        level: usize,
+        grain: f32,
+        mono: bool,
+    ) -> (f32, f32, f32) {
+        let level_index = level.min(self.levels.len() - 1);
+        let scale = 1.0 / (1u32 << level_index) as f32;
+        let v = z_m / self.texel_m;
+        let level = &self.levels[level_index];
+        let mut factor = ALBEDO_SCALE;
+        if grain > 0.0 {
+            let mask = DETAIL_SIZE - 1;
+            let detail_column = (u * DETAIL_PER_TEXEL) as usize & mask;
+            let detail_row = (v.max(0.0) * DETAIL_PER_TEXEL) as usize & mask;
+            let value = self.detail[detail_row * DETAIL_SIZE + detail_column] as f32 / 255.0 - 0.5;
+            factor *= 1.0 + grain * value;
+        }
+        if mono {
+            let [grey, wet] = level.bilinear(u * scale, v * scale, [3, 1]);
+            (grey * factor, wet / 255.0, 0.0)
+        } else {
+            let [albedo, wet, algae] = level.bilinear(u * scale, v * scale, [0, 1, 2]);
+            (albedo * factor, wet / 255.0, algae / 255.0)
+        }
     }
 }
 
 fn to_u8(value: f32) -> u8 {
-    (value / ALBEDO_SCALE).round().clamp(0.0, 255.0) as u8
+    (value / ALBEDO_SCALE + 0.5).clamp(0.0, 255.0) as u8
 }
 
 /// One texel of the wall: concrete at several scales, joints, stains, the water line, debris on
@@ -124,15 +253,14 @@ fn wall_texel(spec: &WallSpec, column: usize, columns: usize, row: usize) -> (u8
     let circumference = std::f32::consts::TAU * spec.radius_m;
     let (x, y) = (arc_m, z_m);
 
-    // Concrete: large-scale tone, medium mottling, fine aggregate.
+    // Concrete: large-scale tone and medium mottling (the fine grain is the detail tile).
     let tone = fbm(seed, x * 1.5, y * 1.5, 3, circumference * 1.5);
     let mottle = fbm(seed ^ 0x51, x * 12.0, y * 12.0, 2, circumference * 12.0);
-    let aggregate = value_noise(seed ^ 0xA6, x * 180.0, y * 180.0, circumference * 180.0);
-    let mut albedo = 0.36 + 0.10 * (tone - 0.5) + 0.07 * (mottle - 0.5) + 0.10 * (aggregate - 0.5);
+    let mut albedo = 0.36 + 0.10 * (tone - 0.5) + 0.07 * (mottle - 0.5);
 
     // Pebbles of exposed aggregate: sparse bright or dark dots a few millimetres across.
     let cell = 0.012;
-    let (cx, cy) = ((x / cell).floor(), (y / cell).floor());
+    let (cx, cy) = (floor_i64(x / cell) as f32, floor_i64(y / cell) as f32);
     let pebble = hash2(seed ^ 0x77, cx as i64, cy as i64);
     if pebble < 0.10 {
         let px = (cx + 0.5) * cell;
@@ -184,7 +312,10 @@ fn wall_texel(spec: &WallSpec, column: usize, columns: usize, row: usize) -> (u8
     // Debris on the floor: leaves, stones, a can now and then.
     if height_m < 0.12 {
         let debris_cell = 0.09;
-        let (dx, dy) = ((x / debris_cell).floor(), (y / debris_cell).floor());
+        let (dx, dy) = (
+            floor_i64(x / debris_cell) as f32,
+            floor_i64(y / debris_cell) as f32,
+        );
         let chance = hash2(seed ^ 0xDE, dx as i64, dy as i64);
         if chance < 0.12 {
             let px = (dx + 0.5) * debris_cell;
@@ -202,8 +333,8 @@ fn wall_texel(spec: &WallSpec, column: usize, columns: usize, row: usize) -> (u8
 
     (
         to_u8(albedo.clamp(0.02, 0.8)),
-        (wetness * 255.0).round() as u8,
-        (algae.clamp(0.0, 1.0) * 255.0).round() as u8,
+        (wetness * 255.0 + 0.5) as u8,
+        (algae.clamp(0.0, 1.0) * 255.0 + 0.5) as u8,
     )
 }
 
@@ -216,7 +347,9 @@ pub struct Tile {
 
 impl Tile {
     /// Gravel and grass for the ground (`rough = true`) or cast concrete for the headwall.
+    /// `size` is rounded up to a power of two.
     pub fn generate(seed: u64, texel_m: f32, size: usize, rough: bool) -> Tile {
+        let size = size.next_power_of_two();
         let extent = size as f32 * texel_m;
         let albedo = (0..size * size)
             .map(|index| {
@@ -245,8 +378,10 @@ impl Tile {
 
     #[inline]
     pub fn sample(&self, x_m: f32, y_m: f32) -> f32 {
-        let column = ((x_m / self.texel_m) as i64).rem_euclid(self.size as i64) as usize;
-        let row = ((y_m / self.texel_m) as i64).rem_euclid(self.size as i64) as usize;
+        // `size` is a power of two: masking wraps negative coordinates too.
+        let mask = self.size as i64 - 1;
+        let column = (floor_i64(x_m / self.texel_m) & mask) as usize;
+        let row = (floor_i64(y_m / self.texel_m) & mask) as usize;
         self.albedo[row * self.size + column] as f32 * ALBEDO_SCALE
     }
 }

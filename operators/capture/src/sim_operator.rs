@@ -1,0 +1,246 @@
+//! `capture/sim`: the simulated culvert as a camera node, driven by the graph's LED, camera and
+//! robot commands.
+
+use std::time::{Duration, Instant};
+
+use nighthawk_messages::{FrameHeader, MessageKind, RobotAction};
+use nighthawk_runtime::{
+    expect_message, Context, Event, FrameOutput, Operator, OperatorError, PortDecl,
+};
+use tracing::{debug, info, warn};
+
+use crate::sim::{SimConfig, SimMode, Simulator};
+
+pub struct SimCamera {
+    sim: Simulator,
+    output: Option<FrameOutput>,
+    /// Lockstep: the seq of the frame the graph must answer before the next one is rendered.
+    awaiting: Option<u64>,
+    clock_input: Option<&'static str>,
+    last_frame_wall: Instant,
+    stalls: u64,
+    late_frames: u64,
+    started_wall: Instant,
+    finished: bool,
+}
+
+impl SimCamera {
+    fn publish(&mut self, ctx: &mut Context) -> Result<(), OperatorError> {
+        if self.finished {
+            return Ok(());
+        }
+        if self.sim.mission_over() {
+            self.finished = true;
+            info!(
+                frames = self.sim.frames_rendered(),
+                stalls = self.stalls,
+                late = self.late_frames,
+                "the robot walked out of the culvert"
+            );
+            if self.sim.config().stop_at_end {
+                ctx.stop_graph();
+            }
+            return Ok(());
+        }
+        let config = self.sim.config();
+        let template = FrameHeader {
+            width: config.width,
+            height: config.height,
+            stride_bytes: config.width * config.pixel_format().bytes_per_pixel() as u32,
+            pixel_format: config.pixel_format().code(),
+            ..FrameHeader::default()
+        };
+        let Some(output) = &self.output else {
+            return Ok(());
+        };
+        let mut loan = output.loan(template)?;
+        let info = self.sim.render(loan.pixels_mut());
+        *loan.header_mut() = info.header;
+        loan.send()?;
+        self.last_frame_wall = Instant::now();
+        if self.clock_input.is_some() {
+            self.awaiting = Some(info.header.seq);
+        }
+        Ok(())
+    }
+
+    /// Sim time at which a command arriving now takes effect.
+    fn command_time_s(&self) -> f64 {
+        let previous_start = self
+            .sim
+            .frame_time_s(self.sim.frames_rendered().saturating_sub(1));
+        let delay_s = match self.sim.config().mode {
+            SimMode::Lockstep => self.sim.config().control_delay_ms as f64 / 1000.0,
+            SimMode::Realtime => self.last_frame_wall.elapsed().as_secs_f64(),
+        };
+        (previous_start + delay_s).min(self.sim.next_frame_time_s())
+    }
+
+    fn answered(&mut self, frame_seq: u64, ctx: &mut Context) -> Result<(), OperatorError> {
+        if self.awaiting.is_some_and(|awaited| frame_seq >= awaited) {
+            self.awaiting = None;
+            self.publish(ctx)?;
+        }
+        Ok(())
+    }
+}
+
+impl Operator for SimCamera {
+    const NAME: &'static str = "capture/sim";
+    const DOC: &'static str = "Physically based simulated culvert: a robot walking through a concrete pipe with a camera and a dimmable LED.";
+    const INPUTS: &'static [PortDecl] = &[
+        PortDecl::optional(
+            "led",
+            MessageKind::LedCommand,
+            "LED power for the simulated LED",
+        ),
+        PortDecl::optional(
+            "control",
+            MessageKind::CameraControl,
+            "exposure, gain, auto-exposure on/off",
+        ),
+        PortDecl::optional(
+            "robot",
+            MessageKind::RobotCommand,
+            "pause / resume the walk",
+        ),
+        PortDecl::optional(
+            "advance",
+            MessageKind::Score,
+            "lockstep clock: a score of the last frame lets the next one go",
+        ),
+    ];
+    const OUTPUTS: &'static [PortDecl] = &[PortDecl::required(
+        "frames",
+        MessageKind::Frame,
+        "rendered frames",
+    )];
+    type Params = SimConfig;
+
+    fn new(params: SimConfig, ctx: &mut Context) -> Result<Self, OperatorError> {
+        let mode = params.mode;
+        let fps = params.fps;
+        let timeout = Duration::from_millis(params.lockstep_timeout_ms.max(1));
+        let started = Instant::now();
+        let sim = Simulator::new(params).map_err(|e| OperatorError::Config(e.to_string()))?;
+        debug!(elapsed = ?started.elapsed(), "culvert generated");
+        let clock_input = match mode {
+            SimMode::Realtime => None,
+            SimMode::Lockstep if ctx.is_wired("advance") => Some("advance"),
+            SimMode::Lockstep if ctx.is_wired("control") => Some("control"),
+            SimMode::Lockstep => None,
+        };
+        ctx.set_timer(Some(match (mode, clock_input) {
+            (SimMode::Realtime, _) => Duration::from_secs_f64(1.0 / fps as f64),
+            // Nothing to wait for: as fast as the consumers take frames.
+            (SimMode::Lockstep, None) => Duration::ZERO,
+            (SimMode::Lockstep, Some(_)) => timeout / 4,
+        }));
+        Ok(Self {
+            sim,
+            output: ctx.output::<FrameOutput>("frames")?,
+            awaiting: None,
+            clock_input,
+            last_frame_wall: Instant::now(),
+            stalls: 0,
+            late_frames: 0,
+            started_wall: Instant::now(),
+            finished: false,
+        })
+    }
+
+    fn on_event(&mut self, event: Event<'_>, ctx: &mut Context) -> Result<(), OperatorError> {
+        match event {
+            Event::Timer => match (self.sim.config().mode, self.clock_input) {
+                (SimMode::Realtime, _) => {
+                    let due = (self.started_wall.elapsed().as_secs_f64()
+                        * self.sim.config().fps as f64) as u64;
+                    if due > self.sim.frames_rendered() + 1 {
+                        self.late_frames += 1;
+                    }
+                    self.publish(ctx)
+                }
+                (SimMode::Lockstep, None) => self.publish(ctx),
+                (SimMode::Lockstep, Some(clock)) => {
+                    let timeout = Duration::from_millis(self.sim.config().lockstep_timeout_ms);
+                    if self.sim.frames_rendered() == 0 {
+                        self.publish(ctx)
+                    } else if self.awaiting.is_some() && self.last_frame_wall.elapsed() > timeout {
+                        self.stalls += 1;
+                        warn!(
+                            input = clock,
+                            frame = ?self.awaiting,
+                            "no answer to the last frame within {timeout:?}; rendering the next one anyway"
+                        );
+                        self.awaiting = None;
+                        self.publish(ctx)
+                    } else {
+                        Ok(())
+                    }
+                }
+            },
+            Event::Input { input: "led", data } => {
+                let command = expect_message::<nighthawk_messages::LedCommand>("led", data)?;
+                if !(0.0..=1.0).contains(&command.led_power) {
+                    warn!(
+                        power = command.led_power,
+                        "LED power outside [0, 1]; clamped"
+                    );
+                }
+                let at = self.command_time_s();
+                self.sim.set_led(command.led_power, at);
+                Ok(())
+            }
+            Event::Input {
+                input: "control",
+                data,
+            } => {
+                let control = expect_message::<nighthawk_messages::CameraControl>("control", data)?;
+                if control.auto_exposure != 0 {
+                    self.sim.set_auto_exposure(true);
+                } else if control.exposure_us.is_finite() && control.exposure_us > 0.0 {
+                    self.sim.set_exposure(control.exposure_us, control.gain_db);
+                } else {
+                    warn!(
+                        exposure_us = control.exposure_us,
+                        "ignoring an exposure that is not a positive number"
+                    );
+                }
+                if self.clock_input == Some("control") {
+                    self.answered(control.frame_seq, ctx)?;
+                }
+                Ok(())
+            }
+            Event::Input {
+                input: "robot",
+                data,
+            } => {
+                let command = expect_message::<nighthawk_messages::RobotCommand>("robot", data)?;
+                match RobotAction::try_from(command.action) {
+                    Ok(RobotAction::Pause) => self.sim.set_paused(true),
+                    Ok(RobotAction::Resume) => self.sim.set_paused(false),
+                    Err(code) => warn!(code, "ignoring an unknown robot action"),
+                }
+                Ok(())
+            }
+            Event::Input {
+                input: "advance",
+                data,
+            } => {
+                let score = expect_message::<nighthawk_messages::Score>("advance", data)?;
+                self.answered(score.frame_seq, ctx)
+            }
+            Event::Input { .. } => Ok(()),
+            Event::Stop => {
+                info!(
+                    frames = self.sim.frames_rendered(),
+                    position_m = self.sim.position_m(),
+                    stalls = self.stalls,
+                    late = self.late_frames,
+                    "simulator stopped"
+                );
+                Ok(())
+            }
+        }
+    }
+}

@@ -1,0 +1,246 @@
+//! `nighthawk sim`: renders the simulated culvert to PNG files and a CSV of per-frame metadata.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context as _, Result};
+use nighthawk_capture::sim::{FrameInfo, SimConfig, SimPixelFormat, Simulator};
+
+#[derive(clap::Args)]
+pub struct SimArgs {
+    /// Frames to render.
+    #[arg(long, default_value_t = 100)]
+    frames: u64,
+    /// Output folder (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+    /// A YAML file of capture/sim params (the same keys as in dataflow.yaml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Write every k-th frame as PNG (metadata is written for all).
+    #[arg(long, default_value_t = 1)]
+    every: u64,
+    /// Start position along the pipe, metres (0 = entrance; default: the config's start).
+    #[arg(long, allow_hyphen_values = true)]
+    start_m: Option<f64>,
+    /// LED power, fraction of maximum.
+    #[arg(long)]
+    led_power: Option<f32>,
+    /// Fixed exposure, microseconds (turns auto-exposure off).
+    #[arg(long)]
+    exposure_us: Option<f64>,
+    /// Let the camera's auto-exposure drive the exposure.
+    #[arg(long)]
+    auto_exposure: bool,
+    /// Instead of a sequence, render the reference views (outside, entrance, deep inside at
+    /// P = 0, 0.5, 1, and auto-exposure with P = 1) into one contact sheet.
+    #[arg(long)]
+    contact_sheet: bool,
+}
+
+pub fn load_config(path: Option<&Path>) -> Result<SimConfig> {
+    let Some(path) = path else {
+        return Ok(SimConfig::default());
+    };
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let node = marked_yaml::parse_yaml(0, &text)
+        .map_err(|e| anyhow::anyhow!("{}: invalid YAML: {e}", path.display()))?;
+    marked_yaml::from_node::<SimConfig>(&node).map_err(|error| {
+        let at = nighthawk_runtime::validate::param_error_location(path, &node, &error)
+            .map_or_else(
+                || path.display().to_string(),
+                |location| location.to_string(),
+            );
+        anyhow::anyhow!("{at}: {error}; `nighthawk operators` lists capture/sim's params")
+    })
+}
+
+fn save_png(path: &Path, info: &FrameInfo, pixels: &[u8]) -> Result<()> {
+    let color = if info.header.pixel_format == nighthawk_messages::PixelFormat::Rgb8.code() {
+        image::ExtendedColorType::Rgb8
+    } else {
+        image::ExtendedColorType::L8
+    };
+    image::save_buffer(path, pixels, info.header.width, info.header.height, color)
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn render_sequence(args: &SimArgs, config: SimConfig) -> Result<()> {
+    let mut sim = Simulator::new(config)?;
+    if let Some(start) = args.start_m {
+        sim.set_position_m(start);
+    }
+    if let Some(power) = args.led_power {
+        sim.set_led(power, 0.0);
+    }
+    if let Some(exposure) = args.exposure_us {
+        sim.set_exposure(exposure, sim.config().gain_db);
+    }
+    if args.auto_exposure {
+        sim.set_auto_exposure(true);
+    }
+    let mut csv = std::io::BufWriter::new(
+        std::fs::File::create(args.out.join("frames.csv")).context("cannot create frames.csv")?,
+    );
+    writeln!(csv, "seq,time_s,position_m,led_power,exposure_us,gain_db,mean_intensity,ambient_w_m2,paused,file")?;
+    let mut pixels = vec![0u8; sim.frame_bytes()];
+    for _ in 0..args.frames {
+        let info = sim.render(&mut pixels);
+        let file = if info.header.seq % args.every.max(1) == 0 {
+            let name = format!("frame_{:06}.png", info.header.seq);
+            save_png(&args.out.join(&name), &info, &pixels)?;
+            name
+        } else {
+            String::new()
+        };
+        writeln!(
+            csv,
+            "{},{:.4},{:.3},{:.4},{:.1},{:.1},{:.2},{:.6},{},{file}",
+            info.header.seq,
+            info.time_s,
+            info.position_m,
+            info.header.led_power,
+            info.header.exposure_us,
+            info.header.gain_db,
+            info.mean_intensity,
+            info.ambient_w_m2,
+            info.paused
+        )?;
+        if sim.mission_over() {
+            break;
+        }
+    }
+    csv.flush()?;
+    println!("{} frames in {}", sim.frames_rendered(), args.out.display());
+    Ok(())
+}
+
+/// A view for the contact sheet: where, with what light, fixed exposure or AE.
+struct View {
+    label: &'static str,
+    position_m: f64,
+    led_power: f32,
+    exposure_us: Option<f64>,
+}
+
+fn contact_sheet(args: &SimArgs, config: SimConfig) -> Result<()> {
+    let deep = config.pipe_length_m as f64 / 2.0;
+    let views = [
+        View {
+            label: "outside, 3 m before the entrance, AE, LED off",
+            position_m: -3.0,
+            led_power: 0.0,
+            exposure_us: None,
+        },
+        View {
+            label: "entrance, 0.5 m in, AE, LED off",
+            position_m: 0.5,
+            led_power: 0.0,
+            exposure_us: None,
+        },
+        View {
+            label: "deep inside, P = 0, 10 ms",
+            position_m: deep,
+            led_power: 0.0,
+            exposure_us: Some(10_000.0),
+        },
+        View {
+            label: "deep inside, P = 0.5, 10 ms",
+            position_m: deep,
+            led_power: 0.5,
+            exposure_us: Some(10_000.0),
+        },
+        View {
+            label: "deep inside, P = 1, 10 ms",
+            position_m: deep,
+            led_power: 1.0,
+            exposure_us: Some(10_000.0),
+        },
+        View {
+            label: "deep inside, P = 1, AE",
+            position_m: deep,
+            led_power: 1.0,
+            exposure_us: None,
+        },
+    ];
+    let (width, height) = (config.width as usize, config.height as usize);
+    let channels = if config.pixel_format == SimPixelFormat::Rgb8 {
+        3
+    } else {
+        1
+    };
+    let columns = 3;
+    let gap = 4;
+    let sheet_width = columns * width + (columns - 1) * gap;
+    let sheet_height = 2 * height + gap;
+    let mut sheet = vec![255u8; sheet_width * sheet_height * channels];
+    let mut sim = Simulator::new(config)?;
+    let mut pixels = vec![0u8; sim.frame_bytes()];
+    for (index, view) in views.iter().enumerate() {
+        sim.set_position_m(view.position_m);
+        sim.set_paused(true);
+        sim.set_led(view.led_power, sim.next_frame_time_s());
+        match view.exposure_us {
+            Some(exposure) => {
+                sim.set_exposure(exposure, sim.config().gain_db);
+            }
+            None => sim.set_auto_exposure(true),
+        }
+        // Let the LED settle and auto-exposure converge.
+        let mut info = sim.render(&mut pixels);
+        for _ in 0..40 {
+            info = sim.render(&mut pixels);
+        }
+        println!(
+            "tile {} ({}): exposure {:.0} µs, LED {:.2}, mean {:.1}",
+            index + 1,
+            view.label,
+            info.header.exposure_us,
+            info.header.led_power,
+            info.mean_intensity
+        );
+        let (x0, y0) = (
+            (index % columns) * (width + gap),
+            (index / columns) * (height + gap),
+        );
+        for row in 0..height {
+            let source = &pixels[row * width * channels..(row + 1) * width * channels];
+            let start = ((y0 + row) * sheet_width + x0) * channels;
+            sheet[start..start + width * channels].copy_from_slice(source);
+        }
+    }
+    let path = args.out.join("contact_sheet.png");
+    let color = if channels == 3 {
+        image::ExtendedColorType::Rgb8
+    } else {
+        image::ExtendedColorType::L8
+    };
+    image::save_buffer(
+        &path,
+        &sheet,
+        sheet_width as u32,
+        sheet_height as u32,
+        color,
+    )
+    .with_context(|| format!("cannot write {}", path.display()))?;
+    println!(
+        "contact sheet (left to right, top to bottom): {}",
+        path.display()
+    );
+    Ok(())
+}
+
+pub fn run(args: SimArgs) -> Result<()> {
+    let config = load_config(args.config.as_deref())?;
+    if args.every == 0 {
+        bail!("--every must be at least 1");
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    if args.contact_sheet {
+        contact_sheet(&args, config)
+    } else {
+        render_sequence(&args, config)
+    }
+}

@@ -1,0 +1,97 @@
+//! The simulated culvert from the command line and as a graph node.
+
+use std::process::{Command, Stdio};
+
+fn nighthawk() -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_nighthawk"));
+    command.env("RUST_LOG", "info").stdin(Stdio::null());
+    command
+}
+
+const SMALL: &str = "width: 64\nheight: 48\npipe_length_m: 4\ntexture_mm: 10\nspeed_m_s: 5\nstart_before_m: 1\nend_after_m: 1\n";
+
+#[test]
+fn sim_command_writes_pngs_and_metadata() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = dir.path().join("sim.yaml");
+    std::fs::write(&config, SMALL).expect("write config");
+    let out = dir.path().join("frames");
+    let output = nighthawk()
+        .args([
+            "sim",
+            "--frames",
+            "6",
+            "--every",
+            "2",
+            "--led-power",
+            "0.5",
+            "--config",
+        ])
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("run");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let csv = std::fs::read_to_string(out.join("frames.csv")).expect("csv");
+    let lines: Vec<&str> = csv.lines().collect();
+    assert!(
+        lines[0].starts_with("seq,time_s,position_m,led_power,exposure_us"),
+        "{}",
+        lines[0]
+    );
+    assert_eq!(lines.len(), 7, "{csv}");
+    let first = image::open(out.join("frame_000000.png"))
+        .expect("png")
+        .into_luma8();
+    assert_eq!(first.dimensions(), (64, 48));
+    assert!(out.join("frame_000004.png").exists());
+    assert!(
+        !out.join("frame_000001.png").exists(),
+        "--every 2 writes every other frame"
+    );
+}
+
+#[test]
+fn sim_command_rejects_a_bad_config_with_its_position() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = dir.path().join("sim.yaml");
+    std::fs::write(&config, "width: 64\nfsp: 30\n").expect("write config");
+    let output = nighthawk()
+        .args(["sim", "--frames", "1", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(dir.path())
+        .output()
+        .expect("run");
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("sim.yaml:2:"), "{stderr}");
+    assert!(stderr.contains("fsp"), "{stderr}");
+}
+
+#[test]
+fn a_lockstep_sim_graph_walks_through_the_culvert_and_stops_itself() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let params = SMALL
+        .lines()
+        .map(|l| l.replace(": ", ": "))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let graph = dir.path().join("walk.yaml");
+    std::fs::write(
+        &graph,
+        format!(
+            "name: walk\nnodes:\n  - id: camera\n    operator: capture/sim\n    params: {{ mode: lockstep, {params} }}\n    outputs: [frames]\n"
+        ),
+    )
+    .expect("write graph");
+    let output = nighthawk().arg("run").arg(&graph).output().expect("run");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    assert!(stderr.contains("walked out of the culvert"), "{stderr}");
+}
