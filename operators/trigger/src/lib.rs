@@ -1,0 +1,442 @@
+//! The `trigger` operator: holds the optimum M* of the last episode and asks for a new episode
+//! when the score stays too far below it.
+//!
+//! A frame *violates* when M* − M > ε (absolute, if set) or M* − M > ε_rel · |M*| (relative, the
+//! reference implementation's 15 %). The trigger fires **on the k-th consecutive violation**
+//! (default k = 3), then stays quiet until the next optimum arrives and for `cooldown_frames`
+//! after it. With `hysteresis` h > 0, a frame only breaks a streak once it is back within
+//! (1 − h) of the tolerance; frames between the two thresholds neither extend nor break it.
+//! It also fires once at start-up (on the first score, so the camera is known to be alive) and
+//! whenever a command asks for it.
+
+use nighthawk_messages::{
+    MessageKind, OptimizerState, OptimizerStatus, Score, TriggerEvent, TriggerReason,
+};
+use nighthawk_runtime::{
+    expect_message, Context, Event, Operator, OperatorError, Output, PortDecl,
+};
+use schemars::JsonSchema;
+use serde::Deserialize;
+use tracing::{debug, info, warn};
+
+#[derive(Debug, Clone, Deserialize, JsonSchema, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct TriggerParams {
+    /// Absolute tolerance on M* − M; 0 disables it.
+    pub epsilon: f64,
+    /// Relative tolerance on (M* − M) / |M*|; 0 disables it. Works with any objective's scale.
+    pub epsilon_rel: f64,
+    /// Consecutive violating frames before firing (it fires on the k-th).
+    pub consecutive: u32,
+    /// Frames after a new optimum during which it does not fire.
+    pub cooldown_frames: u64,
+    /// Fraction of the tolerance a score must recover by to break a streak (0: any non-violating frame).
+    pub hysteresis: f64,
+    /// Fire once when the first score arrives.
+    pub fire_at_startup: bool,
+}
+
+impl Default for TriggerParams {
+    fn default() -> Self {
+        Self {
+            epsilon: 0.0,
+            epsilon_rel: 0.15,
+            consecutive: 3,
+            cooldown_frames: 15,
+            hysteresis: 0.0,
+            fire_at_startup: true,
+        }
+    }
+}
+
+impl TriggerParams {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.epsilon.is_finite() && self.epsilon >= 0.0) {
+            return Err(format!("epsilon {} must be a number ≥ 0", self.epsilon));
+        }
+        if !(self.epsilon_rel.is_finite() && self.epsilon_rel >= 0.0) {
+            return Err(format!(
+                "epsilon_rel {} must be a number ≥ 0",
+                self.epsilon_rel
+            ));
+        }
+        if self.epsilon == 0.0 && self.epsilon_rel == 0.0 {
+            return Err(
+                "epsilon and epsilon_rel are both 0: the trigger could never fire; set one"
+                    .to_owned(),
+            );
+        }
+        if self.consecutive == 0 {
+            return Err("consecutive must be ≥ 1".to_owned());
+        }
+        if !(0.0..1.0).contains(&self.hysteresis) {
+            return Err(format!("hysteresis {} must be in [0, 1)", self.hysteresis));
+        }
+        Ok(())
+    }
+}
+
+/// The trigger's decisions, free of any transport so they can be tested frame by frame.
+#[derive(Debug, Clone)]
+pub struct TriggerLogic {
+    params: TriggerParams,
+    optimum: Option<f64>,
+    streak: u32,
+    /// Between a fired event and the optimum (or abort) that answers it.
+    waiting_for_episode: bool,
+    quiet_until_seq: u64,
+    started: bool,
+}
+
+impl TriggerLogic {
+    pub fn new(params: TriggerParams) -> Self {
+        Self {
+            params,
+            optimum: None,
+            streak: 0,
+            waiting_for_episode: false,
+            quiet_until_seq: 0,
+            started: false,
+        }
+    }
+
+    pub fn params(&self) -> &TriggerParams {
+        &self.params
+    }
+
+    /// Changes ε, k and the rest at run time; the current streak starts over.
+    pub fn set_params(&mut self, params: TriggerParams) -> Result<(), String> {
+        params.validate()?;
+        self.params = params;
+        self.streak = 0;
+        Ok(())
+    }
+
+    pub fn optimum(&self) -> Option<f64> {
+        self.optimum
+    }
+
+    /// The tolerance at the current optimum. A frame violates when it exceeds any enabled
+    /// tolerance, so the tighter one decides.
+    fn tolerance(&self, optimum: f64) -> f64 {
+        let relative = if self.params.epsilon_rel > 0.0 {
+            self.params.epsilon_rel * optimum.abs()
+        } else {
+            f64::INFINITY
+        };
+        let absolute = if self.params.epsilon > 0.0 {
+            self.params.epsilon
+        } else {
+            f64::INFINITY
+        };
+        relative.min(absolute)
+    }
+
+    /// A new score; returns the reason to fire, if any.
+    pub fn on_score(&mut self, frame_seq: u64, value: f64) -> Option<TriggerReason> {
+        if !value.is_finite() {
+            return None;
+        }
+        if !self.started {
+            self.started = true;
+            if self.params.fire_at_startup {
+                self.waiting_for_episode = true;
+                return Some(TriggerReason::Startup);
+            }
+        }
+        let optimum = self.optimum?;
+        if self.waiting_for_episode || frame_seq < self.quiet_until_seq {
+            return None;
+        }
+        let tolerance = self.tolerance(optimum);
+        let drop = optimum - value;
+        if drop > tolerance {
+            self.streak += 1;
+            if self.streak >= self.params.consecutive {
+                self.streak = 0;
+                self.waiting_for_episode = true;
+                return Some(TriggerReason::Degraded);
+            }
+        } else if drop <= tolerance * (1.0 - self.params.hysteresis) {
+            self.streak = 0;
+        }
+        None
+    }
+
+    /// An optimiser status: a settled optimum re-arms the trigger, an abort releases it.
+    pub fn on_status(&mut self, status: &OptimizerStatus, latest_seq: u64) {
+        match OptimizerState::try_from(status.state) {
+            Ok(OptimizerState::Normal) if status.best_value.is_finite() => {
+                self.optimum = Some(status.best_value);
+                self.waiting_for_episode = false;
+                self.streak = 0;
+                self.quiet_until_seq = latest_seq + self.params.cooldown_frames;
+            }
+            Ok(OptimizerState::Aborted) => {
+                self.waiting_for_episode = false;
+                self.streak = 0;
+                self.quiet_until_seq = latest_seq + self.params.cooldown_frames;
+            }
+            _ => {}
+        }
+    }
+
+    /// An explicit request; ignored while an episode is already running.
+    pub fn on_command(&mut self) -> Option<TriggerReason> {
+        if self.waiting_for_episode {
+            return None;
+        }
+        self.waiting_for_episode = true;
+        self.streak = 0;
+        Some(TriggerReason::Command)
+    }
+}
+
+pub struct Trigger {
+    logic: TriggerLogic,
+    events: Option<Output<TriggerEvent>>,
+    seq: u64,
+    latest_frame: u64,
+    latest_value: f64,
+}
+
+impl Trigger {
+    fn fire(&mut self, reason: TriggerReason) -> Result<(), OperatorError> {
+        self.seq += 1;
+        info!(?reason, score = self.latest_value, optimum = ?self.logic.optimum(), "trigger fired");
+        if let Some(events) = &self.events {
+            events.send(TriggerEvent {
+                seq: self.seq,
+                reason: reason as u32,
+                _reserved: 0,
+                score_value: if reason == TriggerReason::Degraded {
+                    self.latest_value
+                } else {
+                    f64::NAN
+                },
+                optimum_value: self.logic.optimum().unwrap_or(f64::NAN),
+            })?;
+        }
+        Ok(())
+    }
+}
+
+impl Operator for Trigger {
+    const NAME: &'static str = "trigger";
+    const DOC: &'static str =
+        "Fires a re-optimisation when the score stays more than ε below the optimum for k frames (on the k-th), at start-up and on command.";
+    const INPUTS: &'static [PortDecl] = &[
+        PortDecl::required("scores", MessageKind::Score, "every frame's score"),
+        PortDecl::optional(
+            "optimum",
+            MessageKind::OptimizerStatus,
+            "the optimiser's settled optimum (and aborts)",
+        ),
+        PortDecl::optional(
+            "command",
+            MessageKind::TriggerEvent,
+            "explicit requests (e.g. from the Zenoh bridge)",
+        ),
+    ];
+    const OUTPUTS: &'static [PortDecl] = &[PortDecl::required(
+        "events",
+        MessageKind::TriggerEvent,
+        "requests to optimise",
+    )];
+    type Params = TriggerParams;
+
+    fn new(params: TriggerParams, ctx: &mut Context) -> Result<Self, OperatorError> {
+        params.validate().map_err(OperatorError::Config)?;
+        Ok(Self {
+            logic: TriggerLogic::new(params),
+            events: ctx.output::<Output<TriggerEvent>>("events")?,
+            seq: 0,
+            latest_frame: 0,
+            latest_value: f64::NAN,
+        })
+    }
+
+    fn on_event(&mut self, event: Event<'_>, _ctx: &mut Context) -> Result<(), OperatorError> {
+        match event {
+            Event::Input {
+                input: "scores",
+                data,
+            } => {
+                let score = expect_message::<Score>("scores", data)?;
+                self.latest_frame = score.frame_seq;
+                self.latest_value = score.value;
+                if let Some(reason) = self.logic.on_score(score.frame_seq, score.value) {
+                    self.fire(reason)?;
+                }
+            }
+            Event::Input {
+                input: "optimum",
+                data,
+            } => {
+                let status = expect_message::<OptimizerStatus>("optimum", data)?;
+                self.logic.on_status(&status, self.latest_frame);
+                debug!(optimum = ?self.logic.optimum(), "trigger re-armed");
+            }
+            Event::Input {
+                input: "command",
+                data,
+            } => {
+                let _ = expect_message::<TriggerEvent>("command", data)?;
+                match self.logic.on_command() {
+                    Some(reason) => self.fire(reason)?,
+                    None => warn!("optimisation requested while an episode is running; ignored"),
+                }
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn settled(value: f64) -> OptimizerStatus {
+        OptimizerStatus {
+            state: OptimizerState::Normal as u32,
+            best_value: value,
+            ..OptimizerStatus::default()
+        }
+    }
+
+    fn armed(params: TriggerParams) -> TriggerLogic {
+        let mut logic = TriggerLogic::new(params);
+        assert_eq!(logic.on_score(0, 1.0), Some(TriggerReason::Startup));
+        logic.on_status(&settled(1.0), 0);
+        logic
+    }
+
+    #[test]
+    fn fires_on_the_kth_consecutive_violation() {
+        let mut logic = armed(TriggerParams {
+            cooldown_frames: 0,
+            ..TriggerParams::default()
+        });
+        assert_eq!(logic.on_score(1, 0.80), None);
+        assert_eq!(logic.on_score(2, 0.80), None);
+        assert_eq!(logic.on_score(3, 0.80), Some(TriggerReason::Degraded));
+    }
+
+    #[test]
+    fn a_good_frame_breaks_the_streak() {
+        let mut logic = armed(TriggerParams {
+            cooldown_frames: 0,
+            ..TriggerParams::default()
+        });
+        logic.on_score(1, 0.8);
+        logic.on_score(2, 0.8);
+        assert_eq!(logic.on_score(3, 0.95), None);
+        assert_eq!(logic.on_score(4, 0.8), None);
+        assert_eq!(logic.on_score(5, 0.8), None);
+        assert_eq!(logic.on_score(6, 0.8), Some(TriggerReason::Degraded));
+    }
+
+    #[test]
+    fn relative_tolerance_is_15_percent_and_absolute_can_be_tighter() {
+        let mut logic = armed(TriggerParams {
+            consecutive: 1,
+            cooldown_frames: 0,
+            ..TriggerParams::default()
+        });
+        assert_eq!(
+            logic.on_score(1, 0.86),
+            None,
+            "a 14 % drop is within tolerance"
+        );
+        assert_eq!(logic.on_score(2, 0.84), Some(TriggerReason::Degraded));
+        let mut absolute = armed(TriggerParams {
+            consecutive: 1,
+            cooldown_frames: 0,
+            epsilon: 0.05,
+            ..TriggerParams::default()
+        });
+        assert_eq!(absolute.on_score(1, 0.94), Some(TriggerReason::Degraded));
+    }
+
+    #[test]
+    fn quiet_while_an_episode_runs_and_during_the_cooldown() {
+        let mut logic = armed(TriggerParams {
+            consecutive: 1,
+            cooldown_frames: 5,
+            ..TriggerParams::default()
+        });
+        assert_eq!(
+            logic.on_score(2, 0.5),
+            None,
+            "frame 2 is inside the cooldown"
+        );
+        assert_eq!(logic.on_score(6, 0.5), Some(TriggerReason::Degraded));
+        assert_eq!(logic.on_score(7, 0.1), None, "an episode is running");
+        assert_eq!(logic.on_command(), None);
+        logic.on_status(&settled(0.5), 8);
+        assert_eq!(logic.optimum(), Some(0.5));
+        assert_eq!(logic.on_score(20, 0.2), Some(TriggerReason::Degraded));
+    }
+
+    #[test]
+    fn hysteresis_keeps_a_streak_alive_in_the_band() {
+        let mut logic = armed(TriggerParams {
+            cooldown_frames: 0,
+            hysteresis: 0.5,
+            ..TriggerParams::default()
+        });
+        logic.on_score(1, 0.80);
+        logic.on_score(2, 0.80);
+        // Drop of 0.10: inside the tolerance (0.15) but not below half of it (0.075).
+        assert_eq!(logic.on_score(3, 0.90), None);
+        assert_eq!(logic.on_score(4, 0.80), Some(TriggerReason::Degraded));
+    }
+
+    #[test]
+    fn an_abort_releases_the_trigger_without_changing_the_optimum() {
+        let mut logic = armed(TriggerParams {
+            consecutive: 1,
+            cooldown_frames: 0,
+            ..TriggerParams::default()
+        });
+        assert_eq!(logic.on_score(1, 0.5), Some(TriggerReason::Degraded));
+        logic.on_status(
+            &OptimizerStatus {
+                state: OptimizerState::Aborted as u32,
+                ..OptimizerStatus::default()
+            },
+            1,
+        );
+        assert_eq!(logic.optimum(), Some(1.0));
+        assert_eq!(logic.on_command(), Some(TriggerReason::Command));
+    }
+
+    #[test]
+    fn nan_scores_and_bad_params_are_rejected() {
+        let mut logic = armed(TriggerParams {
+            consecutive: 1,
+            cooldown_frames: 0,
+            ..TriggerParams::default()
+        });
+        assert_eq!(logic.on_score(1, f64::NAN), None);
+        assert!(TriggerParams {
+            epsilon_rel: 0.0,
+            ..TriggerParams::default()
+        }
+        .validate()
+        .is_err());
+        assert!(TriggerParams {
+            consecutive: 0,
+            ..TriggerParams::default()
+        }
+        .validate()
+        .is_err());
+        assert!(logic
+            .set_params(TriggerParams {
+                hysteresis: 1.5,
+                ..TriggerParams::default()
+            })
+            .is_err());
+    }
+}
