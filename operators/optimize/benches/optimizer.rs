@@ -1,0 +1,355 @@
+//! Optimiser benchmark: prints tables, asserts nothing.
+//!
+//! 1. Time per iteration (model fit + acquisition maximisation) at n observations.
+//! 2. Evaluations needed to come within 1 % (of the function's range) of the optimum, over 20
+//!    seeds: Branin, and the image-utility landscape in `fixtures/utility_landscape.json` when
+//!    that file exists.
+//! 3. Warm start on a shifted, rescaled Branin: evaluations to 1 % with and without the
+//!    previous run's observations.
+//! 4. Ratios against scikit-optimize when `tools/bench-optimizer/skopt_results.json` exists
+//!    (written by `tools/bench-optimizer/skopt_compare.py`; `tools/bench-optimizer/run` does
+//!    both).
+
+use std::time::Instant;
+
+use nighthawk_optimize::{
+    Bounds, GridLandscape, Observation, Optimizer, OptimizerConfig, Point, SearchSpace, WarmStart,
+};
+
+const SEEDS: u64 = 20;
+/// Evaluation budget of the evaluations-to-1 % runs (the same in skopt_compare.py).
+const BUDGET: usize = 30;
+const TOLERANCE: f64 = 0.01;
+const SIZES: [usize; 5] = [5, 10, 20, 40, 80];
+const LANDSCAPE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/fixtures/utility_landscape.json"
+);
+const SKOPT_RESULTS: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../tools/bench-optimizer/skopt_results.json"
+);
+
+fn branin(x1: f64, x2: f64) -> f64 {
+    let pi = std::f64::consts::PI;
+    let b = 5.1 / (4.0 * pi * pi);
+    let c = 5.0 / pi;
+    let t = 1.0 / (8.0 * pi);
+    (x2 - b * x1 * x1 + c * x1 - 6.0).powi(2) + 10.0 * (1.0 - t) * x1.cos() + 10.0
+}
+
+type UnitBoxFunction = Box<dyn Fn(&[f64]) -> f64>;
+
+/// An objective on the unit box of the model (the Python side optimises the same box).
+struct Objective {
+    name: &'static str,
+    space: SearchSpace,
+    value: UnitBoxFunction,
+    maximum: f64,
+    minimum: f64,
+}
+
+impl Objective {
+    fn at(&self, p: &Point) -> f64 {
+        (self.value)(&self.space.to_unit(p))
+    }
+
+    fn within_tolerance(&self, value: f64) -> bool {
+        self.maximum - value <= TOLERANCE * (self.maximum - self.minimum)
+    }
+}
+
+fn camera_space() -> SearchSpace {
+    match SearchSpace::new(Bounds::new(0.0, 1.0), Bounds::new(100.0, 16_000.0)) {
+        Ok(space) => space,
+        Err(e) => panic!("benchmark space: {e}"),
+    }
+}
+
+/// −Branin on its domain [−5, 10] × [0, 15], mapped onto the unit box, optionally shifted by
+/// `shift` (unit-box units) and rescaled, as a scene that moved between two runs.
+fn branin_objective(name: &'static str, shift: [f64; 2], scale: f64, offset: f64) -> Objective {
+    let value = move |u: &[f64]| {
+        let x1 = -5.0 + 15.0 * (u[0] - shift[0]);
+        let x2 = 15.0 * (u[1] - shift[1]);
+        offset - scale * branin(x1, x2)
+    };
+    // Range by a dense grid: 1 % of it is ~3 units, far coarser than the grid's error.
+    let (mut maximum, mut minimum) = (f64::NEG_INFINITY, f64::INFINITY);
+    let steps = 600;
+    for i in 0..=steps {
+        for j in 0..=steps {
+            let v = value(&[i as f64 / steps as f64, j as f64 / steps as f64]);
+            maximum = maximum.max(v);
+            minimum = minimum.min(v);
+        }
+    }
+    Objective {
+        name,
+        space: camera_space(),
+        value: Box::new(value),
+        maximum,
+        minimum,
+    }
+}
+
+fn landscape_objective() -> Option<Objective> {
+    let text = match std::fs::read_to_string(LANDSCAPE) {
+        Ok(text) => text,
+        Err(_) => {
+            println!("note: {LANDSCAPE} not found; skipping the image-utility landscape (to be recorded from the simulator)");
+            return None;
+        }
+    };
+    let grid = match GridLandscape::from_json(&text) {
+        Ok(grid) => grid,
+        Err(e) => {
+            println!("note: skipping the image-utility landscape: {e}");
+            return None;
+        }
+    };
+    let space = match SearchSpace::new(grid.led_power_range(), grid.exposure_range()) {
+        Ok(space) => space,
+        Err(e) => {
+            println!(
+                "note: skipping the image-utility landscape: its grid is no search space: {e}"
+            );
+            return None;
+        }
+    };
+    let (_, maximum) = grid.maximum();
+    let minimum = grid.minimum_value();
+    let mapping = space.clone();
+    Some(Objective {
+        name: "utility landscape",
+        space,
+        value: Box::new(move |u: &[f64]| {
+            let p = mapping.from_unit(u);
+            grid.value(p.led_power, p.exposure_us)
+        }),
+        maximum,
+        minimum,
+    })
+}
+
+fn config(objective: &Objective, seed: u64, budget: usize) -> OptimizerConfig {
+    let mut config = OptimizerConfig::new(objective.space.clone());
+    config.max_evaluations = budget;
+    config.early_stop = None;
+    config.seed = seed;
+    config
+}
+
+/// Runs to the budget; returns the 1-based evaluation that first came within tolerance (or
+/// `None`) and the observations.
+fn run(objective: &Objective, config: OptimizerConfig) -> (Option<usize>, Vec<Observation>) {
+    let mut optimizer = match Optimizer::new(config) {
+        Ok(o) => o,
+        Err(e) => panic!("benchmark configuration: {e}"),
+    };
+    let mut first_hit = None;
+    while optimizer.should_stop().is_none() {
+        let point = match optimizer.ask() {
+            Ok(p) => p,
+            Err(e) => panic!("ask failed: {e}"),
+        };
+        let value = objective.at(&point);
+        if first_hit.is_none() && objective.within_tolerance(value) {
+            first_hit = Some(optimizer.observations().len() + 1);
+        }
+        if let Err(e) = optimizer.tell(point, value) {
+            panic!("tell failed: {e}");
+        }
+    }
+    (first_hit, optimizer.observations().to_vec())
+}
+
+/// Linear-interpolation quantile (numpy's default), so the tables agree with the Python side.
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let pos = q * (sorted.len() - 1) as f64;
+    let lo = pos.floor() as usize;
+    let hi = pos.ceil() as usize;
+    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
+}
+
+struct Summary {
+    median: f64,
+    q1: f64,
+    q3: f64,
+    reached: usize,
+}
+
+/// Runs that never came within tolerance count as budget + 1.
+fn summarise(hits: &[Option<usize>], budget: usize) -> Summary {
+    let mut values: Vec<f64> = hits
+        .iter()
+        .map(|h| h.unwrap_or(budget + 1) as f64)
+        .collect();
+    values.sort_by(f64::total_cmp);
+    Summary {
+        median: quantile(&values, 0.5),
+        q1: quantile(&values, 0.25),
+        q3: quantile(&values, 0.75),
+        reached: hits.iter().filter(|h| h.is_some()).count(),
+    }
+}
+
+fn iteration_times_ms() -> Vec<(usize, f64, f64)> {
+    let objective = branin_objective("branin", [0.0, 0.0], 1.0, 0.0);
+    let repeats = 15;
+    SIZES
+        .iter()
+        .map(|&n| {
+            let mut config = config(&objective, 1, n + 1);
+            config.n_initial = n - 1;
+            let mut optimizer = match Optimizer::new(config) {
+                Ok(o) => o,
+                Err(e) => panic!("{e}"),
+            };
+            // n − 1 design points, one model-driven point (so the timed fit starts from the
+            // previous fit, as it does in a run), then time the n-th observation's ask.
+            for _ in 0..n {
+                let point = match optimizer.ask() {
+                    Ok(p) => p,
+                    Err(e) => panic!("{e}"),
+                };
+                if let Err(e) = optimizer.tell(point, objective.at(&point)) {
+                    panic!("{e}");
+                }
+            }
+            let mut times: Vec<f64> = (0..repeats)
+                .map(|_| {
+                    let mut copy = optimizer.clone();
+                    let start = Instant::now();
+                    if let Err(e) = copy.ask() {
+                        panic!("{e}");
+                    }
+                    start.elapsed().as_secs_f64() * 1e3
+                })
+                .collect();
+            times.sort_by(f64::total_cmp);
+            (n, quantile(&times, 0.5), times[0])
+        })
+        .collect()
+}
+
+fn read_skopt() -> Option<serde_json::Value> {
+    let text = std::fs::read_to_string(SKOPT_RESULTS).ok()?;
+    match serde_json::from_str(&text) {
+        Ok(v) => Some(v),
+        Err(e) => {
+            println!("note: {SKOPT_RESULTS} is not valid JSON ({e}); no ratios");
+            None
+        }
+    }
+}
+
+fn main() {
+    let skopt = read_skopt();
+
+    println!("\n## Time per iteration (fit + acquisition), one core, Branin observations");
+    println!("| n | median ms | min ms | skopt median ms | skopt / ours |");
+    println!("|---|---|---|---|---|");
+    for (n, median, min) in iteration_times_ms() {
+        let theirs = skopt
+            .as_ref()
+            .and_then(|s| s["iteration_ms"][n.to_string()].as_f64());
+        match theirs {
+            Some(t) => println!(
+                "| {n} | {median:.3} | {min:.3} | {t:.1} | {:.0}× |",
+                t / median
+            ),
+            None => println!("| {n} | {median:.3} | {min:.3} | – | – |"),
+        }
+    }
+
+    let mut objectives = vec![branin_objective("branin", [0.0, 0.0], 1.0, 0.0)];
+    objectives.extend(landscape_objective());
+    println!("\n## Evaluations to within 1 % of the optimum ({SEEDS} seeds, budget {BUDGET}, misses count as {})", BUDGET + 1);
+    println!("| objective | median | IQR | reached | skopt median | skopt IQR | skopt reached |");
+    println!("|---|---|---|---|---|---|---|");
+    for objective in &objectives {
+        let hits: Vec<Option<usize>> = (0..SEEDS)
+            .map(|seed| run(objective, config(objective, seed, BUDGET)).0)
+            .collect();
+        let s = summarise(&hits, BUDGET);
+        let theirs = skopt.as_ref().map(|v| &v["objectives"][objective.name]);
+        let other = match theirs {
+            Some(t) if t.is_object() => format!(
+                "{} | {}–{} | {}/{}",
+                t["median"], t["q1"], t["q3"], t["reached"], t["seeds"]
+            ),
+            _ => "– | – | –".to_string(),
+        };
+        println!(
+            "| {} | {} | {}–{} | {}/{SEEDS} | {other} |",
+            objective.name, s.median, s.q1, s.q3, s.reached
+        );
+    }
+
+    warm_start_table();
+}
+
+/// Does seeding with the previous scene's observations save evaluations after the scene moved?
+/// The fair baseline is a cold start from the previous best setting, where the camera is.
+/// Two moves: a small one (the landscape shifts by 10 % and 8 % of the axes and gets 10 %
+/// brighter) and a large one (25 % and 20 %, 20 % darker).
+fn warm_start_table() {
+    let before = branin_objective("branin", [0.0, 0.0], 1.0, 0.0);
+    let previous: Vec<Vec<Observation>> = (0..SEEDS)
+        .map(|seed| run(&before, config(&before, 1000 + seed, 20)).1)
+        .collect();
+    println!("\n## Warm start on a shifted Branin ({SEEDS} seeds, budget {BUDGET}; previous run: 20 evaluations on Branin)");
+    println!("| scene move | start | extra noise var | initial points | median | IQR | reached |");
+    println!("|---|---|---|---|---|---|---|");
+    for (label, after) in [
+        (
+            "small",
+            branin_objective("shifted branin", [0.1, 0.08], 1.1, 5.0),
+        ),
+        (
+            "large",
+            branin_objective("shifted branin", [0.25, 0.2], 0.8, -5.0),
+        ),
+    ] {
+        let print = |start: &str, noise: &str, n_initial: usize, hits: &[Option<usize>]| {
+            let s = summarise(hits, BUDGET);
+            println!(
+                "| {label} | {start} | {noise} | {n_initial} | {} | {}–{} | {}/{SEEDS} |",
+                s.median, s.q1, s.q3, s.reached
+            );
+        };
+        let cold: Vec<Option<usize>> = (0..SEEDS)
+            .map(|seed| run(&after, config(&after, seed, BUDGET)).0)
+            .collect();
+        print("cold", "–", 5, &cold);
+        let from_previous_best: Vec<Option<usize>> = (0..SEEDS)
+            .map(|seed| {
+                let mut c = config(&after, seed, BUDGET);
+                c.current_setting = best_point(&previous[seed as usize]);
+                run(&after, c).0
+            })
+            .collect();
+        print("cold from previous best", "–", 5, &from_previous_best);
+        for (noise, n_initial) in [(0.01, 1), (0.1, 1), (0.3, 1), (1.0, 1), (0.1, 3)] {
+            let warm: Vec<Option<usize>> = (0..SEEDS)
+                .map(|seed| {
+                    let mut c = config(&after, seed, BUDGET);
+                    let mut warm = WarmStart::new(previous[seed as usize].clone());
+                    warm.extra_noise_variance = noise;
+                    warm.n_initial = n_initial;
+                    c.warm_start = Some(warm);
+                    run(&after, c).0
+                })
+                .collect();
+            print("warm", &noise.to_string(), n_initial, &warm);
+        }
+    }
+}
+
+fn best_point(observations: &[Observation]) -> Option<Point> {
+    observations
+        .iter()
+        .max_by(|a, b| a.objective.total_cmp(&b.objective))
+        .map(|o| o.point)
+}
