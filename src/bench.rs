@@ -29,6 +29,16 @@ pub enum Which {
         #[arg(long, default_value_t = 200)]
         frames: u64,
     },
+    /// Scoring speed: R2D2 and Fast-R2D2 through ort beside ONNX Runtime's Python API, plus the
+    /// classic metrics and the downsample step.
+    Score {
+        /// Seconds per cell.
+        #[arg(long, default_value_t = 1.5)]
+        seconds: f64,
+        /// Python interpreter with onnxruntime (default: the project's .venv).
+        #[arg(long, default_value = ".venv/bin/python")]
+        python: String,
+    },
     /// The receiving end of the cross-process measurement (started by `bench transport`).
     #[command(hide = true)]
     TransportPeer {
@@ -350,8 +360,160 @@ fn bench_sim(frames: u64) -> Result<()> {
     Ok(())
 }
 
+/// Milliseconds per call of `work`, over about `seconds` (at least 3 calls).
+fn time_per_call(seconds: f64, mut work: impl FnMut() -> Result<()>) -> Result<f64> {
+    work()?;
+    let started = Instant::now();
+    let mut calls = 0u32;
+    while calls < 3 || started.elapsed().as_secs_f64() < seconds {
+        work()?;
+        calls += 1;
+    }
+    Ok(started.elapsed().as_secs_f64() * 1000.0 / calls as f64)
+}
+
+fn bench_score(seconds: f64, python: &str) -> Result<()> {
+    use nighthawk_score::baseline::GrayImage;
+    use nighthawk_score::r2d2::{R2d2, R2d2Config};
+    use nighthawk_score::Scorer;
+    const SIZES: [(usize, usize); 4] = [(80, 60), (160, 120), (320, 240), (640, 480)];
+    const MODELS: [&str; 2] = ["r2d2", "faster2d2"];
+    let noise = |width: usize, height: usize| -> Vec<u8> {
+        (0..width * height)
+            .map(|i| (nighthawk_capture::sim::noise::splitmix64(i as u64) >> 56) as u8)
+            .collect()
+    };
+    let mut rust = Vec::new();
+    for model in MODELS {
+        for threads in [1usize, 2] {
+            let mut scorer = R2d2::new(&R2d2Config {
+                model: model.to_owned(),
+                threads,
+                ..R2d2Config::default()
+            })?;
+            for (width, height) in SIZES {
+                let pixels = noise(width, height);
+                let image = GrayImage::new(width, height, width, &pixels)?;
+                let ms = time_per_call(seconds, || {
+                    scorer.score(&image).map(drop).map_err(Into::into)
+                })?;
+                rust.push((
+                    model,
+                    threads,
+                    width,
+                    height,
+                    ms,
+                    scorer.model_path().to_path_buf(),
+                ));
+            }
+        }
+    }
+    // The same model files through onnxruntime's Python API, in the same run.
+    let mut command = Command::new(python);
+    command
+        .arg("tools/bench-score/ort_python.py")
+        .arg("--seconds")
+        .arg(seconds.to_string());
+    for model in MODELS {
+        if let Some(entry) = rust.iter().find(|r| r.0 == model) {
+            command
+                .arg("--model")
+                .arg(format!("{model}={}", entry.5.display()));
+        }
+    }
+    for (width, height) in SIZES {
+        command.arg("--size").arg(format!("{width}x{height}"));
+    }
+    command.args(["--threads", "1", "--threads", "2"]);
+    let python_rows: Vec<serde_json::Value> = match command.output() {
+        Ok(output) if output.status.success() => String::from_utf8_lossy(&output.stdout)
+            .lines()
+            .filter_map(|line| serde_json::from_str(line).ok())
+            .collect(),
+        Ok(output) => {
+            eprintln!(
+                "python peer failed: {}",
+                String::from_utf8_lossy(&output.stderr)
+            );
+            Vec::new()
+        }
+        Err(error) => {
+            eprintln!("python peer not run ({python}: {error}); run tools/setup");
+            Vec::new()
+        }
+    };
+    println!(
+        "M_feat per frame (ort {}), ONNX Runtime at {}",
+        "2.0.0-rc.15",
+        nighthawk_score::onnx::runtime_library().map_or("?".into(), |p| p.display().to_string())
+    );
+    println!(
+        "| {:<10} | {:>7} | {:>8} | {:>10} | {:>9} | {:>12} | {:>16} |",
+        "model", "threads", "size", "Rust ms", "Rust fps", "Python ms", "Python / Rust"
+    );
+    println!(
+        "|{:-<12}|{:-<9}|{:-<10}|{:-<12}|{:-<11}|{:-<14}|{:-<18}|",
+        "", "", "", "", "", "", ""
+    );
+    for (model, threads, width, height, ms, _) in &rust {
+        let python_ms = python_rows
+            .iter()
+            .find(|row| {
+                row["model"] == *model
+                    && row["threads"] == *threads
+                    && row["width"] == *width
+                    && row["height"] == *height
+            })
+            .and_then(|row| row["ms_per_frame"].as_f64());
+        println!(
+            "| {:<10} | {:>7} | {:>8} | {:>10.2} | {:>9.1} | {:>12} | {:>16} |",
+            model,
+            threads,
+            format!("{width}x{height}"),
+            ms,
+            1000.0 / ms,
+            python_ms.map_or("-".to_owned(), |v| format!("{v:.2}")),
+            python_ms.map_or("-".to_owned(), |v| format!("{:.2}x", v / ms)),
+        );
+    }
+
+    println!("\nclassic metrics and downsampling (one call)");
+    println!("| {:<34} | {:>10} |", "step", "ms");
+    println!("|{:-<36}|{:-<12}|", "", "");
+    let pixels = noise(160, 120);
+    let image = GrayImage::new(160, 120, 160, &pixels)?;
+    for (name, metric) in [
+        (
+            "mean intensity, 160x120",
+            nighthawk_score::baseline::mean_intensity_error as fn(&GrayImage<'_>) -> _,
+        ),
+        ("M_shim, 160x120", nighthawk_score::baseline::m_shim),
+        ("M_softperc, 160x120", nighthawk_score::baseline::m_softperc),
+        ("EWG, 160x120", nighthawk_score::baseline::ewg),
+    ] {
+        let ms = time_per_call(seconds / 3.0, || {
+            metric(&image).map(drop).map_err(Into::into)
+        })?;
+        println!("| {name:<34} | {ms:>10.3} |");
+    }
+    let full = noise(640, 480);
+    let resizer = nighthawk_downsample::resize::Resizer::new(640, 480, 160, 120)?;
+    let mut out = vec![0u8; 160 * 120];
+    let ms = time_per_call(seconds / 3.0, || {
+        resizer
+            .gray(&full, 640, nighthawk_messages::PixelFormat::Mono8, &mut out)
+            .map_err(Into::into)
+    })?;
+    println!(
+        "| {:<34} | {ms:>10.3} |",
+        "downsample 640x480 mono8 → 160x120"
+    );
+    Ok(())
+}
+
 pub fn run(which: Which) -> Result<()> {
     match which {
+        Which::Score { seconds, python } => bench_score(seconds, &python),
         Which::Sim { frames } => bench_sim(frames),
         Which::TransportPeer {
             service,

@@ -11,6 +11,7 @@ use nighthawk_runtime::{
 };
 
 mod bench;
+mod score_cmd;
 mod sim_cmd;
 
 #[derive(Parser)]
@@ -55,6 +56,8 @@ enum Command {
     Clean,
     /// Render simulated frames to PNG files with per-frame metadata, for inspection.
     Sim(sim_cmd::SimArgs),
+    /// Score image files (R2D2 M_feat and the classic metrics) without running a graph.
+    Score(score_cmd::ScoreArgs),
     /// Benchmarks that print a table.
     Bench {
         #[command(subcommand)]
@@ -67,7 +70,13 @@ fn registry() -> Registry {
     registry
         .register::<nighthawk_debug::PatternSource>()
         .register::<nighthawk_debug::CheckSink>()
-        .register::<nighthawk_capture::SimCamera>();
+        .register::<nighthawk_capture::SimCamera>()
+        .register::<nighthawk_downsample::Downsample>()
+        .register::<nighthawk_score::ScoreNode<nighthawk_score::R2d2Kind>>()
+        .register::<nighthawk_score::ScoreNode<nighthawk_score::MeanIntensity>>()
+        .register::<nighthawk_score::ScoreNode<nighthawk_score::Shim>>()
+        .register::<nighthawk_score::ScoreNode<nighthawk_score::SoftPerc>>()
+        .register::<nighthawk_score::ScoreNode<nighthawk_score::Ewg>>();
     registry
 }
 
@@ -231,6 +240,7 @@ fn main() -> ExitCode {
             }),
         Command::Clean => clean(),
         Command::Sim(args) => sim_cmd::run(args),
+        Command::Score(args) => score_cmd::run(args),
         Command::Bench { which } => bench::run(which),
     };
     match result {

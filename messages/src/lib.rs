@@ -241,6 +241,8 @@ impl TryFrom<u32> for TriggerReason {
 #[repr(C)]
 pub struct TriggerEvent {
     pub seq: u64,
+    /// The frame whose score fired it (0 for commands before any frame).
+    pub frame_seq: u64,
     /// A [`TriggerReason`] code.
     pub reason: u32,
     pub _reserved: u32,
@@ -279,10 +281,18 @@ pub struct OptimizerStatus {
     /// An [`OptimizerState`] code.
     pub state: u32,
     pub evaluations: u32,
+    pub max_evaluations: u32,
+    /// Camera frames the episode has used so far (waiting, settling and scoring).
+    pub frames: u32,
     pub best_led_power: f32,
     pub best_gain_db: f32,
     pub best_exposure_us: f64,
     pub best_value: f64,
+    /// The evaluation just told to the optimiser (NaN when none yet).
+    pub last_led_power: f32,
+    pub last_gain_db: f32,
+    pub last_exposure_us: f64,
+    pub last_value: f64,
 }
 
 /// Every fixed-size message kind an operator port can carry, so a graph can be type-checked

@@ -8,6 +8,10 @@
 //! (1 − h) of the tolerance; frames between the two thresholds neither extend nor break it.
 //! It also fires once at start-up (on the first score, so the camera is known to be alive) and
 //! whenever a command asks for it.
+//!
+//! Every score is forwarded on `scores` *after* the decision about it was sent on `events`, so a
+//! consumer of both (the episode driver) always sees the event before the score that caused it:
+//! closed-loop runs are reproducible.
 
 use nighthawk_messages::{
     MessageKind, OptimizerState, OptimizerStatus, Score, TriggerEvent, TriggerReason,
@@ -195,6 +199,7 @@ impl TriggerLogic {
 pub struct Trigger {
     logic: TriggerLogic,
     events: Option<Output<TriggerEvent>>,
+    forward: Option<Output<Score>>,
     seq: u64,
     latest_frame: u64,
     latest_value: f64,
@@ -207,6 +212,7 @@ impl Trigger {
         if let Some(events) = &self.events {
             events.send(TriggerEvent {
                 seq: self.seq,
+                frame_seq: self.latest_frame,
                 reason: reason as u32,
                 _reserved: 0,
                 score_value: if reason == TriggerReason::Degraded {
@@ -250,6 +256,7 @@ impl Operator for Trigger {
         Ok(Self {
             logic: TriggerLogic::new(params),
             events: ctx.output::<Output<TriggerEvent>>("events")?,
+            forward: ctx.output::<Output<Score>>("scores")?,
             seq: 0,
             latest_frame: 0,
             latest_value: f64::NAN,
@@ -267,6 +274,9 @@ impl Operator for Trigger {
                 self.latest_value = score.value;
                 if let Some(reason) = self.logic.on_score(score.frame_seq, score.value) {
                     self.fire(reason)?;
+                }
+                if let Some(forward) = &self.forward {
+                    forward.send(score)?;
                 }
             }
             Event::Input {

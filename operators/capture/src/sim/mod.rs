@@ -2,7 +2,7 @@
 //! and a dimmable LED. Deterministic from a seed; usable without the runtime (the `nighthawk sim`
 //! command and the experiments drive it directly).
 
-mod noise;
+pub mod noise;
 mod optics;
 mod world;
 

@@ -1,0 +1,225 @@
+//! `report/console`: a live one-line status of the mission on stderr and a summary when the graph
+//! stops (optionally also as JSON), so `nighthawk run` tells an operator what happened.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use nighthawk_messages::{MessageKind, OptimizerState, OptimizerStatus, Score};
+use nighthawk_runtime::{expect_message, Context, Event, Operator, OperatorError, PortDecl};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct ConsoleParams {
+    /// Redraw the status line at most this often, milliseconds (0: no live line).
+    pub refresh_ms: u64,
+    /// Also write the summary as JSON to this file.
+    pub summary_json: Option<PathBuf>,
+    /// Frame rate of the camera, to turn frames into seconds in the summary.
+    pub fps: f64,
+}
+
+impl Default for ConsoleParams {
+    fn default() -> Self {
+        Self {
+            refresh_ms: 250,
+            summary_json: None,
+            fps: 30.0,
+        }
+    }
+}
+
+/// One finished episode as the summary lists it.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct EpisodeSummary {
+    pub episode: u64,
+    pub aborted: bool,
+    pub evaluations: u32,
+    pub frames: u32,
+    pub seconds: f64,
+    pub led_power: f32,
+    pub exposure_us: f64,
+    pub value: f64,
+}
+
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct MissionSummary {
+    pub frames_scored: u64,
+    pub mean_score: f64,
+    pub mean_exposure_us: f64,
+    pub mean_led_power: f64,
+    pub episodes: Vec<EpisodeSummary>,
+    pub frames_optimizing: u64,
+}
+
+pub struct Console {
+    params: ConsoleParams,
+    summary: MissionSummary,
+    score_sum: f64,
+    exposure_sum: f64,
+    led_sum: f64,
+    last_score: Option<Score>,
+    optimizing: Option<OptimizerStatus>,
+    last_draw: Instant,
+    drawn: bool,
+}
+
+impl Console {
+    fn draw(&mut self) {
+        if self.params.refresh_ms == 0
+            || self.last_draw.elapsed() < Duration::from_millis(self.params.refresh_ms)
+        {
+            return;
+        }
+        self.last_draw = Instant::now();
+        let Some(score) = &self.last_score else {
+            return;
+        };
+        let state = match &self.optimizing {
+            Some(status) => format!(
+                "OPTIMIZING ep {} {}/{}",
+                status.episode, status.evaluations, status.max_evaluations
+            ),
+            None => "NORMAL".to_owned(),
+        };
+        let line = format!(
+            "frame {:>6}  {:<22} M {:>8.4}  P {:>4.2}  Δt {:>6.2} ms  episodes {}",
+            score.frame_seq,
+            state,
+            score.value,
+            score.led_power,
+            score.exposure_us / 1000.0,
+            self.summary.episodes.len()
+        );
+        let mut stderr = std::io::stderr().lock();
+        let _ = write!(stderr, "\r{line:<100}");
+        let _ = stderr.flush();
+        self.drawn = true;
+    }
+
+    fn finish(&mut self) -> Result<(), OperatorError> {
+        let frames = self.summary.frames_scored.max(1) as f64;
+        self.summary.mean_score = self.score_sum / frames;
+        self.summary.mean_exposure_us = self.exposure_sum / frames;
+        self.summary.mean_led_power = self.led_sum / frames;
+        let mut stderr = std::io::stderr().lock();
+        if self.drawn {
+            let _ = writeln!(stderr);
+        }
+        let s = &self.summary;
+        let _ = writeln!(
+            stderr,
+            "mission summary: {} frames scored, mean M {:.4}, mean Δt {:.2} ms, mean LED {:.2}, {} episodes ({} frames optimizing)",
+            s.frames_scored,
+            s.mean_score,
+            s.mean_exposure_us / 1000.0,
+            s.mean_led_power,
+            s.episodes.len(),
+            s.frames_optimizing
+        );
+        for episode in &s.episodes {
+            let _ = writeln!(
+                stderr,
+                "  episode {:>2}: {} evaluations, {} frames ({:.2} s) → P {:.2}, Δt {:.2} ms, M {:.4}{}",
+                episode.episode,
+                episode.evaluations,
+                episode.frames,
+                episode.seconds,
+                episode.led_power,
+                episode.exposure_us / 1000.0,
+                episode.value,
+                if episode.aborted { " (aborted)" } else { "" }
+            );
+        }
+        if let Some(path) = &self.params.summary_json {
+            let json = serde_json::to_string_pretty(&self.summary)
+                .map_err(|e| OperatorError::Failed(format!("cannot encode the summary: {e}")))?;
+            std::fs::write(path, json).map_err(|e| {
+                OperatorError::Config(format!(
+                    "cannot write the summary to {}: {e}",
+                    path.display()
+                ))
+            })?;
+        }
+        Ok(())
+    }
+}
+
+impl Operator for Console {
+    const NAME: &'static str = "report/console";
+    const DOC: &'static str = "Live one-line mission status on stderr and a summary of scores and episodes when the graph stops.";
+    const INPUTS: &'static [PortDecl] = &[
+        PortDecl::required("scores", MessageKind::Score, "every frame's score"),
+        PortDecl::optional("status", MessageKind::OptimizerStatus, "episode progress"),
+    ];
+    const OUTPUTS: &'static [PortDecl] = &[];
+    type Params = ConsoleParams;
+
+    fn new(params: ConsoleParams, _ctx: &mut Context) -> Result<Self, OperatorError> {
+        if !(params.fps.is_finite() && params.fps > 0.0) {
+            return Err(OperatorError::Config(format!(
+                "fps {} must be > 0",
+                params.fps
+            )));
+        }
+        Ok(Self {
+            params,
+            summary: MissionSummary::default(),
+            score_sum: 0.0,
+            exposure_sum: 0.0,
+            led_sum: 0.0,
+            last_score: None,
+            optimizing: None,
+            last_draw: Instant::now() - Duration::from_secs(1),
+            drawn: false,
+        })
+    }
+
+    fn on_event(&mut self, event: Event<'_>, _ctx: &mut Context) -> Result<(), OperatorError> {
+        match event {
+            Event::Input {
+                input: "scores",
+                data,
+            } => {
+                let score = expect_message::<Score>("scores", data)?;
+                self.summary.frames_scored += 1;
+                self.score_sum += score.value;
+                self.exposure_sum += score.exposure_us;
+                self.led_sum += score.led_power as f64;
+                if self.optimizing.is_some() {
+                    self.summary.frames_optimizing += 1;
+                }
+                self.last_score = Some(score);
+                self.draw();
+            }
+            Event::Input {
+                input: "status",
+                data,
+            } => {
+                let status = expect_message::<OptimizerStatus>("status", data)?;
+                match OptimizerState::try_from(status.state) {
+                    Ok(OptimizerState::Optimizing) => self.optimizing = Some(status),
+                    Ok(state @ (OptimizerState::Normal | OptimizerState::Aborted)) => {
+                        self.optimizing = None;
+                        self.summary.episodes.push(EpisodeSummary {
+                            episode: status.episode,
+                            aborted: state == OptimizerState::Aborted,
+                            evaluations: status.evaluations,
+                            frames: status.frames,
+                            seconds: status.frames as f64 / self.params.fps,
+                            led_power: status.best_led_power,
+                            exposure_us: status.best_exposure_us,
+                            value: status.best_value,
+                        });
+                    }
+                    Err(code) => tracing::warn!(code, "unknown optimiser state"),
+                }
+            }
+            Event::Stop => return self.finish(),
+            _ => {}
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,228 @@
+//! R2D2 through ONNX Runtime: one network pass per frame gives the repeatability and
+//! reliability maps every R2D2 objective is computed from.
+
+use std::path::PathBuf;
+
+use ort::session::Session;
+use ort::value::TensorRef;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+use crate::baseline::GrayImage;
+use crate::onnx::{environment, resolve_model};
+use crate::{ScoreError, Scorer, Utility};
+
+/// ImageNet normalisation the R2D2 weights were trained with.
+const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+const STD: [f32; 3] = [0.229, 0.224, 0.225];
+/// R2D2 describes 16x16 patches; anything smaller has no meaningful output.
+pub const MIN_SIDE: usize = 16;
+
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum ExecutionProvider {
+    Cpu,
+    Cuda,
+    Tensorrt,
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct R2d2Config {
+    /// r2d2, faster2d2 (their -desc variants also output descriptors), or a path to an .onnx file.
+    pub model: String,
+    /// Execution providers to try, in order; the CPU is always the last resort.
+    pub providers: Vec<ExecutionProvider>,
+    /// Intra-op threads of ONNX Runtime.
+    pub threads: usize,
+}
+
+impl Default for R2d2Config {
+    fn default() -> Self {
+        Self {
+            model: "r2d2".to_owned(),
+            providers: vec![ExecutionProvider::Cpu],
+            threads: 1,
+        }
+    }
+}
+
+/// The network's outputs for one frame.
+pub struct R2d2Maps<'a> {
+    pub width: usize,
+    pub height: usize,
+    pub repeatability: &'a [f32],
+    pub reliability: &'a [f32],
+}
+
+impl R2d2Maps<'_> {
+    /// The paper's M_feat = mean(repeatability) · mean(reliability)², with both means.
+    pub fn m_feat(&self) -> Utility {
+        let mean = |values: &[f32]| {
+            values.iter().map(|&v| v as f64).sum::<f64>() / values.len().max(1) as f64
+        };
+        let repeatability = mean(self.repeatability);
+        let reliability = mean(self.reliability);
+        Utility {
+            value: repeatability * reliability * reliability,
+            mean_repeatability: repeatability,
+            mean_reliability: reliability,
+        }
+    }
+}
+
+pub struct R2d2 {
+    session: Session,
+    model_path: PathBuf,
+    input: Vec<f32>,
+    /// Grey level → normalised value per channel, so preprocessing is three lookups a pixel.
+    lookup: [[f32; 256]; 3],
+    name: String,
+}
+
+fn session_error(path: &std::path::Path, error: impl std::fmt::Display) -> ScoreError {
+    ScoreError::ModelInvalid {
+        path: path.to_path_buf(),
+        reason: error.to_string(),
+    }
+}
+
+impl R2d2 {
+    pub fn new(config: &R2d2Config) -> Result<R2d2, ScoreError> {
+        let model_path = resolve_model(&config.model)?;
+        let environment = environment()?;
+        let mut providers = Vec::new();
+        for provider in &config.providers {
+            let (name, available, dispatch) = match provider {
+                ExecutionProvider::Cpu => continue,
+                ExecutionProvider::Cuda => {
+                    let available = <ort::ep::CUDA as ort::ep::ExecutionProvider>::is_available()
+                        .unwrap_or(false);
+                    ("cuda", available, ort::ep::CUDA::default().build())
+                }
+                ExecutionProvider::Tensorrt => {
+                    let available =
+                        <ort::ep::TensorRT as ort::ep::ExecutionProvider>::is_available()
+                            .unwrap_or(false);
+                    ("tensorrt", available, ort::ep::TensorRT::default().build())
+                }
+            };
+            if available {
+                providers.push(dispatch);
+            } else {
+                tracing::warn!(
+                    provider = name,
+                    "execution provider not available in this ONNX Runtime build; falling back (install onnxruntime-gpu for CUDA/TensorRT)"
+                );
+            }
+        }
+        let threads = config.threads.max(1);
+        let session = Session::builder(environment)
+            .and_then(|builder| builder.with_intra_threads(threads).map_err(Into::into))
+            .and_then(|builder| {
+                builder
+                    .with_execution_providers(providers)
+                    .map_err(Into::into)
+            })
+            .and_then(|mut builder| builder.commit_from_file(&model_path))
+            .map_err(|error| session_error(&model_path, error))?;
+        for required in ["repeatability", "reliability"] {
+            if !session
+                .outputs()
+                .iter()
+                .any(|outlet| outlet.name() == required)
+            {
+                return Err(session_error(
+                    &model_path,
+                    format!("the model has no output `{required}`"),
+                ));
+            }
+        }
+        let lookup = std::array::from_fn(|channel| {
+            std::array::from_fn(|grey| (grey as f32 / 255.0 - MEAN[channel]) / STD[channel])
+        });
+        Ok(R2d2 {
+            session,
+            name: format!("r2d2 ({})", model_path.display()),
+            model_path,
+            input: Vec::new(),
+            lookup,
+        })
+    }
+
+    pub fn model_path(&self) -> &std::path::Path {
+        &self.model_path
+    }
+
+    /// Runs the network and hands its maps to `reduce`.
+    pub fn infer<T>(
+        &mut self,
+        image: &GrayImage<'_>,
+        reduce: impl FnOnce(&R2d2Maps<'_>) -> T,
+    ) -> Result<T, ScoreError> {
+        let (width, height) = (image.width, image.height);
+        if width < MIN_SIDE || height < MIN_SIDE {
+            return Err(ScoreError::TooSmall {
+                width,
+                height,
+                min: MIN_SIDE,
+            });
+        }
+        let plane = width * height;
+        self.input.resize(3 * plane, 0.0);
+        for (channel, lookup) in self.lookup.iter().enumerate() {
+            let out = &mut self.input[channel * plane..(channel + 1) * plane];
+            for (row, out_row) in out.chunks_exact_mut(width).enumerate() {
+                let source = &image.pixels[row * image.stride..row * image.stride + width];
+                for (value, &grey) in out_row.iter_mut().zip(source) {
+                    *value = lookup[grey as usize];
+                }
+            }
+        }
+        let tensor =
+            TensorRef::from_array_view(([1usize, 3, height, width], self.input.as_slice()))
+                .map_err(|error| ScoreError::Inference(error.to_string()))?;
+        let outputs = self
+            .session
+            .run(ort::inputs!["image" => tensor])
+            .map_err(|error| ScoreError::Inference(error.to_string()))?;
+        let extract = |name: &str| -> Result<(usize, usize, &[f32]), ScoreError> {
+            let value = outputs
+                .get(name)
+                .ok_or_else(|| ScoreError::Inference(format!("no output `{name}`")))?;
+            let (shape, data) = value
+                .try_extract_tensor::<f32>()
+                .map_err(|error| ScoreError::Inference(format!("output `{name}`: {error}")))?;
+            let dims: Vec<usize> = shape.iter().map(|&d| d.max(0) as usize).collect();
+            match dims.as_slice() {
+                [1, 1, h, w] if h * w == data.len() => Ok((*w, *h, data)),
+                other => Err(ScoreError::Inference(format!(
+                    "output `{name}` has shape {other:?}, expected [1, 1, H, W]"
+                ))),
+            }
+        };
+        let (w, h, repeatability) = extract("repeatability")?;
+        let (_, _, reliability) = extract("reliability")?;
+        if reliability.len() != repeatability.len() {
+            return Err(ScoreError::Inference(
+                "repeatability and reliability differ in size".to_owned(),
+            ));
+        }
+        Ok(reduce(&R2d2Maps {
+            width: w,
+            height: h,
+            repeatability,
+            reliability,
+        }))
+    }
+}
+
+impl Scorer for R2d2 {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn score(&mut self, image: &GrayImage<'_>) -> Result<Utility, ScoreError> {
+        self.infer(image, |maps| maps.m_feat())?.checked()
+    }
+}

@@ -1,0 +1,173 @@
+//! `nighthawk score`: image utility of image files, without a graph.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context as _, Result};
+use clap::ValueEnum;
+use nighthawk_downsample::resize::Resizer;
+use nighthawk_messages::PixelFormat;
+use nighthawk_score::baseline::GrayImage;
+use nighthawk_score::r2d2::{R2d2, R2d2Config};
+use nighthawk_score::{Scorer, ScorerKind};
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum Metric {
+    R2d2,
+    MeanIntensity,
+    Shim,
+    Softperc,
+    Ewg,
+}
+
+#[derive(clap::Args)]
+pub struct ScoreArgs {
+    /// Image files: PNG, JPEG or TIFF, 8- or 16-bit, grey or colour.
+    #[arg(required = true)]
+    images: Vec<PathBuf>,
+    /// Metrics to compute (repeat or comma-separate); default: all.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    metric: Vec<Metric>,
+    /// R2D2 model: r2d2, faster2d2, or a path to an .onnx file.
+    #[arg(long, default_value = "r2d2")]
+    model: String,
+    /// Score at this size (area-average resize), e.g. 160x120; default: the image's own size.
+    #[arg(long)]
+    size: Option<String>,
+    /// ONNX Runtime threads.
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    /// One JSON object per image instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_size(text: &str) -> Result<(usize, usize)> {
+    let parsed = text.split_once(['x', 'X']).and_then(|(w, h)| {
+        Some((
+            w.trim().parse::<usize>().ok()?,
+            h.trim().parse::<usize>().ok()?,
+        ))
+    });
+    match parsed {
+        Some((w, h)) if w > 0 && h > 0 => Ok((w, h)),
+        _ => bail!("--size `{text}` is not WIDTHxHEIGHT (for example 160x120)"),
+    }
+}
+
+/// Loads any supported image as 8-bit grey at `size` (or its own size).
+fn load_grey(path: &PathBuf, size: Option<(usize, usize)>) -> Result<(usize, usize, Vec<u8>)> {
+    let image =
+        image::open(path).with_context(|| format!("cannot read image {}", path.display()))?;
+    let (width, height) = (image.width() as usize, image.height() as usize);
+    // 16-bit inputs keep their precision until the resize; everything else goes through 8-bit.
+    let (bytes, format) = match &image {
+        image::DynamicImage::ImageLuma16(_) | image::DynamicImage::ImageLumaA16(_) => {
+            let grey = image.to_luma16();
+            (
+                grey.as_raw()
+                    .iter()
+                    .flat_map(|v| v.to_le_bytes())
+                    .collect::<Vec<u8>>(),
+                PixelFormat::Mono16,
+            )
+        }
+        image::DynamicImage::ImageLuma8(grey) => (grey.as_raw().clone(), PixelFormat::Mono8),
+        other => (other.to_rgb8().into_raw(), PixelFormat::Rgb8),
+    };
+    let (out_width, out_height) = size.unwrap_or((width, height));
+    let resizer = Resizer::new(width, height, out_width, out_height).with_context(|| {
+        format!(
+            "cannot resize {} to {out_width}x{out_height}",
+            path.display()
+        )
+    })?;
+    let mut grey = vec![0u8; out_width * out_height];
+    resizer.gray(&bytes, width * format.bytes_per_pixel(), format, &mut grey)?;
+    Ok((out_width, out_height, grey))
+}
+
+pub fn run(args: ScoreArgs) -> Result<()> {
+    let size = args.size.as_deref().map(parse_size).transpose()?;
+    let metrics = if args.metric.is_empty() {
+        vec![
+            Metric::R2d2,
+            Metric::MeanIntensity,
+            Metric::Shim,
+            Metric::Softperc,
+            Metric::Ewg,
+        ]
+    } else {
+        args.metric.clone()
+    };
+    let mut scorers: Vec<(&str, Box<dyn Scorer>)> = Vec::new();
+    for metric in &metrics {
+        let scorer: Box<dyn Scorer> = match metric {
+            Metric::R2d2 => Box::new(R2d2::new(&R2d2Config {
+                model: args.model.clone(),
+                threads: args.threads,
+                ..R2d2Config::default()
+            })?),
+            Metric::MeanIntensity => {
+                Box::new(nighthawk_score::MeanIntensity::build(Default::default())?)
+            }
+            Metric::Shim => Box::new(nighthawk_score::Shim::build(Default::default())?),
+            Metric::Softperc => Box::new(nighthawk_score::SoftPerc::build(Default::default())?),
+            Metric::Ewg => Box::new(nighthawk_score::Ewg::build(Default::default())?),
+        };
+        let label = match metric {
+            Metric::R2d2 => "m_feat",
+            Metric::MeanIntensity => "mean_intensity",
+            Metric::Shim => "m_shim",
+            Metric::Softperc => "m_softperc",
+            Metric::Ewg => "ewg",
+        };
+        scorers.push((label, scorer));
+    }
+    if !args.json {
+        let mut header = format!("{:<40} {:>9}", "image", "size");
+        for (label, _) in &scorers {
+            header.push_str(&format!(" {label:>14}"));
+            if *label == "m_feat" {
+                header.push_str(&format!(" {:>14} {:>14}", "repeatability", "reliability"));
+            }
+        }
+        println!("{header}");
+    }
+    for path in &args.images {
+        let (width, height, grey) = load_grey(path, size)?;
+        let image = GrayImage::new(width, height, width, &grey)?;
+        let mut json = serde_json::Map::new();
+        json.insert("image".into(), path.display().to_string().into());
+        json.insert("width".into(), width.into());
+        json.insert("height".into(), height.into());
+        let mut row = format!(
+            "{:<40} {:>9}",
+            path.display().to_string(),
+            format!("{width}x{height}")
+        );
+        for (label, scorer) in &mut scorers {
+            let utility = scorer
+                .score(&image)
+                .with_context(|| format!("{} on {}", scorer.name(), path.display()))?;
+            json.insert((*label).into(), utility.value.into());
+            row.push_str(&format!(" {:>14.6}", utility.value));
+            if *label == "m_feat" {
+                json.insert(
+                    "mean_repeatability".into(),
+                    utility.mean_repeatability.into(),
+                );
+                json.insert("mean_reliability".into(), utility.mean_reliability.into());
+                row.push_str(&format!(
+                    " {:>14.6} {:>14.6}",
+                    utility.mean_repeatability, utility.mean_reliability
+                ));
+            }
+        }
+        if args.json {
+            println!("{}", serde_json::Value::Object(json));
+        } else {
+            println!("{row}");
+        }
+    }
+    Ok(())
+}
