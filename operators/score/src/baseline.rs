@@ -156,38 +156,39 @@ pub fn m_shim(image: &GrayImage) -> Result<f64, MetricError> {
     image.check()?;
     let (w, h) = (image.width, image.height);
     // The blur in integers: taps sum to 16 per axis, so `blurred` is 256 x B x 255 exactly.
-    const TAPS: [i32; 5] = [1, 4, 6, 4, 1];
     let mut horizontal = vec![0i32; w * h];
+    let mut padded = vec![0i32; w + 4];
     for y in 0..h {
-        let row = image.row(y);
+        pad_row(image.row(y), &mut padded);
         let out = &mut horizontal[y * w..(y + 1) * w];
-        for (x, o) in out.iter_mut().enumerate() {
-            *o = TAPS
-                .iter()
-                .enumerate()
-                .map(|(k, &t)| t * i32::from(row[clamped(x, k, 2, w)]))
-                .sum();
+        for (o, t) in out.iter_mut().zip(padded.windows(5)) {
+            *o = t[0] + 4 * t[1] + 6 * t[2] + 4 * t[3] + t[4];
         }
     }
     let mut blurred = vec![0i32; w * h];
     for y in 0..h {
-        let rows: [&[i32]; 5] =
+        let [a, b, c, d, e]: [&[i32]; 5] =
             std::array::from_fn(|k| &horizontal[clamped(y, k, 2, h) * w..][..w]);
         let out = &mut blurred[y * w..(y + 1) * w];
-        for (x, o) in out.iter_mut().enumerate() {
-            *o = TAPS.iter().zip(&rows).map(|(&t, r)| t * r[x]).sum();
+        for x in 0..w {
+            out[x] = a[x] + 4 * b[x] + 6 * c[x] + 4 * d[x] + e[x];
         }
     }
 
     let scale = 255.0 * 256.0 * SHIM_MAGNITUDE_NORMALISER;
+    // Most pixels of a dark frame lie under δ: test the squared magnitude, so that only the
+    // others pay for the square root and the logarithm.
+    let threshold = (SHIM_DELTA * scale) * (SHIM_DELTA * scale);
     let mut sum = 0.0;
-    gradient3(&blurred, w, h, w, SOBEL_SMOOTHING, |_, gx, gy| {
-        let m = squared_norm(gx, gy).sqrt() / scale;
-        if m >= SHIM_DELTA {
-            sum += (SHIM_LAMBDA * (m - SHIM_DELTA) + 1.0).log10();
+    gradient3_plane(&blurred, w, h, SOBEL_SMOOTHING, |_, gx, gy| {
+        let squared = squared_norm(gx, gy);
+        if squared >= threshold {
+            let m = squared.sqrt() / scale;
+            // The ratio of log10s, taken as a ratio of (cheaper) natural logs.
+            sum += (SHIM_LAMBDA * (m - SHIM_DELTA) + 1.0).ln();
         }
     });
-    let top = (SHIM_LAMBDA * (1.0 - SHIM_DELTA) + 1.0).log10();
+    let top = (SHIM_LAMBDA * (1.0 - SHIM_DELTA) + 1.0).ln();
     finite("m_shim", sum / top / image.len() as f64)
 }
 
@@ -226,7 +227,7 @@ pub fn m_softperc(image: &GrayImage) -> Result<f64, MetricError> {
     }
     let divisor = (64.0f64 * 32.0).powi(2);
     let mut g = vec![0.0f64; n];
-    gradient3(&blocks, rw, rh, rw, SCHARR_SMOOTHING, |i, gx, gy| {
+    gradient3_plane(&blocks, rw, rh, SCHARR_SMOOTHING, |i, gx, gy| {
         g[i] = squared_norm(gx, gy) / divisor;
     });
     g.sort_unstable_by(f64::total_cmp);
@@ -249,7 +250,7 @@ const EWG_RADIUS: usize = 4;
 const EWG_SAMPLES: usize = (2 * EWG_RADIUS + 1) * (2 * EWG_RADIUS + 1);
 /// Fractional bits of the fixed-point c·log2(c) table: sums of its entries are exact, so two
 /// windows with the same histogram get bit-identical entropies whatever the order their samples
-/// came in (and a flat window gets exactly 0). Error per entropy < 2^-41, far below 1e-6.
+/// came in (and a flat window gets exactly 0). Error per entropy about 2^-41 bits, far below 1e-6.
 const EWG_FIXED_BITS: i32 = 40;
 
 /// Entropy-weighted gradient after Kim, Cho & Kim, "Exposure control using Bayesian
@@ -275,8 +276,15 @@ pub fn ewg(image: &GrayImage) -> Result<f64, MetricError> {
             (c * c.log2() * scale).round() as i64
         }
     });
-    // Change of Σ c·log2(c) when a bin goes from c to c + 1.
-    let step: [i64; EWG_SAMPLES] = std::array::from_fn(|c| clog[c + 1] - clog[c]);
+    // Change of Σ c·log2(c) when a bin goes from c to c + 1. Counts never exceed 80 before an
+    // increment; the table spans every u8 so that indexing it by one needs no bounds check.
+    let step: [i64; 256] = std::array::from_fn(|c| {
+        if c < EWG_SAMPLES {
+            clog[c + 1] - clog[c]
+        } else {
+            0
+        }
+    });
     let full = clog[EWG_SAMPLES];
     let to_bits = 1.0 / (EWG_SAMPLES as f64 * scale);
 
@@ -289,28 +297,28 @@ pub fn ewg(image: &GrayImage) -> Result<f64, MetricError> {
             std::array::from_fn(|k| image.row(clamped(y, k, EWG_RADIUS, h)));
         hist.fill(0);
         let mut sum = 0i64;
-        let add = |hist: &mut [u8; 256], sum: &mut i64, col: usize| {
+        for k in 0..=2 * EWG_RADIUS {
+            let col = clamped(0, k, EWG_RADIUS, w);
             for r in &rows {
                 let bin = &mut hist[usize::from(r[col])];
-                *sum += step[usize::from(*bin)];
+                sum += step[usize::from(*bin)];
                 *bin += 1;
             }
-        };
-        for k in 0..=2 * EWG_RADIUS {
-            add(&mut hist, &mut sum, clamped(0, k, EWG_RADIUS, w));
         }
         for x in 0..w {
             entropy[y * w + x] = (full - sum) as f64 * to_bits;
             if x + 1 < w {
                 let gone = clamped(x, 0, EWG_RADIUS, w);
                 let new = clamped(x + 1, 2 * EWG_RADIUS, EWG_RADIUS, w);
-                if gone != new {
-                    for r in &rows {
-                        let bin = &mut hist[usize::from(r[gone])];
-                        *bin -= 1;
-                        sum -= step[usize::from(*bin)];
+                // Only samples whose value differs between the two columns move a bin.
+                for r in &rows {
+                    let (out, inn) = (usize::from(r[gone]), usize::from(r[new]));
+                    if out != inn {
+                        hist[out] -= 1;
+                        sum -= step[usize::from(hist[out])];
+                        sum += step[usize::from(hist[inn])];
+                        hist[inn] += 1;
                     }
-                    add(&mut hist, &mut sum, new);
                 }
             }
         }
@@ -318,7 +326,7 @@ pub fn ewg(image: &GrayImage) -> Result<f64, MetricError> {
 
     let mu = entropy.iter().sum::<f64>() / n as f64;
     let var = entropy.iter().map(|&e| (e - mu) * (e - mu)).sum::<f64>() / n as f64;
-    // `entropy` becomes the weight W in place; None means W = 1 everywhere.
+    // `entropy` becomes W0 in place; None means W = 1 everywhere.
     let rescale = if var == 0.0 {
         None
     } else {
@@ -331,16 +339,20 @@ pub fn ewg(image: &GrayImage) -> Result<f64, MetricError> {
         (hi != lo).then_some((lo, hi - lo))
     };
 
+    // W·|g| = (W0 − lo) / range · sqrt(gx² + gy²) / 255: the constant factors leave the loop.
     let mut sum = 0.0;
-    gradient3_u8(image, SOBEL_SMOOTHING, |i, gx, gy| {
-        let magnitude = squared_norm(gx, gy).sqrt() / 255.0;
-        let weight = match rescale {
-            None => 1.0,
-            Some((lo, range)) => (entropy[i] - lo) / range,
-        };
-        sum += weight * magnitude;
-    });
-    finite("ewg", sum / n as f64)
+    match rescale {
+        None => gradient3_image(image, SOBEL_SMOOTHING, |_, gx, gy| {
+            sum += squared_norm(gx, gy).sqrt();
+        }),
+        Some((lo, range)) => {
+            gradient3_image(image, SOBEL_SMOOTHING, |i, gx, gy| {
+                sum += (entropy[i] - lo) * squared_norm(gx, gy).sqrt();
+            });
+            sum /= range;
+        }
+    }
+    finite("ewg", sum / 255.0 / n as f64)
 }
 
 /// Index `i + k - radius` of a window tap, clamped to `0..len` (clamp-to-edge border).
@@ -366,28 +378,26 @@ const SOBEL_SMOOTHING: (i32, i32) = (1, 2);
 /// Scharr [3, 10, 3].
 const SCHARR_SMOOTHING: (i32, i32) = (3, 10);
 
-/// 3x3 gradient by correlation with X = outer([e, c, e], [-1, 0, 1]) and Y = Xᵀ, clamp-to-edge,
-/// split into a vertical pass (smooth and difference rows) and a horizontal one; calls
-/// `visit(y * width + x, gx, gy)` for every pixel.
-fn gradient3<T: Copy + Into<i32>>(
-    data: &[T],
+/// [`gradient3`] of a contiguous `width` x `height` plane.
+fn gradient3_plane(
+    data: &[i32],
     width: usize,
     height: usize,
-    stride: usize,
     smoothing: (i32, i32),
     visit: impl FnMut(usize, i32, i32),
 ) {
-    gradient3_rows(
+    gradient3(
         width,
         height,
-        |y| &data[y * stride..][..width],
+        |y| &data[y * width..][..width],
         smoothing,
         visit,
     );
 }
 
-fn gradient3_u8(image: &GrayImage, smoothing: (i32, i32), visit: impl FnMut(usize, i32, i32)) {
-    gradient3_rows(
+/// [`gradient3`] of the raw 8-bit image.
+fn gradient3_image(image: &GrayImage, smoothing: (i32, i32), visit: impl FnMut(usize, i32, i32)) {
+    gradient3(
         image.width,
         image.height,
         |y| image.row(y),
@@ -396,15 +406,19 @@ fn gradient3_u8(image: &GrayImage, smoothing: (i32, i32), visit: impl FnMut(usiz
     );
 }
 
-fn gradient3_rows<'a, T: Copy + Into<i32> + 'a>(
+/// 3x3 gradient by correlation with X = outer([e, c, e], [-1, 0, 1]) and Y = Xᵀ, clamp-to-edge,
+/// split into a vertical pass (smooth and difference rows) and a horizontal one; calls
+/// `visit(y * width + x, gx, gy)` for every pixel.
+fn gradient3<'a, T: Copy + Into<i32> + 'a>(
     width: usize,
     height: usize,
     row: impl Fn(usize) -> &'a [T],
     (edge, centre): (i32, i32),
     mut visit: impl FnMut(usize, i32, i32),
 ) {
-    let mut smooth = vec![0i32; width];
-    let mut diff = vec![0i32; width];
+    // One replicated sample at each end stands in for the horizontal clamp.
+    let mut smooth = vec![0i32; width + 2];
+    let mut diff = vec![0i32; width + 2];
     for y in 0..height {
         let (above, here, below) = (
             row(clamped(y, 0, 1, height)),
@@ -413,16 +427,33 @@ fn gradient3_rows<'a, T: Copy + Into<i32> + 'a>(
         );
         for x in 0..width {
             let (a, b, c) = (above[x].into(), here[x].into(), below[x].into());
-            smooth[x] = edge * a + centre * b + edge * c;
-            diff[x] = c - a;
+            smooth[x + 1] = edge * a + centre * b + edge * c;
+            diff[x + 1] = c - a;
         }
-        for x in 0..width {
-            let (left, right) = (clamped(x, 0, 1, width), clamped(x, 2, 1, width));
-            let gx = smooth[right] - smooth[left];
-            let gy = edge * diff[left] + centre * diff[x] + edge * diff[right];
-            visit(y * width + x, gx, gy);
+        for v in [&mut smooth, &mut diff] {
+            v[0] = v[1];
+            v[width + 1] = v[width];
+        }
+        let base = y * width;
+        for (x, (s, d)) in smooth.windows(3).zip(diff.windows(3)).enumerate() {
+            visit(
+                base + x,
+                s[2] - s[0],
+                edge * d[0] + centre * d[1] + edge * d[2],
+            );
         }
     }
+}
+
+/// `row` widened into `padded[2..]`, with two replicated samples at each end for 5-tap filters.
+fn pad_row(row: &[u8], padded: &mut [i32]) {
+    let w = row.len();
+    for (p, &v) in padded[2..w + 2].iter_mut().zip(row) {
+        *p = i32::from(v);
+    }
+    let (first, last) = (padded[2], padded[w + 1]);
+    padded[..2].fill(first);
+    padded[w + 2..].fill(last);
 }
 
 #[cfg(test)]
