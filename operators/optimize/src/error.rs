@@ -54,6 +54,10 @@ pub enum Error {
     NoObservations,
     #[error("invalid training data: {0}")]
     InvalidTrainingData(&'static str),
+    #[error("invalid hyperparameters: {0}")]
+    InvalidHyperparameters(&'static str),
+    #[error("prediction point must have {dims} finite coordinates, got {got:?}")]
+    InvalidPredictionPoint { dims: usize, got: Vec<f64> },
     #[error("the kernel matrix is not positive definite even with jitter {jitter:e} added to its diagonal")]
     NotPositiveDefinite { jitter: f64 },
     #[error("invalid utility landscape: {0}")]

@@ -141,14 +141,14 @@ impl GaussianProcess {
     ) -> Result<Self, Error> {
         let data = TrainingData::new(inputs, values, &[])?;
         if hyperparameters.length_scales.len() != data.dims {
-            return Err(Error::InvalidTrainingData(
+            return Err(Error::InvalidHyperparameters(
                 "one length scale per input dimension is needed",
             ));
         }
         let log = hyperparameters.to_log();
         if !log.iter().all(|v| v.is_finite()) {
-            return Err(Error::InvalidTrainingData(
-                "hyperparameters must be positive and finite",
+            return Err(Error::InvalidHyperparameters(
+                "variances and length scales must be positive and finite",
             ));
         }
         Self::condition(kernel, data, &log)
@@ -228,9 +228,10 @@ impl GaussianProcess {
     /// Posterior mean and standard deviation of the latent function (noise excluded) at `x`.
     pub fn predict(&self, x: &[f64]) -> Result<Prediction, Error> {
         if x.len() != self.dims || !x.iter().all(|v| v.is_finite()) {
-            return Err(Error::InvalidTrainingData(
-                "prediction point must be finite and of the training dimension",
-            ));
+            return Err(Error::InvalidPredictionPoint {
+                dims: self.dims,
+                got: x.to_vec(),
+            });
         }
         let mut scratch = Vec::new();
         let (mean, std) = self.predict_normalised(x, &mut scratch);
@@ -941,8 +942,22 @@ mod tests {
             Err(Error::InvalidTrainingData(_))
         ));
         assert!(matches!(
-            fit(&[vec![0.1, 0.2]], &[1.0]),
+            fit(&[vec![0.1], vec![0.1, 0.2]], &[1.0, 2.0]),
             Err(Error::InvalidTrainingData(_))
+        ));
+        // Valid data, but one length scale for two inputs.
+        assert!(matches!(
+            fit(&[vec![0.1, 0.2]], &[1.0]),
+            Err(Error::InvalidHyperparameters(_))
+        ));
+        let gp = fit(&[vec![0.1]], &[1.0]).unwrap();
+        assert!(matches!(
+            gp.predict(&[0.1, 0.2]),
+            Err(Error::InvalidPredictionPoint { dims: 1, .. })
+        ));
+        assert!(matches!(
+            gp.predict(&[f64::NAN]),
+            Err(Error::InvalidPredictionPoint { .. })
         ));
     }
 }

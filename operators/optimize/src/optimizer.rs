@@ -204,7 +204,7 @@ impl OptimizerConfig {
 }
 
 /// One evaluated setting.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Observation {
     pub point: Point,
     /// What the caller told.

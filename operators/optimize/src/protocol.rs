@@ -190,13 +190,27 @@ fn parse_tell(text: &str) -> Result<f64, String> {
         .map(|t| t.tell)
         .map_err(|e| {
             // serde_json only says "expected value" for these, which hides the actual problem.
-            let lowered = text.to_ascii_lowercase();
-            if lowered.contains("nan") || lowered.contains("inf") {
+            if tells_non_finite(text) {
                 format!("tell value must be a finite number; NaN and Infinity are not allowed (and not JSON): {e}")
             } else {
                 format!("not a valid tell line: {e}")
             }
         })
+}
+
+/// Whether the value after `"tell":` is spelt like NaN or an infinity.
+fn tells_non_finite(text: &str) -> bool {
+    let Some((_, after_key)) = text.split_once("\"tell\"") else {
+        return false;
+    };
+    let Some((_, value)) = after_key.split_once(':') else {
+        return false;
+    };
+    let value = value
+        .trim_start()
+        .trim_start_matches(['+', '-'])
+        .to_ascii_lowercase();
+    value.starts_with("nan") || value.starts_with("inf")
 }
 
 fn build_config(parsed: SessionConfig) -> Result<OptimizerConfig, Error> {
@@ -379,6 +393,15 @@ mod tests {
     }
 
     #[test]
+    fn current_setting_is_asked_first() {
+        let input = r#"{"space": {"led_power": [0, 1], "exposure_us": [100, 16000]}, "current": {"led_power": 0.25, "exposure_us": 4000}}"#;
+        let (code, lines) = run(&format!("{input}\n"));
+        assert_eq!(code, EXIT_BAD_INPUT, "input ends after the first ask");
+        assert_eq!(lines[0]["ask"]["led_power"], 0.25);
+        assert_eq!(lines[0]["ask"]["exposure_us"], 4000.0);
+    }
+
+    #[test]
     fn early_stop_is_reported() {
         // A constant objective: the best values are identical after the initial design.
         let mut input = String::from(
@@ -423,7 +446,11 @@ mod tests {
             assert!(e.contains("line 2"), "{bad}: {e}");
         }
         let (_, lines) = run(&format!("{CONFIG}\n{{\"tell\": NaN}}\n"));
-        assert!(error_of(&lines).contains("finite"));
+        assert!(error_of(&lines).contains("NaN and Infinity are not allowed"));
+        // A key that merely contains "inf" is an unknown key, not a NaN.
+        let (_, lines) = run(&format!("{CONFIG}\n{{\"tell\": 1, \"info\": 2}}\n"));
+        let e = error_of(&lines);
+        assert!(e.contains("unknown field") && !e.contains("NaN"), "{e}");
     }
 
     #[test]
