@@ -1,13 +1,48 @@
-# The default NightHawk graph. Until the simulated culvert operators land (capture/sim, score/*,
-# trigger, optimize, actuate), it is the installation check: a pattern source and a checking sink.
-name: nighthawk
+# The default NightHawk graph: the simulated culvert mission, closed loop.
+#
+#   camera ─frames→ small ─frames→ score ─scores→ trigger ─events, scores→ optimize ─setpoints→ actuate
+#     ▲  ▲                                                                │ robot          │ led, camera_control
+#     │  └───────────────────────── pause / resume ────────────────────────┘                │
+#     └──────────────────────────────────── LED power, exposure ─────────────────────────────┘
+#
+# Lockstep: the simulator renders the next frame once actuate has answered the last one, so the
+# same seed gives the same mission, frame for frame. `nighthawk operators` documents every param.
+name: culvert
 nodes:
   - id: camera
-    operator: debug/pattern
-    params: { width: 640, height: 480, fps: 30, frames: 300 }
-    outputs: [frames]
-  - id: check
-    operator: debug/check
-    params: { expect_frames: 300 }
+    operator: capture/sim
+    params: { mode: lockstep, width: 640, height: 480, fps: 30, seed: 7, exposure_us: 2000 }
     inputs:
-      frames: { source: camera/frames, queue: latest }
+      led: actuate/led
+      control: actuate/camera_control
+      robot: optimize/robot
+    outputs: [frames]
+  - id: small
+    operator: downsample
+    params: { width: 160, height: 120 }
+    inputs: { frames: camera/frames }
+    outputs: [frames]
+  - id: score
+    operator: score/r2d2
+    params: { model: faster2d2, threads: 1 }
+    inputs: { frames: small/frames }
+    outputs: [scores]
+  - id: trigger
+    operator: trigger
+    params: { epsilon_rel: 0.15, consecutive: 3, cooldown_frames: 15 }
+    inputs: { scores: score/scores, optimum: optimize/optimum }
+    outputs: [events, scores]
+  - id: optimize
+    operator: optimize
+    params: { max_evaluations: 20, n_initial: 5, settle_frames: 1, fps: 30, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000 }
+    inputs: { events: trigger/events, scores: trigger/scores }
+    outputs: [setpoints, optimum, status, robot]
+  - id: actuate
+    operator: actuate
+    params: { led: { driver: sim } }
+    inputs: { setpoints: optimize/setpoints }
+    outputs: [camera_control, led, applied]
+  - id: console
+    operator: report/console
+    params: { fps: 30 }
+    inputs: { scores: score/scores, status: optimize/status }

@@ -56,6 +56,13 @@ enum Command {
     Clean,
     /// Render simulated frames to PNG files with per-frame metadata, for inspection.
     Sim(sim_cmd::SimArgs),
+    /// Drive the Bayesian optimiser from another process over JSON lines on stdin/stdout
+    /// (see the README for the protocol).
+    Optimize {
+        /// Speak the ask/tell protocol (the only mode).
+        #[arg(long, required = true)]
+        ask_tell: bool,
+    },
     /// Score image files (R2D2 M_feat and the classic metrics) without running a graph.
     Score(score_cmd::ScoreArgs),
     /// Benchmarks that print a table.
@@ -76,7 +83,11 @@ fn registry() -> Registry {
         .register::<nighthawk_score::ScoreNode<nighthawk_score::MeanIntensity>>()
         .register::<nighthawk_score::ScoreNode<nighthawk_score::Shim>>()
         .register::<nighthawk_score::ScoreNode<nighthawk_score::SoftPerc>>()
-        .register::<nighthawk_score::ScoreNode<nighthawk_score::Ewg>>();
+        .register::<nighthawk_score::ScoreNode<nighthawk_score::Ewg>>()
+        .register::<nighthawk_trigger::Trigger>()
+        .register::<nighthawk_optimize::EpisodeDriver>()
+        .register::<nighthawk_actuate::Actuate>()
+        .register::<nighthawk_report::Console>();
     registry
 }
 
@@ -241,6 +252,11 @@ fn main() -> ExitCode {
         Command::Clean => clean(),
         Command::Sim(args) => sim_cmd::run(args),
         Command::Score(args) => score_cmd::run(args),
+        Command::Optimize { ask_tell: _ } => {
+            let code =
+                nighthawk_optimize::run_ask_tell(std::io::stdin().lock(), std::io::stdout().lock());
+            return ExitCode::from(u8::try_from(code).unwrap_or(1));
+        }
         Command::Bench { which } => bench::run(which),
     };
     match result {

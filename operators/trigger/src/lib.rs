@@ -244,11 +244,14 @@ impl Operator for Trigger {
             "explicit requests (e.g. from the Zenoh bridge)",
         ),
     ];
-    const OUTPUTS: &'static [PortDecl] = &[PortDecl::required(
-        "events",
-        MessageKind::TriggerEvent,
-        "requests to optimise",
-    )];
+    const OUTPUTS: &'static [PortDecl] = &[
+        PortDecl::required("events", MessageKind::TriggerEvent, "requests to optimise"),
+        PortDecl::optional(
+            "scores",
+            MessageKind::Score,
+            "every score, forwarded after its event",
+        ),
+    ];
     type Params = TriggerParams;
 
     fn new(params: TriggerParams, ctx: &mut Context) -> Result<Self, OperatorError> {
