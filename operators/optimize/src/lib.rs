@@ -89,6 +89,7 @@
 //! the output cannot be written.
 
 mod acquisition;
+mod episode;
 mod bfgs;
 mod error;
 mod gp;
@@ -104,6 +105,7 @@ mod space;
 mod tests;
 
 pub use acquisition::{expected_improvement, probability_of_improvement, Acquisition};
+pub use episode::{EpisodeDriver, EpisodeParams};
 pub use error::Error;
 pub use gp::{FitOptions, GaussianProcess, Hyperparameters, Prediction};
 pub use kernel::Kernel;
