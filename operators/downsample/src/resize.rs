@@ -422,9 +422,13 @@ fn convert_row<const C: usize>(bytes: &[u8], format: PixelFormat, line: &mut [f6
     }
 }
 
-/// Round half away from zero (`f64::round`), then clamp: weights may sum to a hair over 1.
+/// Clamp (weights may sum to a hair over 1), then round half away from zero. Spelled out
+/// rather than `f64::round`, which is a libm call on baseline x86-64.
 fn to_u8(value: f64) -> u8 {
-    value.round().clamp(0.0, 255.0) as u8
+    let v = value.clamp(0.0, 255.0);
+    let whole = v as u8;
+    // `v - whole` is exact, and `whole` is 255 only when v is 255 exactly: no overflow.
+    whole + u8::from(v - f64::from(whole) >= 0.5)
 }
 
 /// One-off [`Resizer::gray`]; build a [`Resizer`] instead to reuse its tables across frames.

@@ -253,60 +253,58 @@ fn row_padding_changes_nothing() {
     }
 }
 
+/// Fastest of 30 batches of 10 calls: the machine running tests is usually shared, and the
+/// minimum is the estimate least inflated by other load.
+fn per_call(mut call: impl FnMut()) -> std::time::Duration {
+    (0..30)
+        .map(|_| {
+            let start = std::time::Instant::now();
+            for _ in 0..10 {
+                call();
+            }
+            start.elapsed() / 10
+        })
+        .min()
+        .unwrap_or_default()
+}
+
 /// Time per 640x480 -> 160x120 call; run it in release mode:
 /// `cargo test --release -p nighthawk-downsample --test inter_area -- --ignored --nocapture`.
 #[test]
 #[ignore = "timing, not a check; run in release mode"]
 fn timing_640x480_to_160x120() {
-    let resizer = Resizer::new(640, 480, 160, 120).unwrap();
     let mut out = vec![0u8; 160 * 120 * 3];
-    for format in [
-        PixelFormat::Mono8,
-        PixelFormat::Mono16,
-        PixelFormat::Rgb8,
-        PixelFormat::Bgr8,
-    ] {
-        let src = pixels(
-            if format == PixelFormat::Bgr8 {
+    // 641x479 takes the weighted (non-integer) path, 640x480 the box path.
+    for (width, height) in [(640, 480), (641, 479)] {
+        let resizer = Resizer::new(width, height, 160, 120).unwrap();
+        for format in [
+            PixelFormat::Mono8,
+            PixelFormat::Mono16,
+            PixelFormat::Rgb8,
+            PixelFormat::Bgr8,
+        ] {
+            // BGR timing needs only bytes; the RGB rule supplies them.
+            let generated = if format == PixelFormat::Bgr8 {
                 PixelFormat::Rgb8
             } else {
                 format
-            },
-            1,
-            640,
-            480,
-        );
-        let stride = 640 * format.bytes_per_pixel();
-        let runs = 300;
-        let start = std::time::Instant::now();
-        for _ in 0..runs {
-            resizer
-                .gray(std::hint::black_box(&src), stride, format, &mut out)
-                .unwrap();
+            };
+            let src = pixels(generated, 1, width, height);
+            let stride = width * format.bytes_per_pixel();
+            let gray = per_call(|| {
+                resizer
+                    .gray(std::hint::black_box(&src), stride, format, &mut out)
+                    .unwrap()
+            });
+            let rgb = per_call(|| {
+                resizer
+                    .rgb(std::hint::black_box(&src), stride, format, &mut out)
+                    .unwrap()
+            });
+            println!(
+                "{width}x{height} {} -> 160x120: gray {gray:?}, rgb {rgb:?} per call",
+                format.name()
+            );
         }
-        let gray = start.elapsed() / runs;
-        let start = std::time::Instant::now();
-        for _ in 0..runs {
-            resizer
-                .rgb(std::hint::black_box(&src), stride, format, &mut out)
-                .unwrap();
-        }
-        let rgb = start.elapsed() / runs;
-        println!("{}: gray {gray:?}, rgb {rgb:?} per call", format.name());
     }
-    // Same factor, other sizes: 641x479 takes the weighted (non-integer) path.
-    let resizer = Resizer::new(641, 479, 160, 120).unwrap();
-    let src = pixels(PixelFormat::Mono8, 2, 641, 479);
-    let start = std::time::Instant::now();
-    for _ in 0..300 {
-        resizer
-            .gray(
-                std::hint::black_box(&src),
-                641,
-                PixelFormat::Mono8,
-                &mut out,
-            )
-            .unwrap();
-    }
-    println!("641x479 mono8: gray {:?} per call", start.elapsed() / 300);
 }
