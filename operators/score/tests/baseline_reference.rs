@@ -4,7 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
-use nighthawk_score::baseline::{ewg, m_shim, m_softperc, mean_intensity_error, GrayImage};
+use nighthawk_score::baseline::{
+    ewg, m_shim, m_softperc, mean_intensity_error, GrayImage, MetricError,
+};
 use serde_json::Value;
 
 /// `shared/` sits beside the repository (here and in CI's fresh clone alike).
@@ -25,6 +27,16 @@ fn reference() -> Value {
 
 const RELATIVE_TOLERANCE: f64 = 1e-6;
 
+type Metric = fn(&GrayImage) -> Result<f64, MetricError>;
+
+/// Each metric under its key in the reference.
+const METRICS: [(&str, Metric); 4] = [
+    ("mean_intensity_error", mean_intensity_error),
+    ("m_shim", m_shim),
+    ("m_softperc", m_softperc),
+    ("ewg", ewg),
+];
+
 fn field<'a>(case: &'a Value, key: &str) -> &'a Value {
     case.get(key)
         .unwrap_or_else(|| panic!("case lacks {key:?}: {case}"))
@@ -38,15 +50,8 @@ fn as_usize(value: &Value) -> usize {
 
 /// Checks all four metrics of one case; returns a description of each mismatch.
 fn check(name: &str, case: &Value, image: &GrayImage) -> Vec<String> {
-    type Metric = fn(&GrayImage) -> Result<f64, nighthawk_score::baseline::MetricError>;
-    let metrics: [(&str, Metric); 4] = [
-        ("mean_intensity_error", mean_intensity_error),
-        ("m_shim", m_shim),
-        ("m_softperc", m_softperc),
-        ("ewg", ewg),
-    ];
     let mut failures = Vec::new();
-    for (key, metric) in metrics {
+    for (key, metric) in METRICS {
         let expected = field(case, key)
             .as_f64()
             .unwrap_or_else(|| panic!("{name}: {key} is not a number"));
@@ -134,20 +139,19 @@ fn timing_at_160x120() {
     let path = reference_dir().join("images/gravel_160x120.png");
     let grey = image::open(&path).unwrap().to_luma8();
     let image = GrayImage::new(160, 120, 160, grey.as_raw()).unwrap();
-    type Metric = fn(&GrayImage) -> Result<f64, nighthawk_score::baseline::MetricError>;
-    let metrics: [(&str, Metric); 4] = [
-        ("mean_intensity_error", mean_intensity_error),
-        ("m_shim", m_shim),
-        ("m_softperc", m_softperc),
-        ("ewg", ewg),
-    ];
-    for (name, metric) in metrics {
-        let runs = 2000;
-        let start = std::time::Instant::now();
-        for _ in 0..runs {
-            std::hint::black_box(metric(std::hint::black_box(&image)).unwrap());
-        }
-        let per_call = start.elapsed() / runs;
+    for (name, metric) in METRICS {
+        // Fastest of 50 batches of 20 calls: the machine running tests is usually shared, and
+        // the minimum is the estimate least inflated by other load.
+        let per_call = (0..50)
+            .map(|_| {
+                let start = std::time::Instant::now();
+                for _ in 0..20 {
+                    std::hint::black_box(metric(std::hint::black_box(&image)).unwrap());
+                }
+                start.elapsed() / 20
+            })
+            .min()
+            .unwrap_or_default();
         println!("{name}: {per_call:?} per call at 160x120");
     }
 }
