@@ -5,8 +5,10 @@
 //! (for integer factors, the exact box mean). The per-axis spans and weights are those OpenCV
 //! computes (`computeResizeAreaTab`, its 1e-3 sliver threshold and its weights rounded to f32
 //! included, and its integer-factor fast path), and they are accumulated in float64 in OpenCV's
-//! order: on float64 input OpenCV gives bit-identical sums, so outputs match it exactly once
-//! rounded the same way.
+//! order: each source row across, then the rows down. On float64 input OpenCV then gives the
+//! same sums (bit for bit on its weighted path and for 4-pixel-wide boxes; its box path groups
+//! other widths' additions differently, a last-bit difference at most), so outputs match it
+//! exactly once rounded the same way (tests/inter_area.rs checks this against OpenCV 4.10).
 //!
 //! Conversions happen per source pixel before averaging, in float64: grey is Rec. 601 luma
 //! 0.299 R + 0.587 G + 0.114 B; mono16 (little-endian) is scaled to 8 bits by 1/257. Results are
