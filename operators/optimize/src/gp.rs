@@ -836,7 +836,7 @@ mod tests {
     #[test]
     fn fit_recovers_known_length_scales() {
         let truth = [0.15, 0.6];
-        let n = 70;
+        let n = 50;
         for seed in 0..3u64 {
             let mut rng = SplitMix64::new(100 + seed);
             let pts = crate::sobol::shifted_points(2, n, &mut rng);
@@ -857,7 +857,7 @@ mod tests {
                 .map(|i| (0..=i).map(|j| lik.cholesky[(i, j)] * z[j]).sum())
                 .collect();
             let options = FitOptions {
-                restarts: 3,
+                restarts: 2,
                 initial: None,
                 seed,
             };

@@ -33,12 +33,12 @@
 //!   argmax of the posterior mean over observed and candidate points, with mean and std), the
 //!   number of evaluations and the stop reason.
 //! * **Warm start** ([`WarmStart`]): a new run can be seeded with a previous run's
-//!   observations, their noise variance inflated because the scene moved, and a 1-point
-//!   initial design (the current setting or the previous best). It is **opt-in**: on a
-//!   shifted Branin benchmark (20 seeds, `benches/optimizer.rs`) it cut the median evaluations
-//!   to within 1 % of the optimum from 8 to 3 after a small scene change, but raised them from
-//!   5–6.5 to 7 (one seed in 20 missed within 30) after a large one. Use it when the scene is
-//!   known to have changed little.
+//!   observations, their noise variance inflated (default +0.1 in normalised units) because
+//!   the scene moved, and a 1-point initial design (the current setting or the previous best).
+//!   It is **opt-in**: on a shifted Branin benchmark (20 seeds, `benches/optimizer.rs`) it cut
+//!   the median evaluations to within 1 % of the optimum from 8 to 2 after a small scene change
+//!   (shift by 10 % of the axes), but raised them from 5–7 to 9 (2 of 20 seeds missed within 30)
+//!   after a large one (25 %). Use it when the scene is known to have changed little.
 //!
 //! The same configuration and seed give the same sequence of asks for the same tells.
 //!

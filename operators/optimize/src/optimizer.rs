@@ -19,6 +19,12 @@ const STREAM_FIT: u64 = 2 << 32;
 const STREAM_CANDIDATES: u64 = 3 << 32;
 const STREAM_PREDICTED_BEST: u64 = 4 << 32;
 
+/// Limits that keep a configuration from asking for absurd amounts of memory or time (the
+/// initial design and candidate sets are allocated up front).
+const MAX_EVALUATIONS_LIMIT: usize = 1000;
+const MAX_CANDIDATES: usize = 1_000_000;
+const MAX_RESTARTS: usize = 100;
+
 /// Whether the early-stop δ is absolute or a fraction of the observed value range.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -130,17 +136,29 @@ impl OptimizerConfig {
                 expected,
             })
         };
-        if self.max_evaluations == 0 {
-            return invalid("max_evaluations", 0.0, "at least 1");
+        if self.max_evaluations == 0 || self.max_evaluations > MAX_EVALUATIONS_LIMIT {
+            return invalid(
+                "max_evaluations",
+                self.max_evaluations as f64,
+                "between 1 and 1000 (the model's cost grows with the cube of the observations)",
+            );
         }
         if self.n_initial == 0 {
             return invalid("n_initial", 0.0, "at least 1 initial point");
         }
-        if self.candidates == 0 {
-            return invalid("candidates", 0.0, "at least 1");
+        if self.candidates == 0 || self.candidates > MAX_CANDIDATES {
+            return invalid(
+                "candidates",
+                self.candidates as f64,
+                "between 1 and 1000000",
+            );
         }
-        if self.hyperparameter_restarts == 0 {
-            return invalid("hyperparameter_restarts", 0.0, "at least 1");
+        if self.hyperparameter_restarts == 0 || self.hyperparameter_restarts > MAX_RESTARTS {
+            return invalid(
+                "hyperparameter_restarts",
+                self.hyperparameter_restarts as f64,
+                "between 1 and 100",
+            );
         }
         match self.acquisition {
             Acquisition::ExpectedImprovement { xi }

@@ -484,11 +484,14 @@ mod tests {
         let (code, lines) = run(r#"{"space": {"led_power": [0, 1], "exposure_us": [16000, 100]}}"#);
         assert_eq!(code, EXIT_BAD_INPUT);
         assert!(error_of(&lines).contains("inverted"));
-        let (code, lines) = run(
-            r#"{"space": {"led_power": [0, 1], "exposure_us": [100, 16000]}, "max_evaluations": 0}"#,
-        );
-        assert_eq!(code, EXIT_BAD_INPUT);
-        assert!(error_of(&lines).contains("max_evaluations"));
+        // A zero or absurd budget is refused before anything is allocated for it.
+        for budget in ["0", "1000000000000"] {
+            let (code, lines) = run(&format!(
+                r#"{{"space": {{"led_power": [0, 1], "exposure_us": [100, 16000]}}, "max_evaluations": {budget}, "n_initial": {budget}}}"#
+            ));
+            assert_eq!(code, EXIT_BAD_INPUT);
+            assert!(error_of(&lines).contains("max_evaluations"));
+        }
     }
 
     #[test]
