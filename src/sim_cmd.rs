@@ -1,10 +1,9 @@
 //! `nighthawk sim`: renders the simulated culvert to PNG files and a CSV of per-frame metadata.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context as _, Result};
-use nighthawk_capture::sim::{FrameInfo, SimConfig, SimPixelFormat, Simulator};
+use nighthawk_capture::sim::{FrameInfo, SimConfig, SimPixelFormat, Simulator, TraceWriter};
 
 #[derive(clap::Args)]
 pub struct SimArgs {
@@ -80,10 +79,9 @@ fn render_sequence(args: &SimArgs, config: SimConfig) -> Result<()> {
     if args.auto_exposure {
         sim.set_auto_exposure(true);
     }
-    let mut csv = std::io::BufWriter::new(
-        std::fs::File::create(args.out.join("frames.csv")).context("cannot create frames.csv")?,
-    );
-    writeln!(csv, "seq,time_s,position_m,led_power,exposure_us,gain_db,mean_intensity,ambient_w_m2,paused,file")?;
+    let file =
+        std::fs::File::create(args.out.join("frames.csv")).context("cannot create frames.csv")?;
+    let mut trace = TraceWriter::new(std::io::BufWriter::new(file))?;
     let mut pixels = vec![0u8; sim.frame_bytes()];
     for _ in 0..args.frames {
         let info = sim.render(&mut pixels);
@@ -94,24 +92,12 @@ fn render_sequence(args: &SimArgs, config: SimConfig) -> Result<()> {
         } else {
             String::new()
         };
-        writeln!(
-            csv,
-            "{},{:.4},{:.3},{:.4},{:.1},{:.1},{:.2},{:.6},{},{file}",
-            info.header.seq,
-            info.time_s,
-            info.position_m,
-            info.header.led_power,
-            info.header.exposure_us,
-            info.header.gain_db,
-            info.mean_intensity,
-            info.ambient_w_m2,
-            info.paused
-        )?;
+        trace.row(&info, &file)?;
         if sim.mission_over() {
             break;
         }
     }
-    csv.flush()?;
+    trace.flush()?;
     println!("{} frames in {}", sim.frames_rendered(), args.out.display());
     Ok(())
 }

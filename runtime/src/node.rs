@@ -276,8 +276,10 @@ fn open_ports(
     let wake = WakeListener::open(&node, &wake_service_name(&graph.name, &spec.id))?;
     let control = Waker::open(&node, &control_service_name(&graph.name))?;
     let mut inputs = Vec::new();
-    for input in &spec.inputs {
-        let Some(declared) = info.input(&input.name) else {
+    // Drained in the operator's declared order, not the YAML's: an operator can rely on seeing
+    // one input's messages before another's that were sent later.
+    for declared in info.inputs {
+        let Some(input) = spec.inputs.iter().find(|input| input.name == declared.name) else {
             continue;
         };
         let Some((_, settings)) =

@@ -9,7 +9,9 @@ use nighthawk_runtime::{
 };
 use tracing::{debug, info, warn};
 
-use crate::sim::{SimConfig, SimMode, Simulator};
+use crate::sim::{SimConfig, SimMode, Simulator, TraceWriter};
+
+type Trace = TraceWriter<std::io::BufWriter<std::fs::File>>;
 
 pub struct SimCamera {
     sim: Simulator,
@@ -22,6 +24,7 @@ pub struct SimCamera {
     late_frames: u64,
     started_wall: Instant,
     finished: bool,
+    trace: Option<Trace>,
 }
 
 impl SimCamera {
@@ -56,6 +59,11 @@ impl SimCamera {
         let mut loan = output.loan(template)?;
         let info = self.sim.render(loan.pixels_mut());
         *loan.header_mut() = info.header;
+        if let Some(trace) = &mut self.trace {
+            trace
+                .row(&info, "")
+                .map_err(|e| OperatorError::Failed(format!("cannot write the trace: {e}")))?;
+        }
         loan.send()?;
         self.last_frame_wall = Instant::now();
         if self.clock_input.is_some() {
@@ -94,15 +102,17 @@ impl Operator for SimCamera {
             MessageKind::LedCommand,
             "LED power for the simulated LED",
         ),
-        PortDecl::optional(
-            "control",
-            MessageKind::CameraControl,
-            "exposure, gain, auto-exposure on/off",
-        ),
+        // Commands that change the next frame come before `control`, which (in lockstep)
+        // releases it: inputs are drained in this order.
         PortDecl::optional(
             "robot",
             MessageKind::RobotCommand,
             "pause / resume the walk",
+        ),
+        PortDecl::optional(
+            "control",
+            MessageKind::CameraControl,
+            "exposure, gain, auto-exposure on/off",
         ),
         PortDecl::optional(
             "advance",
@@ -122,6 +132,25 @@ impl Operator for SimCamera {
         let fps = params.fps;
         let timeout = Duration::from_millis(params.lockstep_timeout_ms.max(1));
         let started = Instant::now();
+        let trace = match &params.trace {
+            Some(path) => {
+                let file = std::fs::File::create(path).map_err(|e| {
+                    OperatorError::Config(format!(
+                        "cannot create the trace {}: {e}",
+                        path.display()
+                    ))
+                })?;
+                Some(
+                    TraceWriter::new(std::io::BufWriter::new(file)).map_err(|e| {
+                        OperatorError::Config(format!(
+                            "cannot write the trace {}: {e}",
+                            path.display()
+                        ))
+                    })?,
+                )
+            }
+            None => None,
+        };
         let sim = Simulator::new(params).map_err(|e| OperatorError::Config(e.to_string()))?;
         debug!(elapsed = ?started.elapsed(), "culvert generated");
         let clock_input = match mode {
@@ -146,6 +175,7 @@ impl Operator for SimCamera {
             late_frames: 0,
             started_wall: Instant::now(),
             finished: false,
+            trace,
         })
     }
 
@@ -232,6 +262,11 @@ impl Operator for SimCamera {
             }
             Event::Input { .. } => Ok(()),
             Event::Stop => {
+                if let Some(trace) = &mut self.trace {
+                    trace.flush().map_err(|e| {
+                        OperatorError::Failed(format!("cannot write the trace: {e}"))
+                    })?;
+                }
                 info!(
                     frames = self.sim.frames_rendered(),
                     position_m = self.sim.position_m(),

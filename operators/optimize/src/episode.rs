@@ -298,6 +298,8 @@ impl EpisodeDriver {
             }
         };
         let message = self.status_message(state);
+        // Resume before the setpoint: a lockstep camera renders its next frame on the setpoint.
+        self.robot(RobotAction::Resume)?;
         let current = self.current.clone();
         self.send_setpoint(current, frame_seq)?;
         if let Some(output) = &self.optimum {
@@ -313,7 +315,7 @@ impl EpisodeDriver {
             output.send(message)?;
         }
         self.episode = None;
-        self.robot(RobotAction::Resume)
+        Ok(())
     }
 
     fn on_score(&mut self, score: Score) -> Result<(), OperatorError> {

@@ -35,6 +35,9 @@ impl Default for ConsoleParams {
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct EpisodeSummary {
     pub episode: u64,
+    /// Seq of the last frame scored before the episode started, and when it ended.
+    pub start_frame: u64,
+    pub end_frame: u64,
     pub aborted: bool,
     pub evaluations: u32,
     pub frames: u32,
@@ -62,6 +65,7 @@ pub struct Console {
     led_sum: f64,
     last_score: Option<Score>,
     optimizing: Option<OptimizerStatus>,
+    episode_start_frame: u64,
     last_draw: Instant,
     drawn: bool,
 }
@@ -172,6 +176,7 @@ impl Operator for Console {
             led_sum: 0.0,
             last_score: None,
             optimizing: None,
+            episode_start_frame: 0,
             last_draw: Instant::now() - Duration::from_secs(1),
             drawn: false,
         })
@@ -200,11 +205,18 @@ impl Operator for Console {
             } => {
                 let status = expect_message::<OptimizerStatus>("status", data)?;
                 match OptimizerState::try_from(status.state) {
-                    Ok(OptimizerState::Optimizing) => self.optimizing = Some(status),
+                    Ok(OptimizerState::Optimizing) => {
+                        if self.optimizing.is_none() {
+                            self.episode_start_frame = self.last_score.map_or(0, |s| s.frame_seq);
+                        }
+                        self.optimizing = Some(status);
+                    }
                     Ok(state @ (OptimizerState::Normal | OptimizerState::Aborted)) => {
                         self.optimizing = None;
                         self.summary.episodes.push(EpisodeSummary {
                             episode: status.episode,
+                            start_frame: self.episode_start_frame,
+                            end_frame: self.last_score.map_or(0, |s| s.frame_seq),
                             aborted: state == OptimizerState::Aborted,
                             evaluations: status.evaluations,
                             frames: status.frames,

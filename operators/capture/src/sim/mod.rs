@@ -124,6 +124,8 @@ pub struct SimConfig {
     pub led_power: f32,
     /// Render threads.
     pub threads: u32,
+    /// Write every frame's metadata (position, P, Δt, mean, paused …) as CSV to this file.
+    pub trace: Option<std::path::PathBuf>,
 }
 
 impl Default for SimConfig {
@@ -174,6 +176,7 @@ impl Default for SimConfig {
             ae_target: 0.5,
             led_power: 0.0,
             threads: 2,
+            trace: None,
         }
     }
 }
@@ -671,6 +674,43 @@ impl Simulator {
         let ratio = (target / mean_intensity.max(0.5)).clamp(0.25, 4.0) as f64;
         (self.exposure_us * ratio.powf(0.8))
             .clamp(self.config.exposure_min_us, self.config.max_exposure_us())
+    }
+}
+
+/// Per-frame metadata as CSV, the same for `nighthawk sim` and a `capture/sim` node's `trace`.
+pub struct TraceWriter<W: std::io::Write> {
+    out: W,
+}
+
+impl<W: std::io::Write> TraceWriter<W> {
+    pub const HEADER: &'static str =
+        "seq,time_s,position_m,led_power,exposure_us,gain_db,mean_intensity,ambient_w_m2,paused,auto_exposure,file";
+
+    pub fn new(mut out: W) -> std::io::Result<Self> {
+        writeln!(out, "{}", Self::HEADER)?;
+        Ok(Self { out })
+    }
+
+    /// One frame; `file` names the image saved for it, if any.
+    pub fn row(&mut self, info: &FrameInfo, file: &str) -> std::io::Result<()> {
+        writeln!(
+            self.out,
+            "{},{:.4},{:.4},{:.4},{:.1},{:.1},{:.2},{:.6},{},{},{file}",
+            info.header.seq,
+            info.time_s,
+            info.position_m,
+            info.header.led_power,
+            info.header.exposure_us,
+            info.header.gain_db,
+            info.mean_intensity,
+            info.ambient_w_m2,
+            info.paused,
+            info.auto_exposure
+        )
+    }
+
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()
     }
 }
 
