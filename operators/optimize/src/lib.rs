@@ -1,7 +1,8 @@
 //! Online Bayesian optimisation of a robot camera's LED power and exposure time (and
 //! optionally sensor gain), maximising an image-utility score with as few frames as possible.
 //!
-//! A pure library: no runtime, no frames. The caller evaluates settings and reports scores.
+//! The optimiser needs no runtime and no frames: the caller evaluates settings and reports
+//! scores.
 //!
 //! # How it works
 //!
@@ -16,8 +17,8 @@
 //!   noise, on outputs normalised to zero mean and unit variance. Signal variance, one length
 //!   scale per axis and noise variance maximise the log marginal likelihood (analytic
 //!   gradients, bounded quasi-Newton in log space, 2 starts: the previous fit (a default for
-//!   the first fit) and a random one). The Cholesky factorisation (faer) escalates diagonal jitter when the kernel
-//!   matrix is ill-conditioned and reports the jitter used.
+//!   the first fit) and a random one). The Cholesky factorisation (faer) escalates diagonal
+//!   jitter when the kernel matrix is ill-conditioned and reports the jitter used.
 //! * **Acquisition** ([`Acquisition`]): expected improvement with ξ = 0.01 on normalised
 //!   outputs by default; probability of improvement and the confidence bound ("LCB") are
 //!   selectable. Maximised over 512 Sobol candidates, the best three and the incumbent then
