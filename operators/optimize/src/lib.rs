@@ -90,6 +90,7 @@
 //! the output cannot be written.
 
 mod acquisition;
+#[cfg(feature = "operator")]
 mod episode;
 mod bfgs;
 mod error;
@@ -106,6 +107,7 @@ mod space;
 mod tests;
 
 pub use acquisition::{expected_improvement, probability_of_improvement, Acquisition};
+#[cfg(feature = "operator")]
 pub use episode::{EpisodeDriver, EpisodeParams};
 pub use error::Error;
 pub use gp::{FitOptions, GaussianProcess, Hyperparameters, Prediction};
