@@ -221,7 +221,7 @@ const HEADWALL_TOP_M: f32 = 1.5;
 
 impl Optics {
     /// Radiance (per channel) of pixel `index` with the camera at `z_m`.
-    #[inline]
+    #[inline(always)]
     fn radiance(
         &self,
         index: usize,

@@ -79,7 +79,7 @@ impl Level {
 
     /// Bilinear lookup of the `N` channels `channels` at `u` columns around and `v` rows along
     /// (texel centres at +0.5).
-    #[inline]
+    #[inline(always)]
     fn bilinear<const N: usize>(&self, u: f32, v: f32, channels: [usize; N]) -> [f32; N] {
         let v = (v - 0.5).clamp(0.0, (self.rows - 1) as f32);
         let u = u - 0.5;
@@ -104,11 +104,13 @@ impl Level {
             self.texel(row1, column0),
             self.texel(row1, column1),
         );
-        channels.map(|i| {
+        let mut out = [0.0f32; N];
+        for (value, &i) in out.iter_mut().zip(channels.iter()) {
             let top = a[i] as f32 + (b[i] as f32 - a[i] as f32) * fu;
             let bottom = c[i] as f32 + (d[i] as f32 - c[i] as f32) * fu;
-            top + (bottom - top) * fv
-        })
+            *value = top + (bottom - top) * fv;
+        }
+        out
     }
 }
 
@@ -205,7 +207,7 @@ impl Wall {
     /// (albedo, wetness, algae) at `u` full-resolution texels around and `z_m` along the pipe,
     /// from mip level `level`, with fine grain of relative amplitude `grain` (0: none). With
     /// `mono` the albedo is the grey one with the algae baked in, and algae is 0.
-    #[inline]
+    #[inline(always)]
     pub fn sample(
         &self,
         u: f32,
@@ -376,7 +378,7 @@ impl Tile {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     pub fn sample(&self, x_m: f32, y_m: f32) -> f32 {
         // `size` is a power of two: masking wraps negative coordinates too.
         let mask = self.size as i64 - 1;
