@@ -133,7 +133,14 @@ fn print_graph(graph: &Graph, registry: &Registry) {
             nighthawk_runtime::RestartPolicy::Never => "",
             nighthawk_runtime::RestartPolicy::OnFailure => ", restart on failure",
         };
-        println!("  {:<12} {:<20} {mode}{restart}", node.id, node.operator);
+        let wait = match node.wait {
+            nighthawk_runtime::graph::WaitMode::Event => "",
+            nighthawk_runtime::graph::WaitMode::Poll => ", polls its inputs",
+        };
+        println!(
+            "  {:<12} {:<20} {mode}{restart}{wait}",
+            node.id, node.operator
+        );
     }
     println!("edges:");
     for node in &graph.nodes {

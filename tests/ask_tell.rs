@@ -21,8 +21,14 @@ fn a_caller_process_drives_the_optimiser_to_done() {
         let message: serde_json::Value = serde_json::from_str(&line).expect("json");
         if let Some(ask) = message.get("ask") {
             asks += 1;
-            let (p, t) = (ask["led_power"].as_f64().expect("P"), ask["exposure_us"].as_f64().expect("Δt"));
-            assert!((0.0..=1.0).contains(&p) && (100.0..=16000.0).contains(&t), "{line}");
+            let (p, t) = (
+                ask["led_power"].as_f64().expect("P"),
+                ask["exposure_us"].as_f64().expect("Δt"),
+            );
+            assert!(
+                (0.0..=1.0).contains(&p) && (100.0..=16000.0).contains(&t),
+                "{line}"
+            );
             // A smooth landscape with its peak at P = 0.6, Δt = 4 ms.
             let value = -(p - 0.6).powi(2) - (t.ln() - 4000f64.ln()).powi(2);
             writeln!(stdin, r#"{{"tell": {value}}}"#).expect("tell");
@@ -56,6 +62,9 @@ fn bad_input_gets_an_error_line_and_a_failing_exit() {
         assert!(!output.status.success(), "{bad}");
         let line = String::from_utf8_lossy(&output.stdout);
         let message: serde_json::Value = serde_json::from_str(line.trim()).expect("one json line");
-        assert!(message["error"].as_str().is_some_and(|e| !e.is_empty()), "{line}");
+        assert!(
+            message["error"].as_str().is_some_and(|e| !e.is_empty()),
+            "{line}"
+        );
     }
 }

@@ -60,7 +60,13 @@ struct CheckReport {
     latency_median_us: f64,
 }
 
-fn pattern_graph(name: &str, report: &Path, source_process: &str, sink_process: &str) -> String {
+fn pattern_graph(
+    name: &str,
+    report: &Path,
+    source_process: &str,
+    sink_process: &str,
+    sink_wait: &str,
+) -> String {
     format!(
         "name: {name}
 nodes:
@@ -72,6 +78,7 @@ nodes:
   - id: sink
     operator: debug/check
     process: {sink_process}
+    wait: {sink_wait}
     params: {{ expect_frames: 1200, require_every_frame: true, report: {} }}
     inputs:
       frames: {{ source: source/frames, queue: lossless, depth: 4 }}
@@ -80,14 +87,14 @@ nodes:
     )
 }
 
-fn run_pattern(name: &str, source_process: &str, sink_process: &str) {
+fn run_pattern(name: &str, source_process: &str, sink_process: &str, sink_wait: &str) {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().expect("tempdir");
     let report_path = dir.path().join("report.json");
     let graph = write_graph(
         dir.path(),
         name,
-        &pattern_graph(name, &report_path, source_process, sink_process),
+        &pattern_graph(name, &report_path, source_process, sink_process, sink_wait),
     );
     let before = shm_entries();
     let output = nighthawk()
@@ -113,17 +120,22 @@ fn run_pattern(name: &str, source_process: &str, sink_process: &str) {
 
 #[test]
 fn thread_graph_passes_1200_frames_without_loss() {
-    run_pattern("threads", "thread", "thread");
+    run_pattern("threads", "thread", "thread", "event");
 }
 
 #[test]
 fn isolated_process_graph_passes_1200_frames_without_loss() {
-    run_pattern("processes", "isolated", "isolated");
+    run_pattern("processes", "isolated", "isolated", "event");
 }
 
 #[test]
 fn mixed_thread_and_process_graph_passes_frames() {
-    run_pattern("mixed", "thread", "isolated");
+    run_pattern("mixed", "thread", "isolated", "event");
+}
+
+#[test]
+fn a_polling_node_receives_every_frame_too() {
+    run_pattern("polling", "isolated", "isolated", "poll");
 }
 
 fn children_of(pid: u32) -> Vec<u32> {

@@ -42,6 +42,17 @@ pub enum ProcessMode {
     Isolated,
 }
 
+/// How a node waits for input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WaitMode {
+    /// Sleep until a producer's notification wakes the node (costs a scheduler wake-up, tens of
+    /// microseconds on a virtual machine).
+    #[default]
+    Event,
+    /// Busy-poll the inputs: about a microsecond per hop, at the price of a whole core.
+    Poll,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum RestartPolicy {
     #[default]
@@ -89,6 +100,7 @@ pub struct NodeSpec {
     pub outputs: Vec<OutputSpec>,
     pub process: ProcessMode,
     pub restart: RestartPolicy,
+    pub wait: WaitMode,
     pub location: Location,
 }
 
@@ -159,7 +171,7 @@ struct Parser {
 
 const TOP_LEVEL_KEYS: &[&str] = &["name", "nodes"];
 const NODE_KEYS: &[&str] = &[
-    "id", "operator", "params", "inputs", "outputs", "process", "restart",
+    "id", "operator", "params", "inputs", "outputs", "process", "restart", "wait",
 ];
 const INPUT_KEYS: &[&str] = &["source", "queue", "depth"];
 
@@ -407,6 +419,23 @@ impl Parser {
                 }
             },
         };
+        let wait = match mapping.get_scalar("wait") {
+            None => WaitMode::Event,
+            Some(value) => match value.as_str() {
+                "event" => WaitMode::Event,
+                "poll" => WaitMode::Poll,
+                other => {
+                    self.error(
+                        value.span(),
+                        Some(&id),
+                        DiagnosticKind::InvalidValue,
+                        format!("unknown wait mode `{other}`"),
+                        "allowed: `event` (default: sleep until notified) or `poll` (busy-wait, lowest latency)",
+                    );
+                    WaitMode::Event
+                }
+            },
+        };
         let restart = match mapping.get_scalar("restart") {
             None => RestartPolicy::Never,
             Some(value) => match value.as_str() {
@@ -435,6 +464,7 @@ impl Parser {
             outputs,
             process,
             restart,
+            wait,
         })
     }
 

@@ -13,7 +13,7 @@ use nighthawk_messages::{
 use tracing::{debug, error, info, info_span, warn};
 
 use crate::error::{NodeFailure, OperatorError, TransportError};
-use crate::graph::{Graph, NodeSpec, QueuePolicy, RestartPolicy};
+use crate::graph::{Graph, NodeSpec, QueuePolicy, RestartPolicy, WaitMode};
 use crate::ports::{
     control_service_name, create_node, output_service_name, wake_service_name, FrameInput,
     FrameOutput, FrameSample, IpcNode, MessageInput, Output, ServiceSettings, TypedInput,
@@ -450,11 +450,15 @@ fn run_operator(
         if stop.is_set() {
             break;
         }
-        let timeout = match next_tick {
-            Some(deadline) => deadline
+        let timeout = match (spec.wait, next_tick) {
+            (WaitMode::Poll, _) => {
+                std::hint::spin_loop();
+                Duration::ZERO
+            }
+            (WaitMode::Event, Some(deadline)) => deadline
                 .saturating_duration_since(Instant::now())
                 .min(STOP_POLL),
-            None => STOP_POLL,
+            (WaitMode::Event, None) => STOP_POLL,
         };
         ports.wake.wait(timeout, |id| {
             if id == WAKE_STOP {
