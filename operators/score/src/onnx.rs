@@ -102,13 +102,16 @@ pub fn runtime_library() -> Option<&'static Path> {
         .map(|(path, _)| path.as_path())
 }
 
-/// Where a model named in YAML (`r2d2`, `faster2d2`, their `-desc` variants, or a path) lives.
+/// Where a model named in YAML (`r2d2`, `faster2d2`, their `-desc` variants, `faster2d2-int8`,
+/// or a path) lives.
 pub fn resolve_model(name: &str) -> Result<PathBuf, ScoreError> {
     let file = match name {
         "r2d2" => "r2d2_WASF_N16.onnx",
         "faster2d2" => "faster2d2_WASF_N16.onnx",
         "r2d2-desc" => "r2d2_WASF_N16_desc.onnx",
         "faster2d2-desc" => "faster2d2_WASF_N16_desc.onnx",
+        // INT8 trunk (tools/quantize-r2d2): 1.9x faster on this CPU, Spearman 0.98 with fp32.
+        "faster2d2-int8" => "faster2d2_WASF_N16_int8.onnx",
         path => {
             let path = PathBuf::from(path);
             return if path.is_file() {

@@ -29,7 +29,7 @@ pub enum ExecutionProvider {
 #[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct R2d2Config {
-    /// r2d2, faster2d2 (their -desc variants also output descriptors), or a path to an .onnx file.
+    /// r2d2, faster2d2 (their -desc variants also output descriptors), faster2d2-int8, or a path to an .onnx file.
     pub model: String,
     /// Execution providers to try, in order; the CPU is always the last resort.
     pub providers: Vec<ExecutionProvider>,

@@ -109,3 +109,50 @@ fn tempfile_dir() -> PathBuf {
     std::fs::create_dir_all(&dir).expect("temp dir");
     dir
 }
+
+#[test]
+fn the_int8_model_ranks_the_reference_images_like_fp32() {
+    let text = std::fs::read_to_string(reference_dir().join("r2d2_expected.json")).expect("json");
+    let expected: serde_json::Value = serde_json::from_str(&text).expect("json");
+    let mut int8 = R2d2::new(&R2d2Config {
+        model: "faster2d2-int8".to_owned(),
+        ..R2d2Config::default()
+    })
+    .expect("int8 model loads");
+    let (mut fp32_values, mut int8_values) = (Vec::new(), Vec::new());
+    for case in expected["cases"].as_array().expect("cases") {
+        if case["width"] != 160 {
+            continue;
+        }
+        let grey = image::open(reference_dir().join(case["image"].as_str().expect("image")))
+            .expect("png")
+            .into_luma8();
+        let image = GrayImage::new(160, 120, 160, grey.as_raw()).expect("image");
+        int8_values.push(
+            int8.infer(&image, |maps| maps.m_feat().value)
+                .expect("inference"),
+        );
+        fp32_values.push(
+            case["faster2d2_WASF_N16"]["m_feat"]
+                .as_f64()
+                .expect("m_feat"),
+        );
+    }
+    let rank = |values: &[f64]| -> Vec<f64> {
+        let mut order: Vec<usize> = (0..values.len()).collect();
+        order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
+        let mut ranks = vec![0.0; values.len()];
+        for (rank, index) in order.into_iter().enumerate() {
+            ranks[index] = rank as f64;
+        }
+        ranks
+    };
+    let (a, b) = (rank(&fp32_values), rank(&int8_values));
+    let n = a.len() as f64;
+    let d2: f64 = a.iter().zip(&b).map(|(x, y)| (x - y).powi(2)).sum();
+    let rho = 1.0 - 6.0 * d2 / (n * (n * n - 1.0));
+    assert!(
+        rho >= 0.9,
+        "Spearman {rho} between int8 and fp32 on {n} reference images"
+    );
+}
