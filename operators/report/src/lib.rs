@@ -53,6 +53,8 @@ pub struct MissionSummary {
     pub mean_score: f64,
     pub mean_exposure_us: f64,
     pub mean_led_power: f64,
+    /// From a frame's arrival at the scorer to its Score, microseconds.
+    pub mean_score_latency_us: f64,
     pub episodes: Vec<EpisodeSummary>,
     pub frames_optimizing: u64,
 }
@@ -63,6 +65,7 @@ pub struct Console {
     score_sum: f64,
     exposure_sum: f64,
     led_sum: f64,
+    latency_sum: f64,
     last_score: Option<Score>,
     optimizing: Option<OptimizerStatus>,
     episode_start_frame: u64,
@@ -108,6 +111,7 @@ impl Console {
         self.summary.mean_score = self.score_sum / frames;
         self.summary.mean_exposure_us = self.exposure_sum / frames;
         self.summary.mean_led_power = self.led_sum / frames;
+        self.summary.mean_score_latency_us = self.latency_sum / frames;
         let mut stderr = std::io::stderr().lock();
         if self.drawn {
             let _ = writeln!(stderr);
@@ -115,11 +119,12 @@ impl Console {
         let s = &self.summary;
         let _ = writeln!(
             stderr,
-            "mission summary: {} frames scored, mean M {:.4}, mean Δt {:.2} ms, mean LED {:.2}, {} episodes ({} frames optimizing)",
+            "mission summary: {} frames scored, mean M {:.4}, mean Δt {:.2} ms, mean LED {:.2}, frame→score {:.1} ms, {} episodes ({} frames optimizing)",
             s.frames_scored,
             s.mean_score,
             s.mean_exposure_us / 1000.0,
             s.mean_led_power,
+            s.mean_score_latency_us / 1000.0,
             s.episodes.len(),
             s.frames_optimizing
         );
@@ -174,6 +179,7 @@ impl Operator for Console {
             score_sum: 0.0,
             exposure_sum: 0.0,
             led_sum: 0.0,
+            latency_sum: 0.0,
             last_score: None,
             optimizing: None,
             episode_start_frame: 0,
@@ -193,6 +199,7 @@ impl Operator for Console {
                 self.score_sum += score.value;
                 self.exposure_sum += score.exposure_us;
                 self.led_sum += score.led_power as f64;
+                self.latency_sum += score.latency_us;
                 if self.optimizing.is_some() {
                     self.summary.frames_optimizing += 1;
                 }
