@@ -12,6 +12,21 @@ use serde::Serialize;
 /// Largest frame the transport is sized for: 1920x1200 RGB8.
 pub const MAX_FRAME_BYTES: usize = 1920 * 1200 * 3;
 
+/// `TryFrom<u32>` for an enum carried as its integer code; an unknown code comes back as the error.
+macro_rules! code_enum {
+    ($name:ident, $($variant:ident),+) => {
+        impl TryFrom<u32> for $name {
+            type Error = u32;
+            fn try_from(code: u32) -> Result<Self, u32> {
+                $(if code == $name::$variant as u32 {
+                    return Ok($name::$variant);
+                })+
+                Err(code)
+            }
+        }
+    };
+}
+
 /// Pixel layout of a frame's payload.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -193,16 +208,7 @@ pub enum RobotAction {
     Resume = 2,
 }
 
-impl TryFrom<u32> for RobotAction {
-    type Error = u32;
-    fn try_from(code: u32) -> Result<Self, u32> {
-        match code {
-            1 => Ok(RobotAction::Pause),
-            2 => Ok(RobotAction::Resume),
-            other => Err(other),
-        }
-    }
-}
+code_enum!(RobotAction, Pause, Resume);
 
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
 #[repr(C)]
@@ -224,17 +230,7 @@ pub enum TriggerReason {
     Command = 3,
 }
 
-impl TryFrom<u32> for TriggerReason {
-    type Error = u32;
-    fn try_from(code: u32) -> Result<Self, u32> {
-        match code {
-            1 => Ok(TriggerReason::Startup),
-            2 => Ok(TriggerReason::Degraded),
-            3 => Ok(TriggerReason::Command),
-            other => Err(other),
-        }
-    }
-}
+code_enum!(TriggerReason, Startup, Degraded, Command);
 
 /// A request to (re-)optimise.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
@@ -261,17 +257,7 @@ pub enum OptimizerState {
     Aborted = 3,
 }
 
-impl TryFrom<u32> for OptimizerState {
-    type Error = u32;
-    fn try_from(code: u32) -> Result<Self, u32> {
-        match code {
-            1 => Ok(OptimizerState::Normal),
-            2 => Ok(OptimizerState::Optimizing),
-            3 => Ok(OptimizerState::Aborted),
-            other => Err(other),
-        }
-    }
-}
+code_enum!(OptimizerState, Normal, Optimizing, Aborted);
 
 /// Progress of an optimisation episode, or the optimum it settled on.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
@@ -386,6 +372,24 @@ mod tests {
             assert_eq!(PixelFormat::try_from(format.code()), Ok(format));
         }
         assert_eq!(PixelFormat::try_from(9), Err(UnknownPixelFormat(9)));
+    }
+
+    #[test]
+    fn code_enums_round_trip_and_reject_unknown_codes() {
+        for reason in [
+            TriggerReason::Startup,
+            TriggerReason::Degraded,
+            TriggerReason::Command,
+        ] {
+            assert_eq!(TriggerReason::try_from(reason as u32), Ok(reason));
+        }
+        assert_eq!(
+            OptimizerState::try_from(OptimizerState::Aborted as u32),
+            Ok(OptimizerState::Aborted)
+        );
+        assert_eq!(RobotAction::try_from(2), Ok(RobotAction::Resume));
+        assert_eq!(RobotAction::try_from(0), Err(0));
+        assert_eq!(TriggerReason::try_from(99), Err(99));
     }
 
     #[test]

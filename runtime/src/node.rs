@@ -498,66 +498,80 @@ fn run_operator(
     operator.on_event(Event::Stop, &mut ctx)
 }
 
+/// Hands every waiting sample of one input to `handle`, oldest first; a `latest` input hands
+/// over only the newest and counts the others as superseded.
+fn drain<T>(
+    policy: QueuePolicy,
+    superseded: &mut u64,
+    mut receive: impl FnMut() -> Result<Option<T>, TransportError>,
+    mut handle: impl FnMut(T) -> Result<(), OperatorError>,
+) -> Result<(), OperatorError> {
+    let mut pending = receive()?;
+    while let Some(sample) = pending {
+        let next = receive()?;
+        if policy == QueuePolicy::Latest && next.is_some() {
+            *superseded += 1;
+        } else {
+            handle(sample)?;
+        }
+        pending = next;
+    }
+    Ok(())
+}
+
 fn deliver(
     input: &mut BoundInput,
     operator: &mut dyn crate::registry::DynOperator,
     ctx: &mut Context,
 ) -> Result<(), OperatorError> {
+    let name = input.name.as_str();
     match &input.port {
         InputPort::Frame(port) => {
-            let mut pending = port.receive()?;
-            while let Some(sample) = pending {
-                let next = port.receive()?;
-                if input.policy == QueuePolicy::Latest && next.is_some() {
-                    input.superseded += 1;
-                    pending = next;
-                    continue;
-                }
-                if sample.user_header().payload_len() != Some(sample.payload().len()) {
-                    input.malformed += 1;
-                    warn!(
-                        input = %input.name,
-                        header = ?sample.user_header(),
-                        bytes = sample.payload().len(),
-                        "dropping a frame whose header does not describe its payload"
-                    );
-                } else {
+            let malformed = &mut input.malformed;
+            drain(
+                input.policy,
+                &mut input.superseded,
+                || port.receive(),
+                |sample| {
+                    if sample.user_header().payload_len() != Some(sample.payload().len()) {
+                        *malformed += 1;
+                        warn!(
+                            input = %name,
+                            header = ?sample.user_header(),
+                            bytes = sample.payload().len(),
+                            "dropping a frame whose header does not describe its payload"
+                        );
+                        return Ok(());
+                    }
                     let frame = Frame {
                         sample: &sample,
                         received_at: Instant::now(),
                     };
                     operator.on_event(
                         Event::Input {
-                            input: &input.name,
+                            input: name,
                             data: InputData::Frame(frame),
                         },
                         ctx,
-                    )?;
-                }
-                pending = next;
-            }
+                    )
+                },
+            )
         }
-        InputPort::Message(port) => {
-            let mut pending = port.receive()?;
-            while let Some(message) = pending {
-                let next = port.receive()?;
-                if input.policy == QueuePolicy::Latest && next.is_some() {
-                    input.superseded += 1;
-                    pending = next;
-                    continue;
-                }
+        InputPort::Message(port) => drain(
+            input.policy,
+            &mut input.superseded,
+            || port.receive(),
+            |message| {
                 operator.on_event(
                     Event::Input {
-                        input: &input.name,
+                        input: name,
                         data: InputData::Message(message),
                     },
                     ctx,
-                )?;
-                pending = next;
-            }
-        }
+                )
+            },
+        ),
     }
-    Ok(())
 }
 
 /// Lets operators name the message they expect on an input without a `match` per kind.

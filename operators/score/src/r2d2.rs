@@ -26,9 +26,27 @@ pub enum ExecutionProvider {
     Tensorrt,
 }
 
+/// What `score/r2d2` reports as its value, all from the same network pass.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Objective {
+    /// The paper's M_feat = mean(repeatability) · mean(reliability)².
+    Mfeat,
+    /// R2D2's own detector: 3×3 local maxima of repeatability with repeatability ≥
+    /// `keypoint_repeatability` and reliability ≥ `keypoint_reliability`, per megapixel of the
+    /// network's output.
+    Keypoints,
+}
+
 #[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct R2d2Config {
+    /// mfeat (the paper's formula) or keypoints (R2D2 detections per megapixel).
+    pub objective: Objective,
+    /// Keypoint threshold on repeatability (R2D2's extraction default 0.7).
+    pub keypoint_repeatability: f32,
+    /// Keypoint threshold on reliability (R2D2's extraction default 0.7).
+    pub keypoint_reliability: f32,
     /// r2d2, faster2d2 (their -desc variants also output descriptors), faster2d2-int8, or a path to an .onnx file.
     pub model: String,
     /// Execution providers to try, in order; the CPU is always the last resort.
@@ -40,6 +58,9 @@ pub struct R2d2Config {
 impl Default for R2d2Config {
     fn default() -> Self {
         Self {
+            objective: Objective::Mfeat,
+            keypoint_repeatability: 0.7,
+            keypoint_reliability: 0.7,
             model: "r2d2".to_owned(),
             providers: vec![ExecutionProvider::Cpu],
             threads: 1,
@@ -56,6 +77,54 @@ pub struct R2d2Maps<'a> {
 }
 
 impl R2d2Maps<'_> {
+    /// Pixels that are a 3×3 maximum of repeatability (ties count once, at the first) and pass
+    /// both thresholds: R2D2's keypoint detector. Border pixels compare with their in-frame
+    /// neighbours only.
+    pub fn keypoints(&self, min_repeatability: f32, min_reliability: f32) -> usize {
+        let (w, h) = (self.width, self.height);
+        let rep = self.repeatability;
+        let mut count = 0;
+        for y in 0..h {
+            for x in 0..w {
+                let index = y * w + x;
+                let value = rep[index];
+                if value < min_repeatability || self.reliability[index] < min_reliability {
+                    continue;
+                }
+                let mut is_peak = true;
+                'neighbours: for ny in y.saturating_sub(1)..(y + 2).min(h) {
+                    for nx in x.saturating_sub(1)..(x + 2).min(w) {
+                        let other = ny * w + nx;
+                        // A plateau keeps only its first pixel in scan order.
+                        if rep[other] > value || (rep[other] == value && other < index) {
+                            is_peak = false;
+                            break 'neighbours;
+                        }
+                    }
+                }
+                count += usize::from(is_peak);
+            }
+        }
+        count
+    }
+
+    /// The configured objective, with both means beside it.
+    pub fn utility(&self, config: &R2d2Config) -> Utility {
+        let m_feat = self.m_feat();
+        match config.objective {
+            Objective::Mfeat => m_feat,
+            Objective::Keypoints => {
+                let pixels = (self.width * self.height).max(1) as f64;
+                let count =
+                    self.keypoints(config.keypoint_repeatability, config.keypoint_reliability);
+                Utility {
+                    value: count as f64 * 1e6 / pixels,
+                    ..m_feat
+                }
+            }
+        }
+    }
+
     /// The paper's M_feat = mean(repeatability) · mean(reliability)², with both means.
     pub fn m_feat(&self) -> Utility {
         let mean = |values: &[f32]| {
@@ -73,6 +142,7 @@ impl R2d2Maps<'_> {
 
 pub struct R2d2 {
     session: Session,
+    config: R2d2Config,
     model_path: PathBuf,
     input: Vec<f32>,
     /// Grey level → normalised value per channel, so preprocessing is three lookups a pixel.
@@ -89,6 +159,16 @@ fn session_error(path: &std::path::Path, error: impl std::fmt::Display) -> Score
 
 impl R2d2 {
     pub fn new(config: &R2d2Config) -> Result<R2d2, ScoreError> {
+        for (name, threshold) in [
+            ("keypoint_repeatability", config.keypoint_repeatability),
+            ("keypoint_reliability", config.keypoint_reliability),
+        ] {
+            if !(0.0..=1.0).contains(&threshold) {
+                return Err(ScoreError::Inference(format!(
+                    "{name} {threshold} must be in [0, 1]"
+                )));
+            }
+        }
         let model_path = resolve_model(&config.model)?;
         let environment = environment()?;
         let mut providers = Vec::new();
@@ -143,6 +223,7 @@ impl R2d2 {
         });
         Ok(R2d2 {
             session,
+            config: config.clone(),
             name: format!("r2d2 ({})", model_path.display()),
             model_path,
             input: Vec::new(),
@@ -223,6 +304,49 @@ impl Scorer for R2d2 {
     }
 
     fn score(&mut self, image: &GrayImage<'_>) -> Result<Utility, ScoreError> {
-        self.infer(image, |maps| maps.m_feat())?.checked()
+        let config = self.config.clone();
+        self.infer(image, |maps| maps.utility(&config))?.checked()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keypoints_are_thresholded_3x3_maxima_counted_once_per_plateau() {
+        #[rustfmt::skip]
+        let repeatability = [
+            0.1, 0.9, 0.1, 0.1, 0.1,
+            0.1, 0.1, 0.1, 0.8, 0.8,
+            0.1, 0.1, 0.1, 0.1, 0.1,
+            0.75, 0.1, 0.1, 0.1, 0.6,
+        ];
+        let mut reliability = [0.9f32; 20];
+        let maps = R2d2Maps {
+            width: 5,
+            height: 4,
+            repeatability: &repeatability,
+            reliability: &reliability,
+        };
+        // 0.9 peak, the 0.8 plateau once, the 0.75 corner; 0.6 is under the threshold.
+        assert_eq!(maps.keypoints(0.7, 0.7), 3);
+        reliability[15] = 0.5;
+        let maps = R2d2Maps {
+            width: 5,
+            height: 4,
+            repeatability: &repeatability,
+            reliability: &reliability,
+        };
+        assert_eq!(
+            maps.keypoints(0.7, 0.7),
+            2,
+            "an unreliable peak is no keypoint"
+        );
+        let config = R2d2Config {
+            objective: Objective::Keypoints,
+            ..R2d2Config::default()
+        };
+        assert_eq!(maps.utility(&config).value, 2.0 * 1e6 / 20.0);
     }
 }
