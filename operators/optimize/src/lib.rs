@@ -90,9 +90,9 @@
 //! the output cannot be written.
 
 mod acquisition;
+mod bfgs;
 #[cfg(feature = "operator")]
 mod episode;
-mod bfgs;
 mod error;
 mod gp;
 mod kernel;
