@@ -35,6 +35,63 @@ pub struct SimArgs {
     /// P = 0, 0.5, 1, and auto-exposure with P = 1) into one contact sheet.
     #[arg(long)]
     contact_sheet: bool,
+    /// Instead of a sequence, record the image-utility landscape at --start-m: Fast-R2D2 M_feat
+    /// of the 160x120 downsampled frame over an LED power × exposure grid, written as
+    /// DIR/utility_landscape.json (the optimiser benchmark's fixture format).
+    #[arg(long)]
+    landscape: bool,
+}
+
+/// M_feat over a P × Δt grid with the robot standing still, as the optimiser's benchmark reads it.
+fn landscape(args: &SimArgs, config: SimConfig) -> Result<()> {
+    use nighthawk_downsample::resize::Resizer;
+    use nighthawk_score::baseline::GrayImage;
+    use nighthawk_score::r2d2::{R2d2, R2d2Config};
+    use nighthawk_score::Scorer;
+    let (width, height) = (config.width as usize, config.height as usize);
+    if config.pixel_format != SimPixelFormat::Mono8 {
+        bail!("--landscape needs pixel_format: mono8");
+    }
+    let mut sim = Simulator::new(config)?;
+    sim.set_position_m(args.start_m.unwrap_or(8.0));
+    sim.set_paused(true);
+    let mut scorer = R2d2::new(&R2d2Config {
+        model: "faster2d2".to_owned(),
+        threads: 2,
+        ..R2d2Config::default()
+    })?;
+    let resizer = Resizer::new(width, height, 160, 120)?;
+    let led_power: Vec<f64> = (0..11).map(|i| i as f64 / 10.0).collect();
+    let max_exposure = sim.config().max_exposure_us();
+    let exposure_us: Vec<f64> = (0..15).map(|i| 100.0 * (max_exposure / 100.0).powf(i as f64 / 14.0)).collect();
+    let (mut frame, mut small) = (vec![0u8; sim.frame_bytes()], vec![0u8; 160 * 120]);
+    let mut values = Vec::new();
+    for &power in &led_power {
+        let mut row = Vec::new();
+        for &exposure in &exposure_us {
+            sim.set_led(power as f32, sim.next_frame_time_s());
+            sim.set_exposure(exposure, sim.config().gain_db);
+            sim.render(&mut frame);
+            sim.render(&mut frame);
+            resizer.gray(&frame, width, nighthawk_messages::PixelFormat::Mono8, &mut small)?;
+            row.push(scorer.score(&GrayImage::new(160, 120, 160, &small)?)?.value);
+        }
+        values.push(row);
+    }
+    let path = args.out.join("utility_landscape.json");
+    let json = serde_json::json!({
+        "led_power": led_power,
+        "exposure_us": exposure_us,
+        "value": values,
+    });
+    std::fs::write(&path, serde_json::to_string_pretty(&json)?).with_context(|| format!("cannot write {}", path.display()))?;
+    println!(
+        "landscape of Fast-R2D2 M_feat at 160x120, seed {}, robot at {:.1} m: {}",
+        sim.config().seed,
+        sim.position_m(),
+        path.display()
+    );
+    Ok(())
 }
 
 pub fn load_config(path: Option<&Path>) -> Result<SimConfig> {
@@ -226,6 +283,8 @@ pub fn run(args: SimArgs) -> Result<()> {
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     if args.contact_sheet {
         contact_sheet(&args, config)
+    } else if args.landscape {
+        landscape(&args, config)
     } else {
         render_sequence(&args, config)
     }
