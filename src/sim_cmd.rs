@@ -63,7 +63,9 @@ fn landscape(args: &SimArgs, config: SimConfig) -> Result<()> {
     let resizer = Resizer::new(width, height, 160, 120)?;
     let led_power: Vec<f64> = (0..11).map(|i| i as f64 / 10.0).collect();
     let max_exposure = sim.config().max_exposure_us();
-    let exposure_us: Vec<f64> = (0..15).map(|i| 100.0 * (max_exposure / 100.0).powf(i as f64 / 14.0)).collect();
+    let exposure_us: Vec<f64> = (0..15)
+        .map(|i| 100.0 * (max_exposure / 100.0).powf(i as f64 / 14.0))
+        .collect();
     let (mut frame, mut small) = (vec![0u8; sim.frame_bytes()], vec![0u8; 160 * 120]);
     let mut values = Vec::new();
     for &power in &led_power {
@@ -73,7 +75,12 @@ fn landscape(args: &SimArgs, config: SimConfig) -> Result<()> {
             sim.set_exposure(exposure, sim.config().gain_db);
             sim.render(&mut frame);
             sim.render(&mut frame);
-            resizer.gray(&frame, width, nighthawk_messages::PixelFormat::Mono8, &mut small)?;
+            resizer.gray(
+                &frame,
+                width,
+                nighthawk_messages::PixelFormat::Mono8,
+                &mut small,
+            )?;
             row.push(scorer.score(&GrayImage::new(160, 120, 160, &small)?)?.value);
         }
         values.push(row);
@@ -84,7 +91,8 @@ fn landscape(args: &SimArgs, config: SimConfig) -> Result<()> {
         "exposure_us": exposure_us,
         "value": values,
     });
-    std::fs::write(&path, serde_json::to_string_pretty(&json)?).with_context(|| format!("cannot write {}", path.display()))?;
+    std::fs::write(&path, serde_json::to_string_pretty(&json)?)
+        .with_context(|| format!("cannot write {}", path.display()))?;
     println!(
         "landscape of Fast-R2D2 M_feat at 160x120, seed {}, robot at {:.1} m: {}",
         sim.config().seed,

@@ -95,3 +95,34 @@ fn a_lockstep_sim_graph_walks_through_the_culvert_and_stops_itself() {
     assert!(output.status.success(), "{stderr}");
     assert!(stderr.contains("walked out of the culvert"), "{stderr}");
 }
+
+#[test]
+fn sim_command_records_a_utility_landscape_the_optimiser_can_read() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = dir.path().join("sim.yaml");
+    std::fs::write(
+        &config,
+        "width: 160\nheight: 120\npipe_length_m: 6\ntexture_mm: 10\n",
+    )
+    .expect("write config");
+    let output = nighthawk()
+        .args(["sim", "--landscape", "--start-m", "3", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(dir.path())
+        .output()
+        .expect("run");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let text =
+        std::fs::read_to_string(dir.path().join("utility_landscape.json")).expect("landscape");
+    let grid = nighthawk_optimize::GridLandscape::from_json(&text).expect("the optimiser's format");
+    let (_, best) = grid.maximum();
+    assert!(
+        best > grid.minimum_value(),
+        "a flat landscape means the scene did not respond to P and Δt"
+    );
+}
