@@ -383,7 +383,43 @@ fn bench_score(seconds: f64, python: &str) -> Result<()> {
             .map(|i| (nighthawk_capture::sim::noise::splitmix64(i as u64) >> 56) as u8)
             .collect()
     };
+    // The same model file through onnxruntime's Python API, right after the Rust cells of the
+    // same model and thread count, twice each: the machine drifts less between neighbours, and
+    // the faster of two passes discounts a noisy neighbour.
+    let python_cells =
+        |model: &str, path: &std::path::Path, threads: usize| -> Vec<serde_json::Value> {
+            let mut command = Command::new(python);
+            command
+                .arg("tools/bench-score/ort_python.py")
+                .arg("--seconds")
+                .arg(seconds.to_string())
+                .arg("--model")
+                .arg(format!("{model}={}", path.display()))
+                .arg("--threads")
+                .arg(threads.to_string());
+            for (width, height) in SIZES {
+                command.arg("--size").arg(format!("{width}x{height}"));
+            }
+            match command.output() {
+                Ok(output) if output.status.success() => String::from_utf8_lossy(&output.stdout)
+                    .lines()
+                    .filter_map(|line| serde_json::from_str(line).ok())
+                    .collect(),
+                Ok(output) => {
+                    eprintln!(
+                        "python peer failed: {}",
+                        String::from_utf8_lossy(&output.stderr)
+                    );
+                    Vec::new()
+                }
+                Err(error) => {
+                    eprintln!("python peer not run ({python}: {error}); run tools/setup");
+                    Vec::new()
+                }
+            }
+        };
     let mut rust = Vec::new();
+    let mut python_rows: Vec<serde_json::Value> = Vec::new();
     for model in MODELS {
         for threads in [1usize, 2] {
             let mut scorer = R2d2::new(&R2d2Config {
@@ -391,57 +427,36 @@ fn bench_score(seconds: f64, python: &str) -> Result<()> {
                 threads,
                 ..R2d2Config::default()
             })?;
-            for (width, height) in SIZES {
-                let pixels = noise(width, height);
-                let image = GrayImage::new(width, height, width, &pixels)?;
-                let ms = time_per_call(seconds, || {
-                    scorer.score(&image).map(drop).map_err(Into::into)
-                })?;
-                rust.push((
-                    model,
-                    threads,
-                    width,
-                    height,
-                    ms,
-                    scorer.model_path().to_path_buf(),
-                ));
+            let path = scorer.model_path().to_path_buf();
+            let mut best_rust = vec![f64::INFINITY; SIZES.len()];
+            for _pass in 0..2 {
+                for (cell, (width, height)) in SIZES.into_iter().enumerate() {
+                    let pixels = noise(width, height);
+                    let image = GrayImage::new(width, height, width, &pixels)?;
+                    let ms = time_per_call(seconds, || {
+                        scorer.score(&image).map(drop).map_err(Into::into)
+                    })?;
+                    best_rust[cell] = best_rust[cell].min(ms);
+                }
+                for row in python_cells(model, &path, threads) {
+                    let faster = python_rows.iter_mut().find(|other| {
+                        other["model"] == row["model"]
+                            && other["threads"] == row["threads"]
+                            && other["width"] == row["width"]
+                    });
+                    match faster {
+                        Some(other)
+                            if other["ms_per_frame"].as_f64() <= row["ms_per_frame"].as_f64() => {}
+                        Some(other) => *other = row,
+                        None => python_rows.push(row),
+                    }
+                }
+            }
+            for ((width, height), ms) in SIZES.into_iter().zip(best_rust) {
+                rust.push((model, threads, width, height, ms));
             }
         }
     }
-    // The same model files through onnxruntime's Python API, in the same run.
-    let mut command = Command::new(python);
-    command
-        .arg("tools/bench-score/ort_python.py")
-        .arg("--seconds")
-        .arg(seconds.to_string());
-    for model in MODELS {
-        if let Some(entry) = rust.iter().find(|r| r.0 == model) {
-            command
-                .arg("--model")
-                .arg(format!("{model}={}", entry.5.display()));
-        }
-    }
-    for (width, height) in SIZES {
-        command.arg("--size").arg(format!("{width}x{height}"));
-    }
-    command.args(["--threads", "1", "--threads", "2"]);
-    let python_rows: Vec<serde_json::Value> = match command.output() {
-        Ok(output) if output.status.success() => String::from_utf8_lossy(&output.stdout)
-            .lines()
-            .filter_map(|line| serde_json::from_str(line).ok())
-            .collect(),
-        Ok(output) => {
-            eprintln!(
-                "python peer failed: {}",
-                String::from_utf8_lossy(&output.stderr)
-            );
-            Vec::new()
-        }
-        Err(error) => {
-            eprintln!("python peer not run ({python}: {error}); run tools/setup");
-            Vec::new()
-        }
-    };
     println!(
         "M_feat per frame (ort {}), ONNX Runtime at {}",
         "2.0.0-rc.15",
@@ -455,7 +470,7 @@ fn bench_score(seconds: f64, python: &str) -> Result<()> {
         "|{:-<12}|{:-<9}|{:-<10}|{:-<12}|{:-<11}|{:-<14}|{:-<18}|",
         "", "", "", "", "", "", ""
     );
-    for (model, threads, width, height, ms, _) in &rust {
+    for (model, threads, width, height, ms) in &rust {
         let python_ms = python_rows
             .iter()
             .find(|row| {
