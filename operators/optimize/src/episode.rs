@@ -119,6 +119,17 @@ struct Evaluation {
     values: Vec<f64>,
 }
 
+impl Evaluation {
+    fn new(point: Point, settle_frames: u32) -> Self {
+        Self {
+            point,
+            frames_waited: 0,
+            settle_left: settle_frames,
+            values: Vec::new(),
+        }
+    }
+}
+
 struct Episode {
     number: u64,
     optimizer: Optimizer,
@@ -248,20 +259,11 @@ impl EpisodeDriver {
         self.episode = Some(Episode {
             number,
             optimizer,
-            evaluation: self.fresh_evaluation(point.clone()),
+            evaluation: Evaluation::new(point, self.params.settle_frames),
             frames: 0,
             last: None,
         });
         self.publish_status(OptimizerState::Optimizing)
-    }
-
-    fn fresh_evaluation(&self, point: Point) -> Evaluation {
-        Evaluation {
-            point,
-            frames_waited: 0,
-            settle_left: self.params.settle_frames,
-            values: Vec::new(),
-        }
     }
 
     fn finish(&mut self, frame_seq: u64, aborted: Option<String>) -> Result<(), OperatorError> {
@@ -369,12 +371,10 @@ impl EpisodeDriver {
             .optimizer
             .ask()
             .map_err(|e| OperatorError::Failed(e.to_string()))?;
-        episode.evaluation = Evaluation {
-            point: next.clone(),
-            frames_waited: 0,
-            settle_left: self.params.settle_frames,
-            values: Vec::new(),
-        };
+        let evaluation = Evaluation::new(next.clone(), self.params.settle_frames);
+        if let Some(episode) = &mut self.episode {
+            episode.evaluation = evaluation;
+        }
         self.send_setpoint(next, score.frame_seq)
     }
 }
