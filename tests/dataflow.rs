@@ -370,3 +370,27 @@ fn operators_lists_params_with_types_defaults_and_docs() {
     let list: serde_json::Value = serde_json::from_slice(&json.stdout).expect("json");
     assert!(list.as_array().is_some_and(|ops| ops.len() >= 2));
 }
+
+#[test]
+fn every_example_graph_is_valid() {
+    let examples = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples");
+    let mut checked = 0;
+    for entry in std::fs::read_dir(&examples).expect("examples/") {
+        let path = entry.expect("entry").path();
+        if path.extension().is_some_and(|e| e == "yaml") {
+            let output = nighthawk().arg("check").arg(&path).output().expect("check");
+            assert!(
+                output.status.success(),
+                "{}: {}",
+                path.display(),
+                text(&output)
+            );
+            checked += 1;
+        }
+    }
+    assert!(
+        checked >= 2,
+        "no example graphs found in {}",
+        examples.display()
+    );
+}
