@@ -7,7 +7,7 @@ use nighthawk_runtime::{
 use schemars::JsonSchema;
 use serde::Deserialize;
 
-use crate::resize::Resizer;
+use crate::resize::ResizerCache;
 
 #[derive(Debug, Clone, Copy, Deserialize, JsonSchema, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
@@ -40,8 +40,7 @@ impl Default for DownsampleParams {
 pub struct Downsample {
     params: DownsampleParams,
     output: Option<FrameOutput>,
-    /// Rebuilt only when the input size changes.
-    resizer: Option<((usize, usize), Resizer)>,
+    resizer: ResizerCache,
 }
 
 impl Operator for Downsample {
@@ -69,7 +68,7 @@ impl Operator for Downsample {
         Ok(Self {
             output: ctx.output::<FrameOutput>("frames")?,
             params,
-            resizer: None,
+            resizer: ResizerCache::default(),
         })
     }
 
@@ -90,20 +89,16 @@ impl Operator for Downsample {
             reason,
         };
         let format = header.format().map_err(|e| bad_input(e.to_string()))?;
-        let size = (header.width as usize, header.height as usize);
         let (out_width, out_height) = (self.params.width as usize, self.params.height as usize);
-        if self
+        let resizer = self
             .resizer
-            .as_ref()
-            .is_none_or(|(built_for, _)| *built_for != size)
-        {
-            let resizer = Resizer::new(size.0, size.1, out_width, out_height)
-                .map_err(|e| bad_input(e.to_string()))?;
-            self.resizer = Some((size, resizer));
-        }
-        let Some((_, resizer)) = &self.resizer else {
-            return Ok(());
-        };
+            .get(
+                header.width as usize,
+                header.height as usize,
+                out_width,
+                out_height,
+            )
+            .map_err(|e| bad_input(e.to_string()))?;
         let out_format = match self.params.format {
             OutputFormat::Mono8 => PixelFormat::Mono8,
             OutputFormat::Rgb8 => PixelFormat::Rgb8,

@@ -143,6 +143,33 @@ impl Axis {
     }
 }
 
+/// The [`Resizer`] for the latest frame size, rebuilt only when the size changes: what an
+/// operator fed frames of a size it learns at run time keeps between frames.
+#[derive(Debug, Clone, Default)]
+pub struct ResizerCache {
+    current: Option<Resizer>,
+}
+
+impl ResizerCache {
+    pub fn get(
+        &mut self,
+        in_width: usize,
+        in_height: usize,
+        out_width: usize,
+        out_height: usize,
+    ) -> Result<&Resizer, ResizeError> {
+        let fits = self.current.as_ref().is_some_and(|r| {
+            (r.in_width, r.in_height, r.out_width, r.out_height)
+                == (in_width, in_height, out_width, out_height)
+        });
+        let resizer = match self.current.take() {
+            Some(resizer) if fits => resizer,
+            _ => Resizer::new(in_width, in_height, out_width, out_height)?,
+        };
+        Ok(self.current.insert(resizer))
+    }
+}
+
 /// A resize from one size to another, its tables built once and reused frame after frame.
 #[derive(Debug, Clone)]
 pub struct Resizer {
@@ -613,6 +640,31 @@ mod tests {
         )
         .unwrap();
         assert_eq!(one, [3, 4, 5]);
+    }
+
+    #[test]
+    fn the_cache_follows_the_input_size_and_survives_an_error() {
+        let mut cache = ResizerCache::default();
+        let mut out = [0u8; 4];
+        cache
+            .get(4, 4, 2, 2)
+            .unwrap()
+            .gray(&[10; 16], 4, PixelFormat::Mono8, &mut out)
+            .unwrap();
+        assert_eq!(out, [10; 4]);
+        cache
+            .get(8, 8, 2, 2)
+            .unwrap()
+            .gray(&[20; 64], 8, PixelFormat::Mono8, &mut out)
+            .unwrap();
+        assert_eq!(out, [20; 4]);
+        assert!(cache.get(1, 1, 2, 2).is_err(), "upscaling stays an error");
+        cache
+            .get(8, 8, 2, 2)
+            .unwrap()
+            .gray(&[30; 64], 8, PixelFormat::Mono8, &mut out)
+            .unwrap();
+        assert_eq!(out, [30; 4]);
     }
 
     #[test]

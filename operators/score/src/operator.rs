@@ -12,6 +12,7 @@ use tracing::warn;
 use crate::baseline::{self, GrayImage};
 use crate::r2d2::{R2d2, R2d2Config};
 use crate::{ScoreError, Scorer, Utility};
+use nighthawk_downsample::resize::ResizerCache;
 
 /// A family member of `score/*`: its name, docs, params and how to build its scorer.
 pub trait ScorerKind: 'static {
@@ -37,6 +38,8 @@ pub struct ScoreNode<K: ScorerKind> {
     scorer: K::Scorer,
     output: Option<Output<Score>>,
     grey: Vec<u8>,
+    /// Converts non-mono8 frames to grey; its tables are kept while the frame size holds.
+    converter: ResizerCache,
     unscored: u64,
     kind: PhantomData<K>,
 }
@@ -46,6 +49,7 @@ fn grey_view<'a>(
     header: &nighthawk_messages::FrameHeader,
     pixels: &'a [u8],
     scratch: &'a mut Vec<u8>,
+    converter: &mut ResizerCache,
 ) -> Result<GrayImage<'a>, String> {
     let format = header.format().map_err(|e| e.to_string())?;
     let (width, height, stride) = (
@@ -57,10 +61,9 @@ fn grey_view<'a>(
         return GrayImage::new(width, height, stride, pixels).map_err(|e| e.to_string());
     }
     scratch.resize(width * height, 0);
-    let resizer = nighthawk_downsample::resize::Resizer::new(width, height, width, height)
-        .map_err(|e| e.to_string())?;
-    resizer
-        .gray(pixels, stride, format, scratch)
+    converter
+        .get(width, height, width, height)
+        .and_then(|resizer| resizer.gray(pixels, stride, format, scratch))
         .map_err(|e| e.to_string())?;
     GrayImage::new(width, height, width, scratch).map_err(|e| e.to_string())
 }
@@ -78,6 +81,7 @@ impl<K: ScorerKind> Operator for ScoreNode<K> {
             scorer,
             output: ctx.output::<Output<Score>>("scores")?,
             grey: Vec::new(),
+            converter: ResizerCache::default(),
             unscored: 0,
             kind: PhantomData,
         })
@@ -101,12 +105,11 @@ impl<K: ScorerKind> Operator for ScoreNode<K> {
             _ => return Ok(()),
         };
         let header = *frame.header();
-        let image = grey_view(&header, frame.pixels(), &mut self.grey).map_err(|reason| {
-            OperatorError::BadInput {
+        let image = grey_view(&header, frame.pixels(), &mut self.grey, &mut self.converter)
+            .map_err(|reason| OperatorError::BadInput {
                 input: "frames".to_owned(),
                 reason,
-            }
-        })?;
+            })?;
         let utility = match self.scorer.score(&image) {
             Ok(utility) => utility,
             // Too small a frame is a wiring mistake that will not fix itself.
