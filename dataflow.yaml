@@ -5,6 +5,9 @@
 #     │  └───────────────────────── pause / resume ────────────────────────┘                │
 #     └──────────────────────────────────── LED power, exposure ─────────────────────────────┘
 #
+# The bridge publishes telemetry over Zenoh on tcp/0.0.0.0:7447 (`nighthawk monitor` from a laptop)
+# and takes `cmd/optimize` / `cmd/params` (`nighthawk command`) into the trigger and the optimiser.
+#
 # Lockstep: the simulator renders the next frame once actuate has answered the last one, so the
 # same seed gives the same mission, frame for frame. `nighthawk operators` documents every param.
 name: culvert
@@ -30,12 +33,12 @@ nodes:
   - id: trigger
     operator: trigger
     params: { epsilon_rel: 0.15, consecutive: 3, cooldown_frames: 15 }
-    inputs: { scores: score/scores, optimum: optimize/optimum }
+    inputs: { scores: score/scores, optimum: optimize/optimum, command: bridge/optimize, params: bridge/params }
     outputs: [events, scores]
   - id: optimize
     operator: optimize
     params: { max_evaluations: 20, n_initial: 5, settle_frames: 1, fps: 30, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000 }
-    inputs: { events: trigger/events, scores: trigger/scores }
+    inputs: { events: trigger/events, scores: trigger/scores, params: bridge/params }
     outputs: [setpoints, optimum, status, robot]
   - id: actuate
     operator: actuate
@@ -46,3 +49,13 @@ nodes:
     operator: report/console
     params: { fps: 30 }
     inputs: { scores: score/scores, status: optimize/status }
+  - id: bridge
+    operator: bridge/zenoh
+    params: { robot: spot, zenoh: { listen: ["tcp/0.0.0.0:7447"] } }
+    inputs:
+      scores: score/scores
+      status: optimize/status
+      optimum: optimize/optimum
+      applied: actuate/applied
+      preview: small/frames
+    outputs: [optimize, params]

@@ -11,6 +11,7 @@ use nighthawk_runtime::{
 };
 
 mod bench;
+mod remote_cmd;
 mod score_cmd;
 mod sim_cmd;
 
@@ -65,6 +66,10 @@ enum Command {
     },
     /// Score image files (R2D2 M_feat and the classic metrics) without running a graph.
     Score(score_cmd::ScoreArgs),
+    /// Watch a running graph from another machine: state, M, P, Δt and episode progress, live.
+    Monitor(remote_cmd::MonitorArgs),
+    /// Send a command to a running graph (optimize, params) or ask for its status.
+    Command(remote_cmd::CommandArgs),
     /// Benchmarks that print a table.
     Bench {
         #[command(subcommand)]
@@ -87,7 +92,8 @@ fn registry() -> Registry {
         .register::<nighthawk_trigger::Trigger>()
         .register::<nighthawk_optimize::EpisodeDriver>()
         .register::<nighthawk_actuate::Actuate>()
-        .register::<nighthawk_report::Console>();
+        .register::<nighthawk_report::Console>()
+        .register::<nighthawk_bridge::Bridge>();
     registry
 }
 
@@ -97,8 +103,14 @@ fn init_logging(verbose: u8) {
         1 => "debug",
         _ => "trace",
     };
+    // Zenoh's own info lines (session ids, link events) are noise next to ours.
+    let quiet = if verbose >= 2 {
+        ""
+    } else {
+        ",zenoh=warn,zenoh_transport=warn,zenoh_link_tcp=warn,zenoh_runtime=warn,zenoh_config=warn"
+    };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(format!("{default}{quiet}")));
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
@@ -264,6 +276,8 @@ fn main() -> ExitCode {
                 nighthawk_optimize::run_ask_tell(std::io::stdin().lock(), std::io::stdout().lock());
             return ExitCode::from(u8::try_from(code).unwrap_or(1));
         }
+        Command::Monitor(args) => remote_cmd::monitor(args),
+        Command::Command(args) => remote_cmd::command(args),
         Command::Bench { which } => bench::run(which),
     };
     match result {

@@ -7,7 +7,7 @@
 //! must never be trusted to be a valid Rust enum discriminant.
 
 use iceoryx2::prelude::ZeroCopySend;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Largest frame the transport is sized for: 1920x1200 RGB8.
 pub const MAX_FRAME_BYTES: usize = 1920 * 1200 * 3;
@@ -201,7 +201,7 @@ pub struct LedCommand {
 }
 
 /// What the robot should do with its walk.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RobotAction {
     Pause = 1,
@@ -220,7 +220,7 @@ pub struct RobotCommand {
 }
 
 /// Why a trigger fired.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TriggerReason {
     Startup = 1,
@@ -249,7 +249,7 @@ pub struct TriggerEvent {
 }
 
 /// State of the optimiser's episode driver.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "SCREAMING_SNAKE_CASE")]
 pub enum OptimizerState {
     Normal = 1,
@@ -281,6 +281,73 @@ pub struct OptimizerStatus {
     pub last_value: f64,
 }
 
+/// A change of the loop's tuning at run time (the Zenoh bridge's `cmd/params`). Fields left
+/// as they are: NaN for the tolerances, 0 for the counts.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
+#[repr(C)]
+pub struct ParamUpdate {
+    pub seq: u64,
+    /// Trigger: absolute tolerance on M* − M (≥ 0; 0 disables it).
+    pub epsilon: f64,
+    /// Trigger: relative tolerance on (M* − M) / |M*| (in [0, 1]; 0 disables it).
+    pub epsilon_rel: f64,
+    /// Trigger: consecutive violating frames before it fires (1–1000).
+    pub consecutive: u32,
+    /// Optimiser: evaluations per episode from the next episode on (1–1000).
+    pub max_evaluations: u32,
+}
+
+impl ParamUpdate {
+    pub const MAX_COUNT: u32 = 1000;
+
+    /// An update that changes nothing.
+    pub fn unchanged(seq: u64) -> Self {
+        Self {
+            seq,
+            epsilon: f64::NAN,
+            epsilon_rel: f64::NAN,
+            consecutive: 0,
+            max_evaluations: 0,
+        }
+    }
+
+    pub fn changes_anything(&self) -> bool {
+        !self.epsilon.is_nan()
+            || !self.epsilon_rel.is_nan()
+            || self.consecutive != 0
+            || self.max_evaluations != 0
+    }
+
+    /// Every field that is set is in range. Receivers re-check: a value from another process is
+    /// never trusted.
+    pub fn validate(&self) -> Result<(), String> {
+        if !self.epsilon.is_nan() && !(self.epsilon.is_finite() && self.epsilon >= 0.0) {
+            return Err(format!("epsilon {} must be a number ≥ 0", self.epsilon));
+        }
+        if !self.epsilon_rel.is_nan() && !(0.0..=1.0).contains(&self.epsilon_rel) {
+            return Err(format!("epsilon_rel {} must be in [0, 1]", self.epsilon_rel));
+        }
+        if self.consecutive > Self::MAX_COUNT {
+            return Err(format!(
+                "consecutive {} must be in 1–{}",
+                self.consecutive,
+                Self::MAX_COUNT
+            ));
+        }
+        if self.max_evaluations > Self::MAX_COUNT {
+            return Err(format!(
+                "max_evaluations {} must be in 1–{}",
+                self.max_evaluations,
+                Self::MAX_COUNT
+            ));
+        }
+        if !self.changes_anything() {
+            return Err("the update changes nothing".to_owned());
+        }
+        Ok(())
+    }
+}
+
 /// Every fixed-size message kind an operator port can carry, so a graph can be type-checked
 /// before anything runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
@@ -294,6 +361,7 @@ pub enum MessageKind {
     OptimizerStatus,
     LedCommand,
     RobotCommand,
+    ParamUpdate,
 }
 
 impl MessageKind {
@@ -307,6 +375,7 @@ impl MessageKind {
             MessageKind::OptimizerStatus => "OptimizerStatus",
             MessageKind::LedCommand => "LedCommand",
             MessageKind::RobotCommand => "RobotCommand",
+            MessageKind::ParamUpdate => "ParamUpdate",
         }
     }
 }
@@ -334,6 +403,7 @@ pub enum Message {
     OptimizerStatus(OptimizerStatus),
     LedCommand(LedCommand),
     RobotCommand(RobotCommand),
+    ParamUpdate(ParamUpdate),
 }
 
 macro_rules! wire_messages {
@@ -354,7 +424,8 @@ wire_messages!(
     TriggerEvent,
     OptimizerStatus,
     LedCommand,
-    RobotCommand
+    RobotCommand,
+    ParamUpdate
 );
 
 #[cfg(test)]
@@ -390,6 +461,32 @@ mod tests {
         assert_eq!(RobotAction::try_from(2), Ok(RobotAction::Resume));
         assert_eq!(RobotAction::try_from(0), Err(0));
         assert_eq!(TriggerReason::try_from(99), Err(99));
+    }
+
+    #[test]
+    fn param_updates_are_range_checked() {
+        let update = ParamUpdate {
+            epsilon_rel: 0.2,
+            ..ParamUpdate::unchanged(1)
+        };
+        assert_eq!(update.validate(), Ok(()));
+        assert!(ParamUpdate::unchanged(1).validate().is_err());
+        for bad in [
+            ParamUpdate {
+                epsilon_rel: 1.5,
+                ..ParamUpdate::unchanged(1)
+            },
+            ParamUpdate {
+                epsilon: f64::INFINITY,
+                ..ParamUpdate::unchanged(1)
+            },
+            ParamUpdate {
+                consecutive: 5000,
+                ..ParamUpdate::unchanged(1)
+            },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
+        }
     }
 
     #[test]

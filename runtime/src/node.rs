@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use nighthawk_messages::{
-    CameraControl, FrameHeader, LedCommand, Message, MessageKind, OptimizerStatus, RobotCommand,
+    CameraControl, FrameHeader, LedCommand, Message, MessageKind, OptimizerStatus, ParamUpdate, RobotCommand,
     Score, Setpoint, TriggerEvent, WireMessage,
 };
 use tracing::{debug, error, info, info_span, warn};
@@ -73,6 +73,7 @@ pub enum OutputPort {
     OptimizerStatus(Output<OptimizerStatus>),
     LedCommand(Output<LedCommand>),
     RobotCommand(Output<RobotCommand>),
+    ParamUpdate(Output<ParamUpdate>),
 }
 
 /// An output port type an operator can take from its [`Context`].
@@ -139,7 +140,8 @@ message_outputs!(
     TriggerEvent,
     OptimizerStatus,
     LedCommand,
-    RobotCommand
+    RobotCommand,
+    ParamUpdate
 );
 
 /// What an operator can do with the runtime.
@@ -617,5 +619,6 @@ try_from_message!(
     TriggerEvent,
     OptimizerStatus,
     LedCommand,
-    RobotCommand
+    RobotCommand,
+    ParamUpdate
 );

@@ -9,8 +9,8 @@
 //! clock a lockstep simulator advances on; real drivers treat a repeated setpoint as a no-op.
 
 use nighthawk_messages::{
-    MessageKind, OptimizerState, OptimizerStatus, RobotAction, RobotCommand, Score, Setpoint,
-    TriggerEvent,
+    MessageKind, OptimizerState, OptimizerStatus, ParamUpdate, RobotAction, RobotCommand, Score,
+    Setpoint, TriggerEvent,
 };
 use nighthawk_runtime::{
     expect_message, Context, Event, Operator, OperatorError, Output, PortDecl,
@@ -228,7 +228,8 @@ impl EpisodeDriver {
     fn config(&self, number: u64) -> OptimizerConfig {
         let mut config = OptimizerConfig::new(self.space.clone());
         config.max_evaluations = self.params.max_evaluations;
-        config.n_initial = self.params.n_initial;
+        // A budget cut below the initial design (a run-time update) shrinks the design.
+        config.n_initial = self.params.n_initial.min(self.params.max_evaluations);
         config.seed = self.params.seed.wrapping_add(number);
         config.power_penalty = self.params.power_penalty;
         config.acquisition = match self.params.acquisition {
@@ -389,6 +390,11 @@ impl Operator for EpisodeDriver {
             MessageKind::Score,
             "every frame's score, via the trigger so events come first",
         ),
+        PortDecl::optional(
+            "params",
+            MessageKind::ParamUpdate,
+            "run-time change of max_evaluations (from the next episode on)",
+        ),
     ];
     const OUTPUTS: &'static [PortDecl] = &[
         PortDecl::required(
@@ -481,6 +487,24 @@ impl Operator for EpisodeDriver {
             } => {
                 let score = expect_message::<Score>("scores", data)?;
                 self.on_score(score)
+            }
+            Event::Input {
+                input: "params",
+                data,
+            } => {
+                let update = expect_message::<ParamUpdate>("params", data)?;
+                match update.validate() {
+                    Err(reason) => warn!(seq = update.seq, "param update rejected: {reason}"),
+                    Ok(()) if update.max_evaluations != 0 => {
+                        self.params.max_evaluations = update.max_evaluations as usize;
+                        info!(
+                            max_evaluations = self.params.max_evaluations,
+                            "evaluation budget changed (from the next episode on)"
+                        );
+                    }
+                    Ok(()) => {}
+                }
+                Ok(())
             }
             _ => Ok(()),
         }

@@ -14,7 +14,7 @@
 //! closed-loop runs are reproducible.
 
 use nighthawk_messages::{
-    MessageKind, OptimizerState, OptimizerStatus, Score, TriggerEvent, TriggerReason,
+    MessageKind, OptimizerState, OptimizerStatus, ParamUpdate, Score, TriggerEvent, TriggerReason,
 };
 use nighthawk_runtime::{
     expect_message, Context, Event, Operator, OperatorError, Output, PortDecl,
@@ -114,6 +114,22 @@ impl TriggerLogic {
         self.params = params;
         self.streak = 0;
         Ok(())
+    }
+
+    /// Applies the fields of a run-time update that concern the trigger; all or nothing.
+    pub fn apply(&mut self, update: &ParamUpdate) -> Result<(), String> {
+        update.validate()?;
+        let mut params = self.params.clone();
+        if !update.epsilon.is_nan() {
+            params.epsilon = update.epsilon;
+        }
+        if !update.epsilon_rel.is_nan() {
+            params.epsilon_rel = update.epsilon_rel;
+        }
+        if update.consecutive != 0 {
+            params.consecutive = update.consecutive;
+        }
+        self.set_params(params)
     }
 
     pub fn optimum(&self) -> Option<f64> {
@@ -243,6 +259,11 @@ impl Operator for Trigger {
             MessageKind::TriggerEvent,
             "explicit requests (e.g. from the Zenoh bridge)",
         ),
+        PortDecl::optional(
+            "params",
+            MessageKind::ParamUpdate,
+            "run-time changes of epsilon, epsilon_rel and consecutive",
+        ),
     ];
     const OUTPUTS: &'static [PortDecl] = &[
         PortDecl::required("events", MessageKind::TriggerEvent, "requests to optimise"),
@@ -298,6 +319,16 @@ impl Operator for Trigger {
                 match self.logic.on_command() {
                     Some(reason) => self.fire(reason)?,
                     None => warn!("optimisation requested while an episode is running; ignored"),
+                }
+            }
+            Event::Input {
+                input: "params",
+                data,
+            } => {
+                let update = expect_message::<ParamUpdate>("params", data)?;
+                match self.logic.apply(&update) {
+                    Ok(()) => info!(params = ?self.logic.params(), "trigger params changed"),
+                    Err(reason) => warn!(seq = update.seq, "param update rejected: {reason}"),
                 }
             }
             _ => {}
@@ -423,6 +454,29 @@ mod tests {
         );
         assert_eq!(logic.optimum(), Some(1.0));
         assert_eq!(logic.on_command(), Some(TriggerReason::Command));
+    }
+
+    #[test]
+    fn run_time_updates_change_the_tolerance_all_or_nothing() {
+        let mut logic = armed(TriggerParams {
+            cooldown_frames: 0,
+            ..TriggerParams::default()
+        });
+        let update = ParamUpdate {
+            epsilon_rel: 0.5,
+            consecutive: 1,
+            ..ParamUpdate::unchanged(1)
+        };
+        logic.apply(&update).expect("valid update");
+        assert_eq!(logic.on_score(1, 0.6), None, "a 40 % drop is now tolerated");
+        assert_eq!(logic.on_score(2, 0.4), Some(TriggerReason::Degraded));
+        let both_off = ParamUpdate {
+            epsilon: 0.0,
+            epsilon_rel: 0.0,
+            ..ParamUpdate::unchanged(2)
+        };
+        assert!(logic.apply(&both_off).is_err());
+        assert_eq!(logic.params().epsilon_rel, 0.5, "a rejected update changes nothing");
     }
 
     #[test]

@@ -1,0 +1,681 @@
+//! The `bridge/zenoh` operator: the graph's window to the outside. It publishes telemetry,
+//! answers `status` queries, turns `cmd/optimize` and `cmd/params` into graph messages after
+//! checking them, and relays pause/resume to the Spot sidecar, waiting for its acknowledgement.
+
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+use nighthawk_messages::{
+    MessageKind, OptimizerStatus, ParamUpdate, PixelFormat, RobotAction, RobotCommand, Score,
+    Setpoint, TriggerEvent, TriggerReason,
+};
+use nighthawk_runtime::{
+    expect_message, Context, Event, Frame, InputData, Operator, OperatorError, Output, PortDecl,
+};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use tracing::{debug, info, warn};
+use zenoh::bytes::Encoding;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::Subscriber;
+use zenoh::query::{Query, Queryable};
+use zenoh::sample::Sample;
+use zenoh::Wait;
+
+use crate::keys::{Command, Keys, Telemetry};
+use crate::session::ZenohParams;
+use crate::wire::{
+    parse_payload, CommandReply, EpisodeTelemetry, OptimizeCommand, OptimumTelemetry,
+    ParamsCommand, PreviewInfo, RobotTelemetry, ScoreTelemetry, SetpointTelemetry,
+    SimRobotCommand, SpotAck, SpotRequest, StateTelemetry,
+};
+
+/// The most previews a second: a JPEG per frame would swamp a robot's radio link.
+pub const MAX_PREVIEW_HZ: f64 = 2.0;
+
+#[derive(Debug, Clone, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct SpotParams {
+    /// Relay the optimiser's pause/resume to the Spot sidecar (`hw-bridge/spot`) and forward
+    /// its `sim` backend's commands to the `robot` output.
+    pub enabled: bool,
+    /// How long to wait for the sidecar's acknowledgement before carrying on without it.
+    pub ack_timeout_ms: u64,
+}
+
+impl Default for SpotParams {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            ack_timeout_ms: 2000,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct BridgeParams {
+    /// Robot id: keys live under nighthawk/<robot>/ and spot/<robot>/.
+    pub robot: String,
+    /// The Zenoh session: mode, listen/connect endpoints, scouting.
+    pub zenoh: ZenohParams,
+    /// Preview JPEGs per second on telemetry/preview (at most 2; 0 turns them off).
+    pub preview_hz: f64,
+    /// JPEG quality of the preview, 1–100.
+    pub preview_quality: u8,
+    /// How often incoming commands and acknowledgements are looked at, milliseconds.
+    pub poll_ms: u64,
+    pub spot: SpotParams,
+}
+
+impl Default for BridgeParams {
+    fn default() -> Self {
+        Self {
+            robot: "spot".to_owned(),
+            zenoh: ZenohParams::default(),
+            preview_hz: MAX_PREVIEW_HZ,
+            preview_quality: 75,
+            poll_ms: 10,
+            spot: SpotParams::default(),
+        }
+    }
+}
+
+impl BridgeParams {
+    fn validate(&self) -> Result<(), String> {
+        if !(0.0..=MAX_PREVIEW_HZ).contains(&self.preview_hz) {
+            return Err(format!(
+                "preview_hz {} must be in [0, {MAX_PREVIEW_HZ}]",
+                self.preview_hz
+            ));
+        }
+        if !(1..=100).contains(&self.preview_quality) {
+            return Err(format!(
+                "preview_quality {} must be in 1–100",
+                self.preview_quality
+            ));
+        }
+        if !(1..=1000).contains(&self.poll_ms) {
+            return Err(format!("poll_ms {} must be in 1–1000", self.poll_ms));
+        }
+        if self.spot.ack_timeout_ms == 0 {
+            return Err("spot.ack_timeout_ms must be ≥ 1".to_owned());
+        }
+        Ok(())
+    }
+}
+
+/// What `nighthawk/<robot>/status` answers.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StatusReply {
+    pub robot: String,
+    pub uptime_s: f64,
+    pub state: Option<StateTelemetry>,
+    pub optimum: Option<OptimumTelemetry>,
+    pub score: Option<ScoreTelemetry>,
+    pub setpoint: Option<SetpointTelemetry>,
+    pub robot_command: Option<RobotTelemetry>,
+    pub scores_published: u64,
+    pub commands_accepted: u64,
+    pub commands_rejected: u64,
+}
+
+struct PendingAck {
+    seq: u64,
+    action: RobotAction,
+    sent: Instant,
+}
+
+struct Spot {
+    ack_timeout: Duration,
+    acks: Subscriber<FifoChannelHandler<Sample>>,
+    sim: Subscriber<FifoChannelHandler<Sample>>,
+    pending: VecDeque<PendingAck>,
+    seq: u64,
+}
+
+pub struct Bridge {
+    keys: Keys,
+    session: zenoh::Session,
+    commands: Subscriber<FifoChannelHandler<Sample>>,
+    command_queries: Queryable<FifoChannelHandler<Query>>,
+    status_queries: Queryable<FifoChannelHandler<Query>>,
+    spot: Option<Spot>,
+    optimize: Option<Output<TriggerEvent>>,
+    params: Option<Output<ParamUpdate>>,
+    robot: Option<Output<RobotCommand>>,
+    preview_period: Option<Duration>,
+    preview_quality: u8,
+    last_preview: Option<Instant>,
+    started: Instant,
+    last_evaluation: Option<(u64, u32)>,
+    status: StatusReply,
+    seq: u64,
+}
+
+fn zenoh_failure(what: &str, error: impl std::fmt::Display) -> OperatorError {
+    OperatorError::Failed(format!("zenoh: {what}: {error}"))
+}
+
+impl Bridge {
+    fn put_json<T: Serialize>(&self, topic: Telemetry, value: &T) {
+        let key = self.keys.telemetry(topic);
+        let result = serde_json::to_vec(value)
+            .map_err(|e| e.to_string())
+            .and_then(|payload| {
+                self.session
+                    .put(&key, payload)
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .wait()
+                    .map_err(|e| e.to_string())
+            });
+        // Telemetry is best effort: a monitor that went away must not stop the robot.
+        if let Err(error) = result {
+            debug!(key, "telemetry not sent: {error}");
+        }
+    }
+
+    fn on_score(&mut self, score: &Score) {
+        let telemetry = ScoreTelemetry::from(score);
+        self.put_json(Telemetry::Score, &telemetry);
+        self.status.score = Some(telemetry);
+        self.status.scores_published += 1;
+    }
+
+    fn on_status(&mut self, status: &OptimizerStatus) {
+        let state = StateTelemetry::from(status);
+        self.put_json(Telemetry::State, &state);
+        self.status.state = Some(state);
+        if let Some(evaluation) = EpisodeTelemetry::from_status(status) {
+            let id = (evaluation.episode, evaluation.iteration);
+            if self.last_evaluation != Some(id) {
+                self.last_evaluation = Some(id);
+                self.put_json(Telemetry::Episode, &evaluation);
+            }
+        }
+    }
+
+    fn on_optimum(&mut self, status: &OptimizerStatus) {
+        let optimum = OptimumTelemetry::from(status);
+        self.put_json(Telemetry::Optimum, &optimum);
+        self.status.optimum = Some(optimum);
+    }
+
+    fn on_setpoint(&mut self, setpoint: &Setpoint) {
+        let telemetry = SetpointTelemetry::from(setpoint);
+        // Lockstep graphs restate the setting every frame; only changes are news.
+        let changed = self.status.setpoint.as_ref().is_none_or(|last| {
+            last.led_power != telemetry.led_power
+                || last.exposure_us != telemetry.exposure_us
+                || last.gain_db != telemetry.gain_db
+        });
+        if changed {
+            self.put_json(Telemetry::Setpoint, &telemetry);
+        }
+        self.status.setpoint = Some(telemetry);
+    }
+
+    fn on_preview(&mut self, frame: &Frame<'_>) {
+        let (Some(period), now) = (self.preview_period, Instant::now()) else {
+            return;
+        };
+        if self.last_preview.is_some_and(|last| now - last < period) {
+            return;
+        }
+        self.last_preview = Some(now);
+        let header = frame.header();
+        let jpeg = match encode_jpeg(header, frame.pixels(), self.preview_quality) {
+            Ok(jpeg) => jpeg,
+            Err(reason) => {
+                warn!(seq = header.seq, "no preview: {reason}");
+                return;
+            }
+        };
+        let info = PreviewInfo {
+            frame_seq: header.seq,
+            width: header.width,
+            height: header.height,
+            exposure_us: header.exposure_us,
+            led_power: header.led_power,
+        };
+        let key = self.keys.telemetry(Telemetry::Preview);
+        let attachment = serde_json::to_vec(&info).unwrap_or_default();
+        if let Err(error) = self
+            .session
+            .put(&key, jpeg)
+            .encoding(Encoding::IMAGE_JPEG)
+            .attachment(attachment)
+            .wait()
+        {
+            debug!(key, "preview not sent: {error}");
+        }
+    }
+
+    fn on_robot_command(&mut self, command: &RobotCommand) -> Result<(), OperatorError> {
+        let action = RobotAction::try_from(command.action).map_err(|code| {
+            OperatorError::BadInput {
+                input: "robot".to_owned(),
+                reason: format!("unknown robot action code {code}"),
+            }
+        })?;
+        let Some(spot) = &mut self.spot else {
+            return Ok(());
+        };
+        spot.seq += 1;
+        let request = SpotRequest {
+            seq: spot.seq,
+            action,
+            reason: "NightHawk optimisation episode".to_owned(),
+        };
+        let payload = serde_json::to_vec(&request).map_err(|e| zenoh_failure("encode", e))?;
+        let detail = match self
+            .session
+            .put(self.keys.spot_cmd(), payload)
+            .encoding(Encoding::APPLICATION_JSON)
+            .wait()
+        {
+            Ok(()) => {
+                spot.pending.push_back(PendingAck {
+                    seq: request.seq,
+                    action,
+                    sent: Instant::now(),
+                });
+                info!(seq = request.seq, ?action, "robot request sent to the Spot sidecar");
+                "sent to the Spot sidecar".to_owned()
+            }
+            Err(error) => {
+                warn!(?action, "cannot send the robot request: {error}; carrying on without it");
+                format!("not sent: {error}")
+            }
+        };
+        let telemetry = RobotTelemetry {
+            seq: request.seq,
+            action,
+            acknowledged: None,
+            detail,
+        };
+        self.put_json(Telemetry::Robot, &telemetry);
+        self.status.robot_command = Some(telemetry);
+        Ok(())
+    }
+
+    fn poll_spot(&mut self) -> Result<(), OperatorError> {
+        let Some(spot) = &mut self.spot else {
+            return Ok(());
+        };
+        let mut outcomes = Vec::new();
+        while let Ok(Some(sample)) = spot.acks.try_recv() {
+            match parse_payload::<SpotAck>(&sample.payload().to_bytes()) {
+                Ok(ack) => match spot.pending.iter().position(|p| p.seq == ack.seq) {
+                    Some(index) => {
+                        spot.pending.remove(index);
+                        outcomes.push(RobotTelemetry {
+                            seq: ack.seq,
+                            action: ack.action,
+                            acknowledged: Some(ack.ok),
+                            detail: format!("{} backend: {}", ack.backend, ack.detail),
+                        });
+                    }
+                    None => debug!(seq = ack.seq, "acknowledgement for no pending request"),
+                },
+                Err(reason) => warn!("malformed Spot acknowledgement ignored: {reason}"),
+            }
+        }
+        let now = Instant::now();
+        while let Some(oldest) = spot.pending.front() {
+            if now - oldest.sent < spot.ack_timeout {
+                break;
+            }
+            outcomes.push(RobotTelemetry {
+                seq: oldest.seq,
+                action: oldest.action,
+                acknowledged: Some(false),
+                detail: format!(
+                    "no acknowledgement within {} ms: carrying on without it",
+                    spot.ack_timeout.as_millis()
+                ),
+            });
+            spot.pending.pop_front();
+        }
+        let mut sim_commands = Vec::new();
+        while let Ok(Some(sample)) = spot.sim.try_recv() {
+            match parse_payload::<SimRobotCommand>(&sample.payload().to_bytes()) {
+                Ok(command) => sim_commands.push(command),
+                Err(reason) => warn!("malformed simulated-robot command ignored: {reason}"),
+            }
+        }
+        for outcome in outcomes {
+            if outcome.acknowledged == Some(true) {
+                info!(seq = outcome.seq, action = ?outcome.action, "Spot sidecar acknowledged: {}", outcome.detail);
+            } else {
+                warn!(seq = outcome.seq, action = ?outcome.action, "Spot sidecar: {}", outcome.detail);
+            }
+            self.put_json(Telemetry::Robot, &outcome);
+            self.status.robot_command = Some(outcome);
+        }
+        if let Some(robot) = &self.robot {
+            for command in sim_commands {
+                robot.send(RobotCommand {
+                    seq: command.seq,
+                    action: command.action as u32,
+                    _reserved: 0,
+                })?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks a command and, if it is sound, sends it into the graph.
+    fn handle_command(&mut self, key: &str, payload: &[u8]) -> Result<CommandReply, OperatorError> {
+        let name = key.rsplit('/').next().unwrap_or(key).to_owned();
+        let outcome = match self.keys.parse_command(key) {
+            None => Err(format!(
+                "unknown command `{key}`; known: {}",
+                Command::ALL
+                    .iter()
+                    .map(|c| self.keys.command(*c))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )),
+            Some(Command::Optimize) => self.command_optimize(payload),
+            Some(Command::Params) => self.command_params(payload),
+        };
+        let reply = match outcome {
+            Ok(detail) => {
+                self.status.commands_accepted += 1;
+                info!(command = name, "command accepted: {detail}");
+                CommandReply {
+                    command: name,
+                    ok: true,
+                    detail,
+                }
+            }
+            Err(reason) => {
+                self.status.commands_rejected += 1;
+                warn!(command = name, "command rejected: {reason}");
+                CommandReply {
+                    command: name,
+                    ok: false,
+                    detail: reason,
+                }
+            }
+        };
+        self.put_json(Telemetry::Command, &reply);
+        Ok(reply)
+    }
+
+    fn command_optimize(&mut self, payload: &[u8]) -> Result<String, String> {
+        let command: OptimizeCommand = parse_payload(payload)?;
+        let Some(output) = &self.optimize else {
+            return Err("this graph does not wire the bridge's `optimize` output to a trigger".into());
+        };
+        self.seq += 1;
+        output
+            .send(TriggerEvent {
+                seq: self.seq,
+                frame_seq: self.status.score.as_ref().map_or(0, |s| s.frame_seq),
+                reason: TriggerReason::Command as u32,
+                _reserved: 0,
+                score_value: f64::NAN,
+                optimum_value: f64::NAN,
+            })
+            .map_err(|e| format!("cannot reach the trigger: {e}"))?;
+        Ok(format!(
+            "optimisation requested{}",
+            command.reason.map(|r| format!(" ({r})")).unwrap_or_default()
+        ))
+    }
+
+    fn command_params(&mut self, payload: &[u8]) -> Result<String, String> {
+        let command: ParamsCommand = parse_payload(payload)?;
+        let update = command.to_update(self.seq + 1)?;
+        let Some(output) = &self.params else {
+            return Err("this graph does not wire the bridge's `params` output".into());
+        };
+        self.seq += 1;
+        output
+            .send(update)
+            .map_err(|e| format!("cannot reach the trigger/optimiser: {e}"))?;
+        Ok(format!(
+            "params sent: {}",
+            serde_json::to_string(&command).unwrap_or_default()
+        ))
+    }
+
+    fn poll_commands(&mut self) -> Result<(), OperatorError> {
+        while let Ok(Some(sample)) = self.commands.try_recv() {
+            let key = sample.key_expr().as_str().to_owned();
+            self.handle_command(&key, &sample.payload().to_bytes())?;
+        }
+        while let Ok(Some(query)) = self.command_queries.try_recv() {
+            let key = query.key_expr().as_str().to_owned();
+            let payload = query
+                .payload()
+                .map(|p| p.to_bytes().into_owned())
+                .unwrap_or_default();
+            let reply = self.handle_command(&key, &payload)?;
+            let body = serde_json::to_vec(&reply).unwrap_or_default();
+            let sent = if reply.ok {
+                query
+                    .reply(query.key_expr().clone(), body)
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .wait()
+            } else {
+                query.reply_err(body).encoding(Encoding::APPLICATION_JSON).wait()
+            };
+            if let Err(error) = sent {
+                debug!(key, "command reply not delivered: {error}");
+            }
+        }
+        while let Ok(Some(query)) = self.status_queries.try_recv() {
+            self.status.uptime_s = self.started.elapsed().as_secs_f64();
+            let body = serde_json::to_vec(&self.status).unwrap_or_default();
+            if let Err(error) = query
+                .reply(query.key_expr().clone(), body)
+                .encoding(Encoding::APPLICATION_JSON)
+                .wait()
+            {
+                debug!("status reply not delivered: {error}");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A JPEG of a Mono8 or RGB8 frame, whatever its row stride.
+pub fn encode_jpeg(
+    header: &nighthawk_messages::FrameHeader,
+    pixels: &[u8],
+    quality: u8,
+) -> Result<Vec<u8>, String> {
+    let (color, channels) = match PixelFormat::try_from(header.pixel_format) {
+        Ok(PixelFormat::Mono8) => (image::ExtendedColorType::L8, 1),
+        Ok(PixelFormat::Rgb8) => (image::ExtendedColorType::Rgb8, 3),
+        Ok(other) => return Err(format!("{other:?} frames are not previewed (downsample to mono8 or rgb8)")),
+        Err(code) => return Err(format!("unknown pixel format code {}", code.0)),
+    };
+    let (width, height) = (header.width as usize, header.height as usize);
+    let row = width * channels;
+    let stride = header.stride_bytes as usize;
+    if stride < row || pixels.len() < stride * height.saturating_sub(1) + row {
+        return Err(format!(
+            "a {width}x{height} frame with stride {stride} does not fit {} bytes",
+            pixels.len()
+        ));
+    }
+    let packed: Vec<u8> = (0..height)
+        .flat_map(|y| &pixels[y * stride..y * stride + row])
+        .copied()
+        .collect();
+    let mut jpeg = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, quality)
+        .encode(&packed, header.width, header.height, color)
+        .map_err(|e| e.to_string())?;
+    Ok(jpeg)
+}
+
+impl Operator for Bridge {
+    const NAME: &'static str = "bridge/zenoh";
+    const DOC: &'static str = "Zenoh bridge: publishes telemetry under nighthawk/<robot>/telemetry/*, answers nighthawk/<robot>/status, checks and forwards cmd/optimize and cmd/params, relays pause/resume to the Spot sidecar.";
+    const INPUTS: &'static [PortDecl] = &[
+        PortDecl::optional("scores", MessageKind::Score, "every score → telemetry/score"),
+        PortDecl::optional(
+            "status",
+            MessageKind::OptimizerStatus,
+            "optimiser progress → telemetry/state and telemetry/episode",
+        ),
+        PortDecl::optional(
+            "optimum",
+            MessageKind::OptimizerStatus,
+            "settled optimum → telemetry/optimum",
+        ),
+        PortDecl::optional(
+            "applied",
+            MessageKind::Setpoint,
+            "the setting actuate applied → telemetry/setpoint",
+        ),
+        PortDecl::optional(
+            "preview",
+            MessageKind::Frame,
+            "downsampled frames → telemetry/preview (JPEG, ≤ 2 Hz)",
+        ),
+        PortDecl::optional(
+            "robot",
+            MessageKind::RobotCommand,
+            "pause/resume to relay to the Spot sidecar (needs spot.enabled)",
+        ),
+    ];
+    const OUTPUTS: &'static [PortDecl] = &[
+        PortDecl::optional(
+            "optimize",
+            MessageKind::TriggerEvent,
+            "cmd/optimize → a trigger's `command` input",
+        ),
+        PortDecl::optional(
+            "params",
+            MessageKind::ParamUpdate,
+            "cmd/params → the trigger's and optimiser's `params` inputs",
+        ),
+        PortDecl::optional(
+            "robot",
+            MessageKind::RobotCommand,
+            "the sidecar's sim backend → capture/sim's `robot` input",
+        ),
+    ];
+    type Params = BridgeParams;
+
+    fn new(params: BridgeParams, ctx: &mut Context) -> Result<Self, OperatorError> {
+        params.validate().map_err(OperatorError::Config)?;
+        let keys = Keys::new(&params.robot).map_err(|e| OperatorError::Config(e.to_string()))?;
+        if ctx.is_wired("robot") && !params.spot.enabled {
+            return Err(OperatorError::Config(
+                "the `robot` input is wired but spot.enabled is false: set `spot: { enabled: true }` \
+                 or wire the optimiser's robot output straight to the camera"
+                    .to_owned(),
+            ));
+        }
+        let session = params
+            .zenoh
+            .open()
+            .map_err(|e| OperatorError::Config(e.to_string()))?;
+        let commands = session
+            .declare_subscriber(keys.all_commands())
+            .wait()
+            .map_err(|e| zenoh_failure("subscribe to commands", e))?;
+        let command_queries = session
+            .declare_queryable(keys.all_commands())
+            .wait()
+            .map_err(|e| zenoh_failure("declare the command queryable", e))?;
+        let status_queries = session
+            .declare_queryable(keys.status())
+            .wait()
+            .map_err(|e| zenoh_failure("declare the status queryable", e))?;
+        let spot = if params.spot.enabled {
+            Some(Spot {
+                ack_timeout: Duration::from_millis(params.spot.ack_timeout_ms),
+                acks: session
+                    .declare_subscriber(keys.spot_ack())
+                    .wait()
+                    .map_err(|e| zenoh_failure("subscribe to Spot acknowledgements", e))?,
+                sim: session
+                    .declare_subscriber(keys.spot_sim())
+                    .wait()
+                    .map_err(|e| zenoh_failure("subscribe to the simulated robot", e))?,
+                pending: VecDeque::new(),
+                seq: 0,
+            })
+        } else {
+            None
+        };
+        info!(
+            robot = keys.robot(),
+            listen = ?params.zenoh.listen,
+            connect = ?params.zenoh.connect,
+            "zenoh bridge up: telemetry on {}",
+            keys.all_telemetry()
+        );
+        ctx.set_timer(Some(Duration::from_millis(params.poll_ms)));
+        Ok(Self {
+            status: StatusReply {
+                robot: keys.robot().to_owned(),
+                uptime_s: 0.0,
+                state: None,
+                optimum: None,
+                score: None,
+                setpoint: None,
+                robot_command: None,
+                scores_published: 0,
+                commands_accepted: 0,
+                commands_rejected: 0,
+            },
+            keys,
+            session,
+            commands,
+            command_queries,
+            status_queries,
+            spot,
+            optimize: ctx.output::<Output<TriggerEvent>>("optimize")?,
+            params: ctx.output::<Output<ParamUpdate>>("params")?,
+            robot: ctx.output::<Output<RobotCommand>>("robot")?,
+            preview_period: (params.preview_hz > 0.0)
+                .then(|| Duration::from_secs_f64(1.0 / params.preview_hz)),
+            preview_quality: params.preview_quality,
+            last_preview: None,
+            started: Instant::now(),
+            last_evaluation: None,
+            seq: 0,
+        })
+    }
+
+    fn on_event(&mut self, event: Event<'_>, _ctx: &mut Context) -> Result<(), OperatorError> {
+        match event {
+            Event::Input { input, data } => match (input, data) {
+                ("preview", InputData::Frame(frame)) => self.on_preview(&frame),
+                ("scores", data) => self.on_score(&expect_message::<Score>(input, data)?),
+                ("status", data) => {
+                    self.on_status(&expect_message::<OptimizerStatus>(input, data)?)
+                }
+                ("optimum", data) => {
+                    self.on_optimum(&expect_message::<OptimizerStatus>(input, data)?)
+                }
+                ("applied", data) => self.on_setpoint(&expect_message::<Setpoint>(input, data)?),
+                ("robot", data) => {
+                    self.on_robot_command(&expect_message::<RobotCommand>(input, data)?)?
+                }
+                _ => {}
+            },
+            Event::Timer => {
+                self.poll_commands()?;
+                self.poll_spot()?;
+            }
+            Event::Stop => {
+                // Answer what is already queued, then leave the Zenoh network cleanly.
+                self.poll_commands()?;
+                if let Err(error) = self.session.close().wait() {
+                    debug!("zenoh session close: {error}");
+                }
+            }
+        }
+        Ok(())
+    }
+}
