@@ -99,14 +99,19 @@ pub fn run(args: ScoreArgs) -> Result<()> {
     } else {
         args.metric.clone()
     };
+    // R2D2 reports every objective of one network pass; the classic metrics go through the trait.
+    let mut r2d2 = None;
     let mut scorers: Vec<(&str, Box<dyn Scorer>)> = Vec::new();
     for metric in &metrics {
         let scorer: Box<dyn Scorer> = match metric {
-            Metric::R2d2 => Box::new(R2d2::new(&R2d2Config {
-                model: args.model.clone(),
-                threads: args.threads,
-                ..R2d2Config::default()
-            })?),
+            Metric::R2d2 => {
+                r2d2 = Some(R2d2::new(&R2d2Config {
+                    model: args.model.clone(),
+                    threads: args.threads,
+                    ..R2d2Config::default()
+                })?);
+                continue;
+            }
             Metric::MeanIntensity => {
                 Box::new(nighthawk_score::MeanIntensity::build(Default::default())?)
             }
@@ -115,7 +120,7 @@ pub fn run(args: ScoreArgs) -> Result<()> {
             Metric::Ewg => Box::new(nighthawk_score::Ewg::build(Default::default())?),
         };
         let label = match metric {
-            Metric::R2d2 => "m_feat",
+            Metric::R2d2 => unreachable!("handled above"),
             Metric::MeanIntensity => "mean_intensity",
             Metric::Shim => "m_shim",
             Metric::Softperc => "m_softperc",
@@ -123,13 +128,23 @@ pub fn run(args: ScoreArgs) -> Result<()> {
         };
         scorers.push((label, scorer));
     }
+    const R2D2_COLUMNS: [&str; 6] = [
+        "m_feat",
+        "mean_repeatability",
+        "mean_reliability",
+        "keypoints",
+        "guarded",
+        "snr",
+    ];
     if !args.json {
         let mut header = format!("{:<40} {:>9}", "image", "size");
+        if r2d2.is_some() {
+            for label in R2D2_COLUMNS {
+                header.push_str(&format!(" {label:>14}"));
+            }
+        }
         for (label, _) in &scorers {
             header.push_str(&format!(" {label:>14}"));
-            if *label == "m_feat" {
-                header.push_str(&format!(" {:>14} {:>14}", "repeatability", "reliability"));
-            }
         }
         println!("{header}");
     }
@@ -145,23 +160,29 @@ pub fn run(args: ScoreArgs) -> Result<()> {
             path.display().to_string(),
             format!("{width}x{height}")
         );
+        if let Some(r2d2) = &mut r2d2 {
+            let all = r2d2
+                .objectives(&image)
+                .with_context(|| format!("R2D2 on {}", path.display()))?;
+            let values = [
+                all.m_feat.value,
+                all.m_feat.mean_repeatability,
+                all.m_feat.mean_reliability,
+                all.keypoints_per_mpx,
+                all.guarded,
+                all.image_snr,
+            ];
+            for (label, value) in R2D2_COLUMNS.iter().zip(values) {
+                json.insert((*label).into(), value.into());
+                row.push_str(&format!(" {value:>14.6}"));
+            }
+        }
         for (label, scorer) in &mut scorers {
             let utility = scorer
                 .score(&image)
                 .with_context(|| format!("{} on {}", scorer.name(), path.display()))?;
             json.insert((*label).into(), utility.value.into());
             row.push_str(&format!(" {:>14.6}", utility.value));
-            if *label == "m_feat" {
-                json.insert(
-                    "mean_repeatability".into(),
-                    utility.mean_repeatability.into(),
-                );
-                json.insert("mean_reliability".into(), utility.mean_reliability.into());
-                row.push_str(&format!(
-                    " {:>14.6} {:>14.6}",
-                    utility.mean_repeatability, utility.mean_reliability
-                ));
-            }
         }
         if args.json {
             println!("{}", serde_json::Value::Object(json));

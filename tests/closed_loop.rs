@@ -1,9 +1,13 @@
 //! The whole NightHawk loop on a short simulated culvert, in lockstep: episodes converge,
-//! entering the pipe triggers a new one, the robot stands still during every episode, and each
-//! optimum is close to a brute-force grid search at the same spot.
+//! entering the pipe triggers a new one, the robot stands still during every episode (paused
+//! through the Spot sidecar's `sim` backend, over Zenoh), and each optimum is close to a
+//! brute-force grid search at the same spot. A monitor in another process receives the
+//! telemetry; a malformed command is rejected while the graph carries on.
 
+use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
 
 use nighthawk_capture::sim::{SimConfig, Simulator};
 use nighthawk_downsample::resize::Resizer;
@@ -15,14 +19,61 @@ use nighthawk_score::Scorer;
 const CAMERA: &str = "mode: lockstep, width: 320, height: 240, fps: 30, seed: 11, exposure_us: 2000, \
                       pipe_length_m: 6, speed_m_s: 1.0, start_before_m: 1.5, end_after_m: 0.5, texture_mm: 5";
 
-fn graph(dir: &Path) -> String {
+/// Kills a helper process when the test ends, however it ends.
+struct Reaper(Child);
+
+impl Drop for Reaper {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|listener| listener.local_addr())
+        .map(|addr| addr.port())
+        .expect("a free port")
+}
+
+fn nighthawk() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_nighthawk"))
+}
+
+/// The Spot sidecar with its simulated-robot backend, listening on `port`, once it is ready.
+fn start_sidecar(port: u16) -> Reaper {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut child = Command::new(root.join("hw-bridge/spot/sidecar"))
+        .args(["--backend", "sim", "--robot", "spot", "--no-scouting"])
+        .arg("--listen")
+        .arg(format!("tcp/127.0.0.1:{port}"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("hw-bridge/spot/sidecar starts (tools/setup installs its Python packages)");
+    let stdout = child.stdout.take().expect("stdout");
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if line.trim() == "ready" {
+                let _ = ready_tx.send(());
+            }
+        }
+    });
+    ready_rx
+        .recv_timeout(Duration::from_secs(30))
+        .expect("the sidecar printed `ready`");
+    Reaper(child)
+}
+
+fn graph(dir: &Path, port: u16, sidecar_port: u16) -> String {
     format!(
         "name: loop
 nodes:
   - id: camera
     operator: capture/sim
     params: {{ {CAMERA}, trace: {trace} }}
-    inputs: {{ led: actuate/led, control: actuate/camera_control, robot: optimize/robot }}
+    inputs: {{ led: actuate/led, control: actuate/camera_control, robot: bridge/robot }}
     outputs: [frames]
   - id: small
     operator: downsample
@@ -37,12 +88,12 @@ nodes:
   - id: trigger
     operator: trigger
     params: {{ epsilon_rel: 0.15, consecutive: 3, cooldown_frames: 10 }}
-    inputs: {{ scores: score/scores, optimum: optimize/optimum }}
+    inputs: {{ scores: score/scores, optimum: optimize/optimum, command: bridge/optimize, params: bridge/params }}
     outputs: [events, scores]
   - id: optimize
     operator: optimize
     params: {{ max_evaluations: 12, n_initial: 4, fps: 30, exposure_us: [100, 30000], initial_exposure_us: 2000 }}
-    inputs: {{ events: trigger/events, scores: trigger/scores }}
+    inputs: {{ events: trigger/events, scores: trigger/scores, params: bridge/params }}
     outputs: [setpoints, optimum, status, robot]
   - id: actuate
     operator: actuate
@@ -53,11 +104,29 @@ nodes:
     operator: report/console
     params: {{ refresh_ms: 0, summary_json: {summary} }}
     inputs: {{ scores: score/scores, status: optimize/status }}
+  - id: bridge
+    operator: bridge/zenoh
+    params:
+      robot: spot
+      zenoh: {{ listen: [\"tcp/127.0.0.1:{port}\"], connect: [\"tcp/127.0.0.1:{sidecar_port}\"], multicast_scouting: false }}
+      spot: {{ enabled: true, ack_timeout_ms: 3000 }}
+    inputs:
+      scores: score/scores
+      status: optimize/status
+      optimum: optimize/optimum
+      applied: actuate/applied
+      preview: small/frames
+      robot: optimize/robot
+    outputs: [optimize, params, robot]
 ",
         trace = dir.join("trace.csv").display(),
         summary = dir.join("summary.json").display(),
     )
 }
+
+/// Frames a pause or resume may take to reach the simulated robot: it travels over Zenoh to the
+/// sidecar and back while the lockstep camera keeps rendering.
+const PAUSE_LATENCY_FRAMES: u64 = 3;
 
 struct Row {
     seq: u64,
@@ -116,21 +185,139 @@ fn grid_best(position_m: f64) -> f64 {
     best
 }
 
+fn telemetry(path: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|line| serde_json::from_str(line).ok())
+        .collect()
+}
+
+fn on_key<'a>(samples: &'a [serde_json::Value], topic: &str) -> Vec<&'a serde_json::Value> {
+    let key = format!("nighthawk/spot/telemetry/{topic}");
+    samples
+        .iter()
+        .filter(|s| s["key"] == key.as_str())
+        .collect()
+}
+
 #[test]
 fn the_loop_optimises_pauses_the_robot_and_finds_the_grid_optimum() {
     let dir = tempfile::tempdir().expect("tempdir");
+    let (port, sidecar_port) = (free_port(), free_port());
+    let endpoint = format!("tcp/127.0.0.1:{port}");
     let path = dir.path().join("loop.yaml");
-    std::fs::write(&path, graph(dir.path())).expect("graph");
-    let output = Command::new(env!("CARGO_BIN_EXE_nighthawk"))
+    std::fs::write(&path, graph(dir.path(), port, sidecar_port)).expect("graph");
+    let _sidecar = start_sidecar(sidecar_port);
+    let monitor_log = dir.path().join("monitor.jsonl");
+    let _monitor = Reaper(
+        nighthawk()
+            .args([
+                "monitor",
+                "--json",
+                "--robot",
+                "spot",
+                "--connect",
+                &endpoint,
+            ])
+            .stdout(std::fs::File::create(&monitor_log).expect("monitor log"))
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("monitor"),
+    );
+    let graph_log = dir.path().join("graph.log");
+    let mut graph = nighthawk()
         .arg("run")
         .arg(&path)
         .env("RUST_LOG", "info")
         .stdin(Stdio::null())
-        .output()
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&graph_log).expect("graph log"))
+        .spawn()
         .expect("run");
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert!(output.status.success(), "{stderr}");
+
+    // Once telemetry flows, a malformed command must be refused without disturbing the loop.
+    let started = Instant::now();
+    while on_key(&telemetry(&monitor_log), "score").is_empty() {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "no telemetry reached the monitor"
+        );
+        assert!(
+            graph.try_wait().expect("graph").is_none(),
+            "graph ended early"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let rejected = nighthawk()
+        .args([
+            "command",
+            "params",
+            r#"{"epsilon_rel": 7}"#,
+            "--connect",
+            &endpoint,
+        ])
+        .output()
+        .expect("command");
+    assert!(
+        !rejected.status.success(),
+        "an out-of-range epsilon_rel was accepted"
+    );
+    assert!(
+        String::from_utf8_lossy(&rejected.stderr).contains("epsilon_rel 7 must be in [0, 1]"),
+        "{}",
+        String::from_utf8_lossy(&rejected.stderr)
+    );
+    let status = nighthawk()
+        .args(["command", "status", "--connect", &endpoint])
+        .output()
+        .expect("status");
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    let status: serde_json::Value = serde_json::from_slice(&status.stdout).expect("status json");
+    assert_eq!(status["commands_rejected"], 1, "{status}");
+    let frame_at_rejection = status["score"]["frame_seq"].as_u64().expect("a score");
+
+    let exit = graph.wait().expect("graph exits");
+    let stderr = std::fs::read_to_string(&graph_log).unwrap_or_default();
+    assert!(exit.success(), "{stderr}");
     assert!(stderr.contains("walked out of the culvert"), "{stderr}");
+    assert!(stderr.contains("command rejected"), "{stderr}");
+    std::thread::sleep(Duration::from_millis(500));
+    let samples = telemetry(&monitor_log);
+    let last_frame = on_key(&samples, "score")
+        .iter()
+        .filter_map(|s| s["payload"]["frame_seq"].as_u64())
+        .max()
+        .expect("scores");
+    assert!(
+        last_frame > frame_at_rejection + 30,
+        "scores stopped after the rejected command (frame {frame_at_rejection} → {last_frame})"
+    );
+    for topic in ["state", "episode", "optimum", "setpoint", "preview"] {
+        assert!(!on_key(&samples, topic).is_empty(), "no telemetry/{topic}");
+    }
+    let refusals = on_key(&samples, "command");
+    assert!(
+        refusals.iter().any(|s| s["payload"]["ok"] == false),
+        "the rejection was not published: {refusals:?}"
+    );
+    let acknowledged: Vec<_> = on_key(&samples, "robot")
+        .into_iter()
+        .filter(|s| s["payload"]["acknowledged"] == true)
+        .collect();
+    assert!(
+        acknowledged
+            .iter()
+            .any(|s| s["payload"]["action"] == "pause")
+            && acknowledged
+                .iter()
+                .any(|s| s["payload"]["action"] == "resume"),
+        "the Spot sidecar did not acknowledge a pause and a resume: {acknowledged:?}"
+    );
 
     let summary: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(dir.path().join("summary.json")).expect("summary"),
@@ -168,7 +355,7 @@ fn the_loop_optimises_pauses_the_robot_and_finds_the_grid_optimum() {
         );
         let during: Vec<&Row> = trace
             .iter()
-            .filter(|row| row.seq > start + 1 && row.seq <= end)
+            .filter(|row| row.seq > start + PAUSE_LATENCY_FRAMES && row.seq <= end)
             .collect();
         assert!(!during.is_empty(), "{episode}");
         assert!(
@@ -181,7 +368,9 @@ fn the_loop_optimises_pauses_the_robot_and_finds_the_grid_optimum() {
                 .all(|row| row.position_m == during[0].position_m),
             "robot moved during episode {episode}"
         );
-        let after = trace.iter().find(|row| row.seq == end + 2);
+        let after = trace
+            .iter()
+            .find(|row| row.seq == end + 1 + PAUSE_LATENCY_FRAMES);
         if let Some(after) = after {
             assert!(!after.paused, "robot not resumed after episode {episode}");
         }

@@ -83,6 +83,62 @@ impl<'a> GrayImage<'a> {
         Ok(image)
     }
 
+    /// Standard deviation of the grey levels.
+    pub fn std_dev(&self) -> f64 {
+        let n = (self.width * self.height) as f64;
+        let (mut sum, mut sum2) = (0.0f64, 0.0f64);
+        for y in 0..self.height {
+            for &v in self.row(y) {
+                let v = v as f64;
+                sum += v;
+                sum2 += v * v;
+            }
+        }
+        let mean = sum / n;
+        (sum2 / n - mean * mean).max(0.0).sqrt()
+    }
+
+    /// Noise standard deviation in grey levels, by Immerkær's estimator (1996): the mean
+    /// absolute response to a Laplacian difference mask that cancels smooth structure,
+    /// σ = √(π/2) · Σ|I ∗ N| / (6 (W−2)(H−2)). Fine texture reads partly as noise, so this errs
+    /// high; NaN for images under 3x3.
+    pub fn noise_sigma(&self) -> f64 {
+        if self.width < 3 || self.height < 3 {
+            return f64::NAN;
+        }
+        let mut total = 0.0f64;
+        for y in 1..self.height - 1 {
+            let (above, row, below) = (self.row(y - 1), self.row(y), self.row(y + 1));
+            for x in 1..self.width - 1 {
+                let at = |r: &[u8], dx: usize| r[x + dx - 1] as i32;
+                let response = at(above, 0) - 2 * at(above, 1) + at(above, 2) - 2 * at(row, 0)
+                    + 4 * at(row, 1)
+                    - 2 * at(row, 2)
+                    + at(below, 0)
+                    - 2 * at(below, 1)
+                    + at(below, 2);
+                total += response.unsigned_abs() as f64;
+            }
+        }
+        let count = ((self.width - 2) * (self.height - 2)) as f64;
+        (std::f64::consts::FRAC_PI_2).sqrt() * total / (6.0 * count)
+    }
+
+    /// Signal-to-noise ratio of the frame's structure: √max(σ² − σ_noise², 0) / σ_noise.
+    /// A noiseless frame (σ_noise = 0) has infinite SNR unless it is flat.
+    pub fn snr(&self) -> f64 {
+        let noise = self.noise_sigma();
+        let total = self.std_dev();
+        let signal = (total * total - noise * noise).max(0.0).sqrt();
+        if noise > 0.0 {
+            signal / noise
+        } else if signal > 0.0 {
+            f64::INFINITY
+        } else {
+            0.0
+        }
+    }
+
     fn check(&self) -> Result<(), MetricError> {
         let (width, height, stride) = (self.width, self.height, self.stride);
         if width == 0 || height == 0 {

@@ -36,13 +36,21 @@ pub enum Objective {
     /// `keypoint_repeatability` and reliability ≥ `keypoint_reliability`, per megapixel of the
     /// network's output.
     Keypoints,
+    /// `keypoints` × SNR² / (SNR² + `guard_snr`²): the detector count, discounted when the frame
+    /// is mostly noise. SNR = √max(σ_image² − σ_noise², 0) / σ_noise, with σ_noise estimated
+    /// from the frame itself (Immerkær's Laplacian estimator), so a flat grey frame full of
+    /// sensor noise — which R2D2 happily fills with keypoints — scores near zero.
+    Guarded,
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct R2d2Config {
-    /// mfeat (the paper's formula) or keypoints (R2D2 detections per megapixel).
+    /// mfeat (the paper's formula), keypoints (R2D2 detections per megapixel) or guarded
+    /// (keypoints discounted by the frame's estimated signal-to-noise ratio).
     pub objective: Objective,
+    /// The SNR at which `guarded` keeps half of the keypoint count.
+    pub guard_snr: f64,
     /// Keypoint threshold on repeatability (R2D2's extraction default 0.7).
     pub keypoint_repeatability: f32,
     /// Keypoint threshold on reliability (R2D2's extraction default 0.7).
@@ -59,6 +67,7 @@ impl Default for R2d2Config {
     fn default() -> Self {
         Self {
             objective: Objective::Mfeat,
+            guard_snr: 2.0,
             keypoint_repeatability: 0.7,
             keypoint_reliability: 0.7,
             model: "r2d2".to_owned(),
@@ -66,6 +75,25 @@ impl Default for R2d2Config {
             threads: 1,
         }
     }
+}
+
+/// SNR² / (SNR² + half²): 1 for a clean frame, ½ at `half`, → 0 for pure noise.
+pub fn snr_weight(snr: f64, half: f64) -> f64 {
+    let snr2 = snr * snr;
+    if snr2 + half * half > 0.0 {
+        snr2 / (snr2 + half * half)
+    } else {
+        0.0
+    }
+}
+
+/// Every objective `score/r2d2` offers, from one network pass.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Objectives {
+    pub m_feat: Utility,
+    pub keypoints_per_mpx: f64,
+    pub guarded: f64,
+    pub image_snr: f64,
 }
 
 /// The network's outputs for one frame.
@@ -108,20 +136,32 @@ impl R2d2Maps<'_> {
         count
     }
 
-    /// The configured objective, with both means beside it.
-    pub fn utility(&self, config: &R2d2Config) -> Utility {
+    /// Every objective from this one pass; `image_snr` is the scored frame's
+    /// [`GrayImage::snr`].
+    pub fn objectives(&self, config: &R2d2Config, image_snr: f64) -> Objectives {
         let m_feat = self.m_feat();
-        match config.objective {
-            Objective::Mfeat => m_feat,
-            Objective::Keypoints => {
-                let pixels = (self.width * self.height).max(1) as f64;
-                let count =
-                    self.keypoints(config.keypoint_repeatability, config.keypoint_reliability);
-                Utility {
-                    value: count as f64 * 1e6 / pixels,
-                    ..m_feat
-                }
-            }
+        let pixels = (self.width * self.height).max(1) as f64;
+        let count = self.keypoints(config.keypoint_repeatability, config.keypoint_reliability);
+        let keypoints_per_mpx = count as f64 * 1e6 / pixels;
+        Objectives {
+            m_feat,
+            keypoints_per_mpx,
+            guarded: keypoints_per_mpx * snr_weight(image_snr, config.guard_snr),
+            image_snr,
+        }
+    }
+
+    /// The configured objective, with both means beside it.
+    pub fn utility(&self, config: &R2d2Config, image_snr: f64) -> Utility {
+        let all = self.objectives(config, image_snr);
+        let value = match config.objective {
+            Objective::Mfeat => all.m_feat.value,
+            Objective::Keypoints => all.keypoints_per_mpx,
+            Objective::Guarded => all.guarded,
+        };
+        Utility {
+            value,
+            ..all.m_feat
         }
     }
 
@@ -168,6 +208,12 @@ impl R2d2 {
                     "{name} {threshold} must be in [0, 1]"
                 )));
             }
+        }
+        if !(config.guard_snr.is_finite() && config.guard_snr > 0.0) {
+            return Err(ScoreError::Inference(format!(
+                "guard_snr {} must be a number > 0",
+                config.guard_snr
+            )));
         }
         let model_path = resolve_model(&config.model)?;
         let environment = environment()?;
@@ -233,6 +279,13 @@ impl R2d2 {
 
     pub fn model_path(&self) -> &std::path::Path {
         &self.model_path
+    }
+
+    /// Every objective of one frame from one network pass (for studies and `nighthawk score`).
+    pub fn objectives(&mut self, image: &GrayImage<'_>) -> Result<Objectives, ScoreError> {
+        let config = self.config.clone();
+        let snr = image.snr();
+        self.infer(image, |maps| maps.objectives(&config, snr))
     }
 
     /// Runs the network and hands its maps to `reduce`.
@@ -305,7 +358,13 @@ impl Scorer for R2d2 {
 
     fn score(&mut self, image: &GrayImage<'_>) -> Result<Utility, ScoreError> {
         let config = self.config.clone();
-        self.infer(image, |maps| maps.utility(&config))?.checked()
+        let snr = if config.objective == Objective::Guarded {
+            image.snr()
+        } else {
+            f64::NAN
+        };
+        self.infer(image, |maps| maps.utility(&config, snr))?
+            .checked()
     }
 }
 
@@ -347,6 +406,16 @@ mod tests {
             objective: Objective::Keypoints,
             ..R2d2Config::default()
         };
-        assert_eq!(maps.utility(&config).value, 2.0 * 1e6 / 20.0);
+        assert_eq!(maps.utility(&config, f64::NAN).value, 2.0 * 1e6 / 20.0);
+        let guarded = R2d2Config {
+            objective: Objective::Guarded,
+            ..R2d2Config::default()
+        };
+        assert_eq!(
+            maps.utility(&guarded, 2.0).value,
+            0.5 * 1e6 / 10.0,
+            "at SNR = guard_snr half the keypoints count"
+        );
+        assert!(maps.utility(&guarded, 0.0).value == 0.0);
     }
 }
