@@ -325,7 +325,10 @@ impl ParamUpdate {
             return Err(format!("epsilon {} must be a number ≥ 0", self.epsilon));
         }
         if !self.epsilon_rel.is_nan() && !(0.0..=1.0).contains(&self.epsilon_rel) {
-            return Err(format!("epsilon_rel {} must be in [0, 1]", self.epsilon_rel));
+            return Err(format!(
+                "epsilon_rel {} must be in [0, 1]",
+                self.epsilon_rel
+            ));
         }
         if self.consecutive > Self::MAX_COUNT {
             return Err(format!(

@@ -7,8 +7,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use nighthawk_messages::{
-    CameraControl, FrameHeader, LedCommand, Message, MessageKind, OptimizerStatus, ParamUpdate, RobotCommand,
-    Score, Setpoint, TriggerEvent, WireMessage,
+    CameraControl, FrameHeader, LedCommand, Message, MessageKind, OptimizerStatus, ParamUpdate,
+    RobotCommand, Score, Setpoint, TriggerEvent, WireMessage,
 };
 use tracing::{debug, error, info, info_span, warn};
 

@@ -12,7 +12,9 @@ pub use session::{ZenohParams, DEFAULT_PORT};
 
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {
-    #[error("robot id `{0}` must be 1–64 characters of [A-Za-z0-9_-] (it is a key-expression chunk)")]
+    #[error(
+        "robot id `{0}` must be 1–64 characters of [A-Za-z0-9_-] (it is a key-expression chunk)"
+    )]
     RobotId(String),
     #[error("zenoh endpoint `{endpoint}`: {reason}")]
     Endpoint { endpoint: String, reason: String },

@@ -76,9 +76,8 @@ impl MonitorState {
 
     /// One line: state and episode progress, M, P, Δt, the optimum and the robot.
     pub fn line(&self) -> String {
-        let number = |v: Option<f64>, digits: usize| {
-            v.map_or("—".to_owned(), |v| format!("{v:.digits$}"))
-        };
+        let number =
+            |v: Option<f64>, digits: usize| v.map_or("—".to_owned(), |v| format!("{v:.digits$}"));
         let mut line = match &self.state {
             Some(state) if state.state == Some(OptimizerState::Optimizing) => format!(
                 "OPTIMIZING ep {} eval {}/{} ({} frames)",
@@ -86,13 +85,11 @@ impl MonitorState {
             ),
             Some(state) => format!(
                 "{} ep {}",
-                state
-                    .state
-                    .map_or("?", |s| match s {
-                        OptimizerState::Normal => "NORMAL",
-                        OptimizerState::Optimizing => "OPTIMIZING",
-                        OptimizerState::Aborted => "ABORTED",
-                    }),
+                state.state.map_or("?", |s| match s {
+                    OptimizerState::Normal => "NORMAL",
+                    OptimizerState::Optimizing => "OPTIMIZING",
+                    OptimizerState::Aborted => "ABORTED",
+                }),
                 state.episode
             ),
             None => "waiting for state".to_owned(),
@@ -143,7 +140,10 @@ pub struct MonitorOptions {
 }
 
 /// Runs until `count` samples, `duration`, or the process is interrupted.
-pub fn run_monitor(options: &MonitorOptions, out: &mut dyn Write) -> Result<MonitorState, BridgeError> {
+pub fn run_monitor(
+    options: &MonitorOptions,
+    out: &mut dyn Write,
+) -> Result<MonitorState, BridgeError> {
     let keys = Keys::new(&options.robot)?;
     let session = remote_session(&options.connect)?;
     let subscriber = session
@@ -154,7 +154,12 @@ pub fn run_monitor(options: &MonitorOptions, out: &mut dyn Write) -> Result<Moni
     let mut state = MonitorState::default();
     let io = |e: std::io::Error| BridgeError::Output(e.to_string());
     if !options.json {
-        writeln!(out, "listening on {} (Ctrl-C to stop)", keys.all_telemetry()).map_err(io)?;
+        writeln!(
+            out,
+            "listening on {} (Ctrl-C to stop)",
+            keys.all_telemetry()
+        )
+        .map_err(io)?;
     }
     loop {
         if options.count.is_some_and(|count| state.samples >= count)
@@ -197,7 +202,11 @@ pub fn query(
         let replies = session
             .get(key)
             .payload(payload.to_owned())
-            .timeout(timeout.saturating_sub(started.elapsed()).max(Duration::from_millis(100)))
+            .timeout(
+                timeout
+                    .saturating_sub(started.elapsed())
+                    .max(Duration::from_millis(100)),
+            )
             .wait()
             .map_err(|e| BridgeError::Session(format!("query {key}: {e}")))?;
         if let Ok(reply) = replies.recv() {
@@ -208,7 +217,9 @@ pub fn query(
                     serde_json::from_slice::<Value>(&error.payload().to_bytes())
                         .ok()
                         .and_then(|v| v.get("detail").and_then(Value::as_str).map(str::to_owned))
-                        .unwrap_or_else(|| String::from_utf8_lossy(&error.payload().to_bytes()).into_owned()),
+                        .unwrap_or_else(|| {
+                            String::from_utf8_lossy(&error.payload().to_bytes()).into_owned()
+                        }),
                 )),
             };
         }
@@ -249,6 +260,10 @@ mod tests {
         assert!(line.contains("M 0.2345 P 0.54 Δt 7.77 ms"), "{line}");
         let garbage = state.update("nighthawk/spot/telemetry/score", b"{oops");
         assert!(garbage.get("error").is_some());
-        assert_eq!(state.score.as_ref().map(|s| s.frame_seq), Some(40), "garbage keeps the last score");
+        assert_eq!(
+            state.score.as_ref().map(|s| s.frame_seq),
+            Some(40),
+            "garbage keeps the last score"
+        );
     }
 }

@@ -26,8 +26,8 @@ use crate::keys::{Command, Keys, Telemetry};
 use crate::session::ZenohParams;
 use crate::wire::{
     parse_payload, CommandReply, EpisodeTelemetry, OptimizeCommand, OptimumTelemetry,
-    ParamsCommand, PreviewInfo, RobotTelemetry, ScoreTelemetry, SetpointTelemetry,
-    SimRobotCommand, SpotAck, SpotRequest, StateTelemetry,
+    ParamsCommand, PreviewInfo, RobotTelemetry, ScoreTelemetry, SetpointTelemetry, SimRobotCommand,
+    SpotAck, SpotRequest, StateTelemetry,
 };
 
 /// The most previews a second: a JPEG per frame would swamp a robot's radio link.
@@ -252,12 +252,11 @@ impl Bridge {
     }
 
     fn on_robot_command(&mut self, command: &RobotCommand) -> Result<(), OperatorError> {
-        let action = RobotAction::try_from(command.action).map_err(|code| {
-            OperatorError::BadInput {
+        let action =
+            RobotAction::try_from(command.action).map_err(|code| OperatorError::BadInput {
                 input: "robot".to_owned(),
                 reason: format!("unknown robot action code {code}"),
-            }
-        })?;
+            })?;
         let Some(spot) = &mut self.spot else {
             return Ok(());
         };
@@ -280,11 +279,18 @@ impl Bridge {
                     action,
                     sent: Instant::now(),
                 });
-                info!(seq = request.seq, ?action, "robot request sent to the Spot sidecar");
+                info!(
+                    seq = request.seq,
+                    ?action,
+                    "robot request sent to the Spot sidecar"
+                );
                 "sent to the Spot sidecar".to_owned()
             }
             Err(error) => {
-                warn!(?action, "cannot send the robot request: {error}; carrying on without it");
+                warn!(
+                    ?action,
+                    "cannot send the robot request: {error}; carrying on without it"
+                );
                 format!("not sent: {error}")
             }
         };
@@ -407,7 +413,9 @@ impl Bridge {
     fn command_optimize(&mut self, payload: &[u8]) -> Result<String, String> {
         let command: OptimizeCommand = parse_payload(payload)?;
         let Some(output) = &self.optimize else {
-            return Err("this graph does not wire the bridge's `optimize` output to a trigger".into());
+            return Err(
+                "this graph does not wire the bridge's `optimize` output to a trigger".into(),
+            );
         };
         self.seq += 1;
         output
@@ -422,7 +430,10 @@ impl Bridge {
             .map_err(|e| format!("cannot reach the trigger: {e}"))?;
         Ok(format!(
             "optimisation requested{}",
-            command.reason.map(|r| format!(" ({r})")).unwrap_or_default()
+            command
+                .reason
+                .map(|r| format!(" ({r})"))
+                .unwrap_or_default()
         ))
     }
 
@@ -461,7 +472,10 @@ impl Bridge {
                     .encoding(Encoding::APPLICATION_JSON)
                     .wait()
             } else {
-                query.reply_err(body).encoding(Encoding::APPLICATION_JSON).wait()
+                query
+                    .reply_err(body)
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .wait()
             };
             if let Err(error) = sent {
                 debug!(key, "command reply not delivered: {error}");
@@ -491,7 +505,11 @@ pub fn encode_jpeg(
     let (color, channels) = match PixelFormat::try_from(header.pixel_format) {
         Ok(PixelFormat::Mono8) => (image::ExtendedColorType::L8, 1),
         Ok(PixelFormat::Rgb8) => (image::ExtendedColorType::Rgb8, 3),
-        Ok(other) => return Err(format!("{other:?} frames are not previewed (downsample to mono8 or rgb8)")),
+        Ok(other) => {
+            return Err(format!(
+                "{other:?} frames are not previewed (downsample to mono8 or rgb8)"
+            ))
+        }
         Err(code) => return Err(format!("unknown pixel format code {}", code.0)),
     };
     let (width, height) = (header.width as usize, header.height as usize);
@@ -518,7 +536,11 @@ impl Operator for Bridge {
     const NAME: &'static str = "bridge/zenoh";
     const DOC: &'static str = "Zenoh bridge: publishes telemetry under nighthawk/<robot>/telemetry/*, answers nighthawk/<robot>/status, checks and forwards cmd/optimize and cmd/params, relays pause/resume to the Spot sidecar.";
     const INPUTS: &'static [PortDecl] = &[
-        PortDecl::optional("scores", MessageKind::Score, "every score → telemetry/score"),
+        PortDecl::optional(
+            "scores",
+            MessageKind::Score,
+            "every score → telemetry/score",
+        ),
         PortDecl::optional(
             "status",
             MessageKind::OptimizerStatus,

@@ -81,10 +81,7 @@ impl ZenohParams {
         set("mode", self.mode.name().into())?;
         set("listen/endpoints", serde_json::json!(self.listen))?;
         set("connect/endpoints", serde_json::json!(self.connect))?;
-        set(
-            "scouting/multicast/enabled",
-            self.multicast_scouting.into(),
-        )?;
+        set("scouting/multicast/enabled", self.multicast_scouting.into())?;
         zenoh::open(config).wait().map_err(|e| {
             BridgeError::Session(format!(
                 "cannot open a Zenoh {} session (listen {:?}, connect {:?}): {e}; \

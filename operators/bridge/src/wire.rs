@@ -229,10 +229,7 @@ impl ParamsCommand {
     /// The update to send into the graph, range-checked.
     pub fn to_update(&self, seq: u64) -> Result<ParamUpdate, String> {
         let count = |name: &str, value: Option<u32>| match value {
-            Some(0) => Err(format!(
-                "{name} 0 must be in 1–{}",
-                ParamUpdate::MAX_COUNT
-            )),
+            Some(0) => Err(format!("{name} 0 must be in 1–{}", ParamUpdate::MAX_COUNT)),
             Some(v) => Ok(v),
             None => Ok(0),
         };
@@ -298,8 +295,8 @@ mod tests {
 
     #[test]
     fn params_commands_are_parsed_strictly_and_range_checked() {
-        let ok: ParamsCommand = parse_payload(br#"{"epsilon_rel": 0.2, "consecutive": 4}"#)
-            .expect("valid command");
+        let ok: ParamsCommand =
+            parse_payload(br#"{"epsilon_rel": 0.2, "consecutive": 4}"#).expect("valid command");
         let update = ok.to_update(3).expect("in range");
         assert_eq!(update.consecutive, 4);
         assert!(update.epsilon.is_nan(), "absent keys stay unchanged");

@@ -476,7 +476,11 @@ mod tests {
             ..ParamUpdate::unchanged(2)
         };
         assert!(logic.apply(&both_off).is_err());
-        assert_eq!(logic.params().epsilon_rel, 0.5, "a rejected update changes nothing");
+        assert_eq!(
+            logic.params().epsilon_rel,
+            0.5,
+            "a rejected update changes nothing"
+        );
     }
 
     #[test]
