@@ -11,6 +11,7 @@ use nighthawk_runtime::{
 };
 
 mod bench;
+mod experiment_cmd;
 mod remote_cmd;
 mod score_cmd;
 mod sim_cmd;
@@ -66,6 +67,9 @@ enum Command {
     },
     /// Score image files (R2D2 M_feat and the classic metrics) without running a graph.
     Score(score_cmd::ScoreArgs),
+    /// Run the paper's configurations on the simulated culvert, sweep (P, Δt) for the metric
+    /// study, and write a report with OpenCV feature-tracking results and plots.
+    Experiment(experiment_cmd::ExperimentArgs),
     /// Watch a running graph from another machine: state, M, P, Δt and episode progress, live.
     Monitor(remote_cmd::MonitorArgs),
     /// Send a command to a running graph (optimize, params) or ask for its status.
@@ -276,6 +280,7 @@ fn main() -> ExitCode {
                 nighthawk_optimize::run_ask_tell(std::io::stdin().lock(), std::io::stdout().lock());
             return ExitCode::from(u8::try_from(code).unwrap_or(1));
         }
+        Command::Experiment(args) => experiment_cmd::run(args, &registry),
         Command::Monitor(args) => remote_cmd::monitor(args),
         Command::Command(args) => remote_cmd::command(args),
         Command::Bench { which } => bench::run(which),

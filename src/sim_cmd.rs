@@ -121,13 +121,7 @@ pub fn load_config(path: Option<&Path>) -> Result<SimConfig> {
 }
 
 fn save_png(path: &Path, info: &FrameInfo, pixels: &[u8]) -> Result<()> {
-    let color = if info.header.pixel_format == nighthawk_messages::PixelFormat::Rgb8.code() {
-        image::ExtendedColorType::Rgb8
-    } else {
-        image::ExtendedColorType::L8
-    };
-    image::save_buffer(path, pixels, info.header.width, info.header.height, color)
-        .with_context(|| format!("cannot write {}", path.display()))
+    nighthawk_capture::sim::save_png(path, info, pixels).map_err(anyhow::Error::msg)
 }
 
 fn render_sequence(args: &SimArgs, config: SimConfig) -> Result<()> {

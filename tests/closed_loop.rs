@@ -41,14 +41,14 @@ fn nighthawk() -> Command {
 }
 
 /// The Spot sidecar with its simulated-robot backend, listening on `port`, once it is ready.
-fn start_sidecar(port: u16) -> Reaper {
+fn start_sidecar(port: u16, log: &Path) -> Reaper {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut child = Command::new(root.join("hw-bridge/spot/sidecar"))
         .args(["--backend", "sim", "--robot", "spot", "--no-scouting"])
         .arg("--listen")
         .arg(format!("tcp/127.0.0.1:{port}"))
         .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
+        .stderr(std::fs::File::create(log).expect("sidecar log"))
         .spawn()
         .expect("hw-bridge/spot/sidecar starts (tools/setup installs its Python packages)");
     let stdout = child.stdout.take().expect("stdout");
@@ -208,7 +208,7 @@ fn the_loop_optimises_pauses_the_robot_and_finds_the_grid_optimum() {
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let path = dir.path().join("loop.yaml");
     std::fs::write(&path, graph(dir.path(), port, sidecar_port)).expect("graph");
-    let _sidecar = start_sidecar(sidecar_port);
+    let _sidecar = start_sidecar(sidecar_port, &dir.path().join("sidecar.log"));
     let monitor_log = dir.path().join("monitor.jsonl");
     let _monitor = Reaper(
         nighthawk()

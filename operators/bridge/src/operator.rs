@@ -121,9 +121,9 @@ pub struct StatusReply {
 }
 
 struct PendingAck {
-    seq: u64,
-    action: RobotAction,
-    sent: Instant,
+    request: SpotRequest,
+    first_sent: Instant,
+    last_sent: Instant,
 }
 
 struct Spot {
@@ -132,6 +132,24 @@ struct Spot {
     sim: Subscriber<FifoChannelHandler<Sample>>,
     pending: VecDeque<PendingAck>,
     seq: u64,
+    /// The newest simulated-robot command forwarded: the sidecar forwards a re-sent request
+    /// again, under the same seq.
+    sim_forwarded: u64,
+}
+
+/// How often an unacknowledged request is sent again: a put right after two Zenoh peers meet
+/// can be lost, and the sidecar acknowledges a repeat without acting twice.
+const SPOT_RESEND: Duration = Duration::from_millis(250);
+
+impl Spot {
+    fn put(session: &zenoh::Session, key: &str, request: &SpotRequest) -> Result<(), String> {
+        let payload = serde_json::to_vec(request).map_err(|e| e.to_string())?;
+        session
+            .put(key, payload)
+            .encoding(Encoding::APPLICATION_JSON)
+            .wait()
+            .map_err(|e| e.to_string())
+    }
 }
 
 pub struct Bridge {
@@ -266,19 +284,8 @@ impl Bridge {
             action,
             reason: "NightHawk optimisation episode".to_owned(),
         };
-        let payload = serde_json::to_vec(&request).map_err(|e| zenoh_failure("encode", e))?;
-        let detail = match self
-            .session
-            .put(self.keys.spot_cmd(), payload)
-            .encoding(Encoding::APPLICATION_JSON)
-            .wait()
-        {
+        let detail = match Spot::put(&self.session, &self.keys.spot_cmd(), &request) {
             Ok(()) => {
-                spot.pending.push_back(PendingAck {
-                    seq: request.seq,
-                    action,
-                    sent: Instant::now(),
-                });
                 info!(
                     seq = request.seq,
                     ?action,
@@ -289,11 +296,17 @@ impl Bridge {
             Err(error) => {
                 warn!(
                     ?action,
-                    "cannot send the robot request: {error}; carrying on without it"
+                    "cannot send the robot request yet: {error}; retrying until the timeout"
                 );
-                format!("not sent: {error}")
+                format!("not sent yet: {error}")
             }
         };
+        let now = Instant::now();
+        spot.pending.push_back(PendingAck {
+            request: request.clone(),
+            first_sent: now,
+            last_sent: now,
+        });
         let telemetry = RobotTelemetry {
             seq: request.seq,
             action,
@@ -312,12 +325,12 @@ impl Bridge {
         let mut outcomes = Vec::new();
         while let Ok(Some(sample)) = spot.acks.try_recv() {
             match parse_payload::<SpotAck>(&sample.payload().to_bytes()) {
-                Ok(ack) => match spot.pending.iter().position(|p| p.seq == ack.seq) {
+                Ok(ack) => match spot.pending.iter().position(|p| p.request.seq == ack.seq) {
                     Some(index) => {
-                        spot.pending.remove(index);
+                        let pending = spot.pending.remove(index);
                         outcomes.push(RobotTelemetry {
                             seq: ack.seq,
-                            action: ack.action,
+                            action: pending.map_or(RobotAction::Pause, |p| p.request.action),
                             acknowledged: Some(ack.ok),
                             detail: format!("{} backend: {}", ack.backend, ack.detail),
                         });
@@ -328,13 +341,23 @@ impl Bridge {
             }
         }
         let now = Instant::now();
+        for pending in &mut spot.pending {
+            if now - pending.last_sent >= SPOT_RESEND {
+                pending.last_sent = now;
+                if let Err(error) =
+                    Spot::put(&self.session, &self.keys.spot_cmd(), &pending.request)
+                {
+                    debug!(seq = pending.request.seq, "re-send failed: {error}");
+                }
+            }
+        }
         while let Some(oldest) = spot.pending.front() {
-            if now - oldest.sent < spot.ack_timeout {
+            if now - oldest.first_sent < spot.ack_timeout {
                 break;
             }
             outcomes.push(RobotTelemetry {
-                seq: oldest.seq,
-                action: oldest.action,
+                seq: oldest.request.seq,
+                action: oldest.request.action,
                 acknowledged: Some(false),
                 detail: format!(
                     "no acknowledgement within {} ms: carrying on without it",
@@ -346,7 +369,14 @@ impl Bridge {
         let mut sim_commands = Vec::new();
         while let Ok(Some(sample)) = spot.sim.try_recv() {
             match parse_payload::<SimRobotCommand>(&sample.payload().to_bytes()) {
-                Ok(command) => sim_commands.push(command),
+                Ok(command) if command.seq > spot.sim_forwarded => {
+                    spot.sim_forwarded = command.seq;
+                    sim_commands.push(command);
+                }
+                Ok(command) => debug!(
+                    seq = command.seq,
+                    "repeated simulated-robot command ignored"
+                ),
                 Err(reason) => warn!("malformed simulated-robot command ignored: {reason}"),
             }
         }
@@ -625,6 +655,7 @@ impl Operator for Bridge {
                     .map_err(|e| zenoh_failure("subscribe to the simulated robot", e))?,
                 pending: VecDeque::new(),
                 seq: 0,
+                sim_forwarded: 0,
             })
         } else {
             None

@@ -257,7 +257,8 @@ pub struct SpotRequest {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SpotAck {
     pub seq: u64,
-    pub action: RobotAction,
+    /// null when the sidecar could not read the request's action.
+    pub action: Option<RobotAction>,
     pub ok: bool,
     #[serde(default)]
     pub detail: String,

@@ -25,6 +25,8 @@ pub struct SimCamera {
     started_wall: Instant,
     finished: bool,
     trace: Option<Trace>,
+    /// Where frames are saved, and how the trace names that directory.
+    record: Option<(std::path::PathBuf, String)>,
 }
 
 impl SimCamera {
@@ -59,9 +61,18 @@ impl SimCamera {
         let mut loan = output.loan(template)?;
         let info = self.sim.render(loan.pixels_mut());
         *loan.header_mut() = info.header;
+        let file = match &self.record {
+            Some((dir, listed_as)) => {
+                let name = format!("{:06}.png", info.header.seq);
+                crate::sim::save_png(&dir.join(&name), &info, loan.pixels_mut())
+                    .map_err(OperatorError::Failed)?;
+                format!("{listed_as}/{name}")
+            }
+            None => String::new(),
+        };
         if let Some(trace) = &mut self.trace {
             trace
-                .row(&info, "")
+                .row(&info, &file)
                 .map_err(|e| OperatorError::Failed(format!("cannot write the trace: {e}")))?;
         }
         loan.send()?;
@@ -151,6 +162,22 @@ impl Operator for SimCamera {
             }
             None => None,
         };
+        let record = match &params.record_frames {
+            Some(dir) => {
+                std::fs::create_dir_all(dir).map_err(|e| {
+                    OperatorError::Config(format!("cannot create {}: {e}", dir.display()))
+                })?;
+                // The trace lists frames relative to its own directory when it can.
+                let base = params.trace.as_ref().and_then(|t| t.parent());
+                let listed_as = base
+                    .and_then(|base| dir.strip_prefix(base).ok())
+                    .unwrap_or(dir)
+                    .display()
+                    .to_string();
+                Some((dir.clone(), listed_as))
+            }
+            None => None,
+        };
         let sim = Simulator::new(params).map_err(|e| OperatorError::Config(e.to_string()))?;
         debug!(elapsed = ?started.elapsed(), "culvert generated");
         let clock_input = match mode {
@@ -176,6 +203,7 @@ impl Operator for SimCamera {
             started_wall: Instant::now(),
             finished: false,
             trace,
+            record,
         })
     }
 

@@ -19,6 +19,9 @@ pub struct ConsoleParams {
     pub summary_json: Option<PathBuf>,
     /// Frame rate of the camera, to turn frames into seconds in the summary.
     pub fps: f64,
+    /// Also log every score as CSV here: frame_seq, value, mean_repeatability,
+    /// mean_reliability, state (the optimiser's when the score arrived), episode.
+    pub scores_csv: Option<PathBuf>,
 }
 
 impl Default for ConsoleParams {
@@ -27,6 +30,7 @@ impl Default for ConsoleParams {
             refresh_ms: 250,
             summary_json: None,
             fps: 30.0,
+            scores_csv: None,
         }
     }
 }
@@ -71,6 +75,7 @@ pub struct Console {
     episode_start_frame: u64,
     last_draw: Instant,
     drawn: bool,
+    scores_csv: Option<std::io::BufWriter<std::fs::File>>,
 }
 
 impl Console {
@@ -106,7 +111,30 @@ impl Console {
         self.drawn = true;
     }
 
+    fn log_score(&mut self, score: &Score) -> Result<(), OperatorError> {
+        let Some(out) = &mut self.scores_csv else {
+            return Ok(());
+        };
+        let (state, episode) = match &self.optimizing {
+            Some(status) => ("OPTIMIZING", status.episode),
+            None => (
+                "NORMAL",
+                self.summary.episodes.last().map_or(0, |e| e.episode),
+            ),
+        };
+        writeln!(
+            out,
+            "{},{},{},{},{state},{episode}",
+            score.frame_seq, score.value, score.mean_repeatability, score.mean_reliability
+        )
+        .map_err(|e| OperatorError::Failed(format!("cannot write the scores CSV: {e}")))
+    }
+
     fn finish(&mut self) -> Result<(), OperatorError> {
+        if let Some(out) = &mut self.scores_csv {
+            out.flush()
+                .map_err(|e| OperatorError::Failed(format!("cannot write the scores CSV: {e}")))?;
+        }
         let frames = self.summary.frames_scored.max(1) as f64;
         self.summary.mean_score = self.score_sum / frames;
         self.summary.mean_exposure_us = self.exposure_sum / frames;
@@ -173,7 +201,26 @@ impl Operator for Console {
                 params.fps
             )));
         }
+        let scores_csv = match &params.scores_csv {
+            Some(path) => {
+                let mut file = std::fs::File::create(path)
+                    .map(std::io::BufWriter::new)
+                    .map_err(|e| {
+                        OperatorError::Config(format!("cannot create {}: {e}", path.display()))
+                    })?;
+                writeln!(
+                    file,
+                    "frame_seq,value,mean_repeatability,mean_reliability,state,episode"
+                )
+                .map_err(|e| {
+                    OperatorError::Config(format!("cannot write {}: {e}", path.display()))
+                })?;
+                Some(file)
+            }
+            None => None,
+        };
         Ok(Self {
+            scores_csv,
             params,
             summary: MissionSummary::default(),
             score_sum: 0.0,
@@ -203,6 +250,7 @@ impl Operator for Console {
                 if self.optimizing.is_some() {
                     self.summary.frames_optimizing += 1;
                 }
+                self.log_score(&score)?;
                 self.last_score = Some(score);
                 self.draw();
             }

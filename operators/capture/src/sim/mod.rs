@@ -126,6 +126,9 @@ pub struct SimConfig {
     pub threads: u32,
     /// Write every frame's metadata (position, P, Δt, mean, paused …) as CSV to this file.
     pub trace: Option<std::path::PathBuf>,
+    /// Also save every frame as a PNG in this directory (named by seq, listed in the trace's
+    /// `file` column): a recording for offline evaluation.
+    pub record_frames: Option<std::path::PathBuf>,
 }
 
 impl Default for SimConfig {
@@ -177,6 +180,7 @@ impl Default for SimConfig {
             led_power: 0.0,
             threads: 2,
             trace: None,
+            record_frames: None,
         }
     }
 }
@@ -675,6 +679,17 @@ impl Simulator {
         (self.exposure_us * ratio.powf(0.8))
             .clamp(self.config.exposure_min_us, self.config.max_exposure_us())
     }
+}
+
+/// Saves a rendered frame as PNG (grey or RGB, as rendered).
+pub fn save_png(path: &std::path::Path, info: &FrameInfo, pixels: &[u8]) -> Result<(), String> {
+    let color = if info.header.pixel_format == nighthawk_messages::PixelFormat::Rgb8.code() {
+        image::ExtendedColorType::Rgb8
+    } else {
+        image::ExtendedColorType::L8
+    };
+    image::save_buffer(path, pixels, info.header.width, info.header.height, color)
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
 /// Per-frame metadata as CSV, the same for `nighthawk sim` and a `capture/sim` node's `trace`.

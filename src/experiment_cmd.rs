@@ -1,0 +1,398 @@
+//! `nighthawk experiment culvert`: the paper's three configurations on the same simulated
+//! mission, a (P, Δt) sweep for the metric study, then the OpenCV evaluation and report
+//! (`tools/experiment/evaluate.py`).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context as _, Result};
+use nighthawk_capture::sim::{save_png, SimConfig, Simulator};
+use nighthawk_downsample::resize::Resizer;
+use nighthawk_messages::PixelFormat;
+use nighthawk_runtime::{launcher, LaunchOptions, Registry, StopCause};
+use nighthawk_score::baseline::GrayImage;
+use nighthawk_score::r2d2::{R2d2, R2d2Config};
+use nighthawk_score::{Scorer, ScorerKind};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Config {
+    /// The camera's auto-exposure, LED off.
+    AeP0,
+    /// The camera's auto-exposure, LED at 100 %.
+    AeP1,
+    /// NightHawk's closed loop.
+    Nighthawk,
+}
+
+impl Config {
+    fn name(self) -> &'static str {
+        match self {
+            Config::AeP0 => "ae-p0",
+            Config::AeP1 => "ae-p1",
+            Config::Nighthawk => "nighthawk",
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Which {
+    /// The simulated culvert mission.
+    Culvert,
+}
+
+#[derive(clap::Args)]
+pub struct ExperimentArgs {
+    which: Which,
+    /// Configurations to run, comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Config::AeP0, Config::AeP1, Config::Nighthawk])]
+    configs: Vec<Config>,
+    /// Culvert and noise seed: same seed, same numbers.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Output directory (report.md, plots, recordings).
+    #[arg(long, default_value = "results/culvert")]
+    out: PathBuf,
+    /// Pipe length, metres.
+    #[arg(long, default_value_t = 66.0)]
+    pipe_length_m: f32,
+    /// Camera resolution.
+    #[arg(long, default_value_t = 640)]
+    width: u32,
+    #[arg(long, default_value_t = 480)]
+    height: u32,
+    /// Walking speed, m/s.
+    #[arg(long, default_value_t = 0.4)]
+    speed_m_s: f32,
+    /// NightHawk's objective (score/r2d2 `objective`).
+    #[arg(long, default_value = "guarded")]
+    objective: String,
+    /// NightHawk's R2D2 model.
+    #[arg(long, default_value = "faster2d2")]
+    model: String,
+    /// Sweep positions for the metric study (0: no sweep).
+    #[arg(long, default_value_t = 6)]
+    sweep_positions: usize,
+    /// Record and sweep only; do not run the Python evaluation.
+    #[arg(long)]
+    no_evaluate: bool,
+}
+
+/// Size every score is computed at, as in dataflow.yaml.
+const SCORE_SIZE: (usize, usize) = (160, 120);
+const FPS: f64 = 30.0;
+
+fn camera_params(args: &ExperimentArgs) -> String {
+    format!(
+        "mode: lockstep, width: {}, height: {}, fps: {FPS}, seed: {}, pipe_length_m: {}, speed_m_s: {}",
+        args.width, args.height, args.seed, args.pipe_length_m, args.speed_m_s
+    )
+}
+
+fn graph(args: &ExperimentArgs, config: Config, dir: &Path) -> String {
+    let camera = camera_params(args);
+    let record = format!(
+        "trace: \"{}\", record_frames: \"{}\"",
+        dir.join("frames.csv").display(),
+        dir.join("frames").display()
+    );
+    let console = format!(
+        "refresh_ms: 500, fps: {FPS}, summary_json: \"{}\", scores_csv: \"{}\"",
+        dir.join("summary.json").display(),
+        dir.join("scores.csv").display()
+    );
+    let (w, h) = SCORE_SIZE;
+    let mut yaml = format!("name: experiment-{}\nnodes:\n", config.name());
+    let score = |objective: &str, model: &str| {
+        format!(
+            "  - id: small
+    operator: downsample
+    params: {{ width: {w}, height: {h} }}
+    inputs: {{ frames: camera/frames }}
+    outputs: [frames]
+  - id: score
+    operator: score/r2d2
+    params: {{ model: {model}, objective: {objective}, threads: 1 }}
+    inputs: {{ frames: small/frames }}
+    outputs: [scores]
+"
+        )
+    };
+    match config {
+        Config::AeP0 | Config::AeP1 => {
+            let led = if config == Config::AeP1 { 1 } else { 0 };
+            let _ = write!(
+                yaml,
+                "  - id: camera
+    operator: capture/sim
+    params: {{ {camera}, {record}, auto_exposure: true, led_power: {led} }}
+    inputs: {{ advance: score/scores }}
+    outputs: [frames]
+{}  - id: console
+    operator: report/console
+    params: {{ {console} }}
+    inputs: {{ scores: score/scores }}
+",
+                score(&args.objective, &args.model)
+            );
+        }
+        Config::Nighthawk => {
+            let _ = write!(
+                yaml,
+                "  - id: camera
+    operator: capture/sim
+    params: {{ {camera}, {record}, exposure_us: 2000 }}
+    inputs: {{ led: actuate/led, control: actuate/camera_control, robot: optimize/robot }}
+    outputs: [frames]
+{}  - id: trigger
+    operator: trigger
+    params: {{ epsilon_rel: 0.15, consecutive: 3, cooldown_frames: 15 }}
+    inputs: {{ scores: score/scores, optimum: optimize/optimum }}
+    outputs: [events, scores]
+  - id: optimize
+    operator: optimize
+    params: {{ max_evaluations: 20, n_initial: 5, settle_frames: 1, fps: {FPS}, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000 }}
+    inputs: {{ events: trigger/events, scores: trigger/scores }}
+    outputs: [setpoints, optimum, status, robot]
+  - id: actuate
+    operator: actuate
+    params: {{ led: {{ driver: sim }} }}
+    inputs: {{ setpoints: optimize/setpoints }}
+    outputs: [camera_control, led, applied]
+  - id: console
+    operator: report/console
+    params: {{ {console} }}
+    inputs: {{ scores: score/scores, status: optimize/status }}
+",
+                score(&args.objective, &args.model)
+            );
+        }
+    }
+    yaml
+}
+
+fn run_config(
+    args: &ExperimentArgs,
+    config: Config,
+    registry: &Registry,
+    dir: &Path,
+) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let path = dir.join("graph.yaml");
+    std::fs::write(&path, graph(args, config, dir))
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    let graph = nighthawk_runtime::load_and_validate(&path, registry)?;
+    let exe = std::env::current_exe().context("cannot find the nighthawk executable")?;
+    match launcher::run_graph(&graph, registry, &LaunchOptions::new(exe))? {
+        StopCause::Requested => Ok(()),
+        StopCause::Signal => bail!("interrupted during {}", config.name()),
+    }
+}
+
+/// Positions for the metric study: outside, the entrance, and evenly inside.
+fn sweep_positions(pipe_length_m: f64, count: usize) -> Vec<f64> {
+    let mut positions = vec![-3.0, 0.5];
+    let inside = count.saturating_sub(2);
+    for i in 0..inside {
+        positions.push(2.0 + (pipe_length_m - 4.0).max(0.0) * (i as f64 + 0.5) / inside as f64);
+    }
+    positions.truncate(count);
+    positions
+}
+
+/// Frame pairs one frame period apart, while walking, at a grid of (P, Δt) from far under- to
+/// far over-exposure, each scored by every metric (on the pair's first frame, at the graph's
+/// score size).
+fn sweep(args: &ExperimentArgs, dir: &Path) -> Result<()> {
+    let frames_dir = dir.join("frames");
+    std::fs::create_dir_all(&frames_dir)
+        .with_context(|| format!("cannot create {}", frames_dir.display()))?;
+    let config: SimConfig = marked_yaml::from_yaml(0, &format!("{{ {} }}", camera_params(args)))
+        .context("sweep camera params")?;
+    let (width, height) = (config.width as usize, config.height as usize);
+    let mut sim = Simulator::new(config)?;
+    let (sw, sh) = SCORE_SIZE;
+    let resizer = Resizer::new(width, height, sw, sh)?;
+    let mut r2d2_models = Vec::new();
+    for model in ["r2d2", "faster2d2"] {
+        r2d2_models.push((
+            model,
+            R2d2::new(&R2d2Config {
+                model: model.to_owned(),
+                threads: 2,
+                ..R2d2Config::default()
+            })?,
+        ));
+    }
+    let mut classic: Vec<(&str, Box<dyn Scorer>)> = vec![
+        (
+            "mean_intensity",
+            Box::new(nighthawk_score::MeanIntensity::build(Default::default())?),
+        ),
+        (
+            "m_shim",
+            Box::new(nighthawk_score::Shim::build(Default::default())?),
+        ),
+        (
+            "m_softperc",
+            Box::new(nighthawk_score::SoftPerc::build(Default::default())?),
+        ),
+        (
+            "ewg",
+            Box::new(nighthawk_score::Ewg::build(Default::default())?),
+        ),
+    ];
+    let mut header = "position_m,led_power,exposure_us,pair,file".to_owned();
+    for (model, _) in &r2d2_models {
+        for objective in ["m_feat", "keypoints", "guarded"] {
+            let _ = write!(header, ",{objective}_{model}");
+        }
+    }
+    for (name, _) in &classic {
+        let _ = write!(header, ",{name}");
+    }
+    let mut csv = header + "\n";
+    let max_exposure = sim.config().max_exposure_us().min(30_000.0);
+    let exposures: Vec<f64> = (0..8)
+        .map(|i| 50.0 * (max_exposure / 50.0).powf(i as f64 / 7.0))
+        .collect();
+    let powers = [0.0f32, 0.1, 0.25, 0.5, 1.0];
+    let positions = sweep_positions(args.pipe_length_m as f64, args.sweep_positions);
+    let (mut frame, mut small) = (vec![0u8; sim.frame_bytes()], vec![0u8; sw * sh]);
+    let total = positions.len() * powers.len() * exposures.len();
+    let mut done = 0;
+    for &position in &positions {
+        for &power in &powers {
+            for &exposure in &exposures {
+                done += 1;
+                eprint!(
+                    "\rsweep {done}/{total}: {position:.1} m, P {power:.2}, Δt {:.2} ms   ",
+                    exposure / 1000.0
+                );
+                sim.set_position_m(position);
+                sim.set_led(power, sim.next_frame_time_s());
+                sim.set_exposure(exposure, sim.config().gain_db);
+                // Let the camera's pipeline latency and the LED's response pass, standing still.
+                sim.set_paused(true);
+                for _ in 0..3 {
+                    sim.render(&mut frame);
+                }
+                sim.set_paused(false);
+                for pair in 0..2 {
+                    let info = sim.render(&mut frame);
+                    let name = format!("{position:+07.2}_{power:.2}_{exposure:07.0}_{pair}.png");
+                    save_png(&frames_dir.join(&name), &info, &frame).map_err(anyhow::Error::msg)?;
+                    let _ = write!(
+                        csv,
+                        "{position:.3},{:.4},{:.1},{pair},frames/{name}",
+                        info.header.led_power, info.header.exposure_us
+                    );
+                    if pair == 0 {
+                        resizer.gray(&frame, width, PixelFormat::Mono8, &mut small)?;
+                        let image = GrayImage::new(sw, sh, sw, &small)?;
+                        for (_, model) in &mut r2d2_models {
+                            let all = model.objectives(&image)?;
+                            let _ = write!(
+                                csv,
+                                ",{},{},{}",
+                                all.m_feat.value, all.keypoints_per_mpx, all.guarded
+                            );
+                        }
+                        for (_, scorer) in &mut classic {
+                            let _ = write!(csv, ",{}", scorer.score(&image)?.value);
+                        }
+                    } else {
+                        csv.push_str(&",".repeat(3 * r2d2_models.len() + classic.len()));
+                    }
+                    csv.push('\n');
+                }
+            }
+        }
+    }
+    eprintln!();
+    let path = dir.join("frames.csv");
+    std::fs::write(&path, csv).with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn commit() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "--short", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+        .unwrap_or_else(|| "unknown".to_owned())
+}
+
+pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
+    let Which::Culvert = args.which;
+    if args.configs.is_empty() {
+        bail!("--configs is empty; choose from ae-p0, ae-p1, nighthawk");
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let out = args
+        .out
+        .canonicalize()
+        .with_context(|| format!("cannot resolve {}", args.out.display()))?;
+    let sim: serde_json::Value =
+        marked_yaml::from_yaml(0, &format!("{{ {} }}", camera_params(&args)))
+            .context("camera params")?;
+    let defaults = SimConfig::default();
+    let run = serde_json::json!({
+        "commit": commit(),
+        "seed": args.seed,
+        "configs": args.configs.iter().map(|c| c.name()).collect::<Vec<_>>(),
+        "fps": FPS,
+        "led_watts": defaults.led_max_w,
+        "pipe_length_m": args.pipe_length_m,
+        "start_m": defaults.start_before_m,
+        "width": args.width,
+        "height": args.height,
+        "objective": args.objective,
+        "model": args.model,
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "sim": sim,
+    });
+    std::fs::write(out.join("run.json"), serde_json::to_string_pretty(&run)?)
+        .context("cannot write run.json")?;
+    for (index, config) in args.configs.iter().enumerate() {
+        eprintln!(
+            "[{}/{}] {}: recording the mission",
+            index + 1,
+            args.configs.len(),
+            config.name()
+        );
+        run_config(&args, *config, registry, &out.join(config.name()))
+            .with_context(|| format!("configuration {}", config.name()))?;
+    }
+    if args.sweep_positions > 0 {
+        eprintln!(
+            "metric study: sweeping (P, Δt) at {} positions",
+            args.sweep_positions
+        );
+        sweep(&args, &out.join("sweep"))?;
+    }
+    if args.no_evaluate {
+        return Ok(());
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let python = root.join(".venv/bin/python");
+    let script = root.join("tools/experiment/evaluate.py");
+    if !python.exists() {
+        bail!(
+            "{} is missing: run tools/setup (it installs OpenCV and the evaluation's packages)",
+            python.display()
+        );
+    }
+    eprintln!("evaluating with OpenCV: {}", script.display());
+    let status = std::process::Command::new(&python)
+        .arg(&script)
+        .arg(&out)
+        .status()
+        .with_context(|| format!("cannot start {}", python.display()))?;
+    if !status.success() {
+        bail!("{} failed ({status})", script.display());
+    }
+    eprintln!("report: {}", out.join("report.md").display());
+    Ok(())
+}
