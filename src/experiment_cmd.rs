@@ -345,7 +345,7 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
         "fps": FPS,
         "led_watts": defaults.led_max_w,
         "pipe_length_m": args.pipe_length_m,
-        "start_m": defaults.start_before_m,
+        "start_m": -defaults.start_before_m,
         "width": args.width,
         "height": args.height,
         "objective": args.objective,
@@ -388,6 +388,7 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
     let status = std::process::Command::new(&python)
         .arg(&script)
         .arg(&out)
+        .args(["--jobs", "2"])
         .status()
         .with_context(|| format!("cannot start {}", python.display()))?;
     if !status.success() {

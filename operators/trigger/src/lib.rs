@@ -38,6 +38,10 @@ pub struct TriggerParams {
     pub hysteresis: f64,
     /// Fire once when the first score arrives.
     pub fire_at_startup: bool,
+    /// Frames averaged after an episode to measure the reference M* at the applied setting
+    /// (0: take the optimiser's best observed value). The best of 20 noisy evaluations sits
+    /// above what the setting gives on average, and would fire the trigger again at once.
+    pub reference_frames: u32,
 }
 
 impl Default for TriggerParams {
@@ -49,6 +53,7 @@ impl Default for TriggerParams {
             cooldown_frames: 15,
             hysteresis: 0.0,
             fire_at_startup: true,
+            reference_frames: 5,
         }
     }
 }
@@ -90,6 +95,8 @@ pub struct TriggerLogic {
     waiting_for_episode: bool,
     quiet_until_seq: u64,
     started: bool,
+    /// Scores collected for the reference after an episode.
+    measuring: Option<Vec<f64>>,
 }
 
 impl TriggerLogic {
@@ -101,6 +108,7 @@ impl TriggerLogic {
             waiting_for_episode: false,
             quiet_until_seq: 0,
             started: false,
+            measuring: None,
         }
     }
 
@@ -165,7 +173,20 @@ impl TriggerLogic {
             }
         }
         let optimum = self.optimum?;
-        if self.waiting_for_episode || frame_seq < self.quiet_until_seq {
+        if self.waiting_for_episode {
+            return None;
+        }
+        if let Some(values) = &mut self.measuring {
+            values.push(value);
+            if values.len() >= self.params.reference_frames as usize {
+                let reference = values.iter().sum::<f64>() / values.len() as f64;
+                debug!(episode_best = optimum, reference, "reference M* measured");
+                self.optimum = Some(reference);
+                self.measuring = None;
+            }
+            return None;
+        }
+        if frame_seq < self.quiet_until_seq {
             return None;
         }
         let tolerance = self.tolerance(optimum);
@@ -188,6 +209,7 @@ impl TriggerLogic {
         match OptimizerState::try_from(status.state) {
             Ok(OptimizerState::Normal) if status.best_value.is_finite() => {
                 self.optimum = Some(status.best_value);
+                self.measuring = (self.params.reference_frames > 0).then(Vec::new);
                 self.waiting_for_episode = false;
                 self.streak = 0;
                 self.quiet_until_seq = latest_seq + self.params.cooldown_frames;
@@ -350,7 +372,10 @@ mod tests {
     }
 
     fn armed(params: TriggerParams) -> TriggerLogic {
-        let mut logic = TriggerLogic::new(params);
+        let mut logic = TriggerLogic::new(TriggerParams {
+            reference_frames: 0,
+            ..params
+        });
         assert_eq!(logic.on_score(0, 1.0), Some(TriggerReason::Startup));
         logic.on_status(&settled(1.0), 0);
         logic
@@ -365,6 +390,29 @@ mod tests {
         assert_eq!(logic.on_score(1, 0.80), None);
         assert_eq!(logic.on_score(2, 0.80), None);
         assert_eq!(logic.on_score(3, 0.80), Some(TriggerReason::Degraded));
+    }
+
+    #[test]
+    fn the_reference_is_measured_at_the_applied_setting() {
+        let mut logic = TriggerLogic::new(TriggerParams {
+            consecutive: 1,
+            cooldown_frames: 0,
+            reference_frames: 3,
+            ..TriggerParams::default()
+        });
+        assert_eq!(logic.on_score(0, 1.0), Some(TriggerReason::Startup));
+        // The episode's best evaluation was a lucky 1.0; the setting gives 0.8 on average.
+        logic.on_status(&settled(1.0), 0);
+        for (seq, value) in [(1, 0.8), (2, 0.82), (3, 0.78)] {
+            assert_eq!(logic.on_score(seq, value), None, "measuring");
+        }
+        assert!((logic.optimum().expect("reference") - 0.8).abs() < 1e-12);
+        assert_eq!(
+            logic.on_score(4, 0.79),
+            None,
+            "no drop from the measured reference"
+        );
+        assert_eq!(logic.on_score(5, 0.6), Some(TriggerReason::Degraded));
     }
 
     #[test]

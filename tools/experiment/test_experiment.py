@@ -1,0 +1,302 @@
+"""Tests of the experiment evaluation: matchers, track statistics, and evaluate.py end to end.
+
+Inputs are synthesised with numpy (a blurred-noise texture seen through a sliding window), so the tests
+need neither the nighthawk binary nor a simulator run, and stay small enough for a 2-core machine.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import evaluate  # noqa: E402
+import features  # noqa: E402
+import tracking  # noqa: E402
+
+W, H = 160, 120
+STEP_PX = 3
+PIPE_M = 12.0
+CONFIGS = ("ae-p0", "ae-p1", "nighthawk")
+# Per configuration: brightness gain, noise sigma, exposure (us), LED power, auto-exposure.
+LOOKS = {
+    "ae-p0": (0.08, 6.0, 30000.0, 0.0, True),
+    "ae-p1": (1.0, 2.0, 15000.0, 1.0, True),
+    "nighthawk": (0.5, 3.0, 8000.0, 0.5, False),
+}
+
+
+def world(seed=3, size=(400, 700)):
+    rng = np.random.default_rng(seed)
+    texture = cv2.GaussianBlur(rng.random(size).astype(np.float32), (0, 0), 2.0)
+    return cv2.normalize(texture, None, 0, 255, cv2.NORM_MINMAX)
+
+
+WORLD = world()
+
+
+def view(x, y=40, gain=1.0, sigma=0.0, seed=0, size=(W, H)):
+    """The texture through a window of ``size`` at (x, y), scaled by ``gain``, plus Gaussian noise."""
+    img = WORLD[y:y + size[1], x:x + size[0]] * gain
+    if sigma:
+        img = img + np.random.default_rng(seed).normal(0, sigma, img.shape)
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def noise(seed):
+    return np.random.default_rng(seed).integers(0, 256, (H, W), dtype=np.uint8)
+
+
+# --- matchers ------------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("detector", features.DETECTORS)
+def test_shifted_texture_matches_and_noise_does_not(detector):
+    shifted = features.matches(view(50), view(50 + STEP_PX, 42), detector)
+    assert shifted >= 40, f"{detector}: {shifted} matches on a translated texture"
+    assert features.matches(noise(1), noise(2), detector) <= max(25, shifted // 4)
+    assert features.matches(np.full((H, W), 128, np.uint8), noise(3), detector) == 0
+
+
+@pytest.mark.parametrize("detector", features.DETECTORS)
+def test_too_few_points_give_zero_not_an_exception(detector):
+    blank = np.zeros((H, W), np.uint8)
+    assert features.matches(blank, blank, detector) == 0
+    tiny = np.zeros((H, W), np.uint8)
+    tiny[50:54, 60:64] = 255
+    assert features.matches(tiny, tiny, detector) == 0
+
+
+def test_r2d2_keypoints_are_thresholded_local_maxima_best_first():
+    rep = np.zeros((6, 6), np.float32)
+    rel = np.ones((6, 6), np.float32)
+    rep[1, 1], rep[1, 2] = 0.9, 0.8  # 0.8 is not a maximum beside 0.9
+    rep[4, 4] = 0.95
+    rep[4, 1], rel[4, 1] = 0.99, 0.5  # unreliable
+    rep[2, 5] = 0.6  # below the threshold
+    ys, xs = features.r2d2_keypoints(rep, rel)
+    assert list(zip(ys.tolist(), xs.tolist())) == [(4, 4), (1, 1)]
+
+
+# --- tracks --------------------------------------------------------------------------------------------------
+
+def test_chains_match_a_hand_computed_track_set():
+    # Frames 0..3. Feature 0 of frame 0 is followed to frame 3 (length 4); feature 1 of frame 0 lives one link
+    # (length 2); a new track starts at frame 1 (feature 2 -> 0 of frame 2, length 2); one starts at frame 2
+    # and is alive at the end (length 2). l̄ = (4 + 2 + 2 + 2) / 4 = 2.5.
+    chains = tracking.Chains()
+    chains.add([[0, 5], [1, 3]])
+    chains.add([[5, 1], [2, 0]])
+    chains.add([[1, 7], [4, 2]])
+    tracks = chains.tracks()
+    assert tracks == [(0, 2), (0, 4), (1, 2), (2, 2)]
+    summary = tracking.summarise(tracks, [2, 2, 2], [-1.0, 0.5, 6.0, 11.0], PIPE_M)
+    assert summary["mean_track_length"] == 2.5
+    assert summary["segments"]["outside"]["mean_track_length"] == 3.0
+    assert summary["segments"]["entrance"]["mean_track_length"] == 2.0
+    assert summary["segments"]["inside"]["tracks"] == 1
+    assert summary["segments"]["exit"]["mean_track_length"] is None
+    assert summary["segments"]["exit"]["frames"] == 1
+
+
+def test_spearman_averages_tied_ranks_and_is_undefined_for_constants():
+    assert evaluate.spearman([1, 2, 3, 4], [10, 20, 20, 40]) == pytest.approx(4.5 / np.sqrt(22.5))
+    assert evaluate.spearman([1, 2, 3, 4], [4, 3, 2, 1]) == pytest.approx(-1.0)
+    assert evaluate.spearman([None, 2, 3, 4], [9, 1, 2, 3]) == pytest.approx(1.0)  # unknown metric values
+    assert evaluate.spearman([1, 1, 1], [1, 2, 3]) is None
+    assert evaluate.spearman([1, 2], [1, 2]) is None
+
+
+def test_segments():
+    names = [tracking.segment(p, 20.0) for p in (-0.1, 0.0, 4.99, 5.0, 14.99, 15.0, 25.0)]
+    assert names == ["outside", "entrance", "entrance", "inside", "inside", "exit", "exit"]
+
+
+@pytest.mark.parametrize("detector", ["klt", "orb", "akaze"])
+def test_a_sliding_view_gives_long_tracks_and_noise_short_ones(detector):
+    def run(frames):
+        t = tracking.tracker(detector)
+        for f in frames:
+            t.step(f)
+        return tracking.summarise(t.chains.tracks(), t.counts, [1.0] * len(frames), PIPE_M)
+
+    steady = run([view(40 + STEP_PX * i) for i in range(8)])
+    noisy = run([noise(10 + i) for i in range(8)])
+    assert steady["mean_track_length"] > 3.5
+    assert steady["matches_per_frame"] > 40
+    assert noisy["mean_track_length"] is None or noisy["mean_track_length"] < 2.5
+
+
+# --- evaluate.py end to end ----------------------------------------------------------------------------------
+
+def write_png(path, img):
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    assert cv2.imwrite(path, img)
+
+
+def make_experiment(root, frames=14):
+    """Three configurations walking from −2 m through a 12 m pipe, plus a 2-position (P, Δt) sweep.
+
+    The sweep's frames are smaller than the missions' (evaluate.py only holds mission frames to run.json's
+    size), which keeps the R2D2 passes of the study cheap.
+    """
+    run = {"commit": "abc1234", "seed": 7, "configs": list(CONFIGS), "fps": 10.0, "led_watts": 20.0,
+           "pipe_length_m": PIPE_M, "start_m": -2.0, "width": W, "height": H,
+           "command": "nighthawk experiment culvert --seed 7", "sim": {"pipe_length_m": PIPE_M, "seed": 7},
+           "objective": "guarded"}
+    with open(os.path.join(root, "run.json"), "w") as f:
+        json.dump(run, f)
+    for config in CONFIGS:
+        gain, sigma, exposure, led, ae = LOOKS[config]
+        folder = os.path.join(root, config)
+        frame_rows, score_rows = [], []
+        for seq in range(frames):
+            position = -2.0 + seq * 1.1
+            paused = config == "nighthawk" and seq in (2, 3)
+            name = f"frame_{seq:06d}.png" if seq != 5 else ""
+            img = view(20 + STEP_PX * seq, gain=gain, sigma=sigma, seed=seq)
+            if name:
+                write_png(os.path.join(folder, name), img)
+            frame_rows.append(f"{seq},{seq / run['fps']:.4f},{position:.4f},{led:.4f},{exposure:.1f},0.0,"
+                              f"{img.mean():.2f},0.5,{str(paused).lower()},{str(ae).lower()},{name}")
+            if seq != 9:
+                state = "OPTIMIZING" if paused else "NORMAL"
+                score_rows.append(f"{seq},{0.1 * gain + 0.01 * seq:.4f},0.3,0.9,{state},{1 if paused else ''}")
+        with open(os.path.join(folder, "frames.csv"), "w") as f:
+            f.write(",".join(evaluate.FRAME_COLUMNS) + "\n" + "\n".join(frame_rows) + "\n")
+        with open(os.path.join(folder, "scores.csv"), "w") as f:
+            f.write(",".join(evaluate.SCORE_COLUMNS) + "\n" + "\n".join(score_rows) + "\n")
+    sweep = os.path.join(root, "sweep")
+    rows = []
+    for position, x in ((1.0, 30), (8.0, 300)):
+        for led in (0.0, 1.0):
+            for exposure in (1000.0, 4000.0, 16000.0):
+                gain = (0.1 + led) * exposure / 4000.0  # 16 ms at P = 1 saturates
+                for pair in (0, 1):
+                    img = view(x + STEP_PX * pair, gain=gain, sigma=4.0, seed=pair + int(exposure), size=(96, 72))
+                    name = f"p{position:g}_P{led:g}_e{exposure:g}_{pair}.png"
+                    write_png(os.path.join(sweep, name), img)
+                    rows.append(f"{position},{led},{exposure},{pair},{name},{img.mean():.3f},"
+                                f"{1.0 / (1.0 + abs(np.log(gain))):.4f},{'' if pair else 0.5}")
+    with open(os.path.join(sweep, "frames.csv"), "w") as f:
+        f.write("position_m,led_power,exposure_us,pair,file,mean_intensity,m_exposedness,m_constant\n")
+        f.write("\n".join(rows) + "\n")
+    return run
+
+
+def run_cli(directory, *extra):
+    return subprocess.run([sys.executable, os.path.join(HERE, "evaluate.py"), str(directory),
+                           "--study-detectors", "orb,klt,akaze,r2d2,faster2d2", *extra],
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory):
+    root = tmp_path_factory.mktemp("experiment")
+    make_experiment(str(root))
+    done = run_cli(root)
+    assert done.returncode == 0, done.stderr
+    return root, done
+
+
+def test_end_to_end_report_and_results(experiment):
+    root, done = experiment
+    assert "[evaluate]" in done.stderr
+    results = json.loads((root / "results.json").read_text())
+    assert list(results["configs"]) == list(CONFIGS)
+    for config in CONFIGS:
+        r = results["configs"][config]
+        assert r["frames"] == 14 and r["evaluated_frames"] == (11 if config == "nighthawk" else 13)
+        assert set(r["detectors"]) == {"orb", "klt", "akaze"}
+        for d in r["detectors"].values():
+            assert set(d["segments"]) == set(tracking.SEGMENTS)
+    ae_p1, nh = results["configs"]["ae-p1"], results["configs"]["nighthawk"]
+    assert ae_p1["led_energy_wh"] == pytest.approx(14 * 1.0 * 20.0 / 10.0 / 3600)
+    assert nh["episodes"] == 1 and nh["paused_s"] == pytest.approx(0.2)
+    assert ae_p1["mean_exposure_ms"] == pytest.approx(15.0)
+    assert ae_p1["detectors"]["klt"]["mean_track_length"] > results["configs"]["ae-p0"]["detectors"]["klt"][
+        "mean_track_length"]
+
+    study = results["metric_study"]["sim"]
+    assert study["positions"] == [1.0, 8.0] and len(study["samples"]) == 12
+    assert study["detectors"] == list(features.DETECTORS)
+    assert study["metrics"] == ["mean_intensity", "m_exposedness", "m_constant"]
+    assert study["rho"]["m_constant"]["orb"]["median"] is None  # constant metric: ρ undefined
+    assert study["rho"]["m_exposedness"]["klt"]["median"] > 0.5
+    assert "real" not in results["metric_study"]
+
+    report = (root / "report.md").read_text()
+    for heading in ("## Run", "## Definitions", "## Results per configuration, beside the paper",
+                    "## Per segment", "## Metric study: simulator sweep", "## Findings"):
+        assert heading in report
+    assert "abc1234" in report and "nighthawk experiment culvert --seed 7" in report
+    assert '| objective | `"guarded"` |' in report
+    assert "| quantity | AE & P=0 (ae-p0) | AE & P=1 (ae-p1) | NightHawk (nighthawk) |" in report
+    assert "| configuration | detector | outside | entrance | inside | exit |" in report
+    assert "6.94" in report and "14.98" in report and "54" in report
+    assert "relative to AE & P=1 (ae-p1): " in report and "(the paper: +47.7 %" in report
+    assert "darker than the auto-exposed frames" in report
+    for image in ("mission.png", "tracks.png", "metric_study.png"):
+        assert (root / image).stat().st_size > 10_000
+        assert f"]({image})" in report
+
+
+def test_same_input_same_results_with_any_number_of_jobs(experiment):
+    root, _ = experiment
+    first = (root / "results.json").read_bytes()
+    again = run_cli(root, "--jobs", "2")
+    assert again.returncode == 0, again.stderr
+    assert (root / "results.json").read_bytes() == first
+
+
+def test_max_frames_and_a_real_image_study(tmp_path):
+    make_experiment(str(tmp_path), frames=6)
+    os.rename(tmp_path / "sweep", tmp_path / "real")
+    done = run_cli(tmp_path, "--max-frames", "4", "--detectors", "orb", "--study-detectors", "orb,klt")
+    assert done.returncode == 0, done.stderr
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert list(results["metric_study"]) == ["real"]
+    assert results["metric_study"]["real"]["detectors"] == ["orb", "klt"]
+    assert all(r["frames"] == 4 and set(r["detectors"]) == {"orb"} for r in results["configs"].values())
+    report = (tmp_path / "report.md").read_text()
+    assert "## Metric study: real images" in report and "at 2 scenes" in report
+    assert "## Metric study: simulator sweep" not in report
+    assert (tmp_path / "metric_study_real.png").exists()
+
+
+def drop_line(relative, index):
+    def drop(root):
+        path = os.path.join(root, relative)
+        with open(path) as f:
+            lines = f.readlines()
+        with open(path, "w") as f:
+            f.writelines(lines[:index] + lines[index + 1:])
+    return drop
+
+
+@pytest.mark.parametrize("breakage, message", [
+    (lambda root: open(os.path.join(root, "run.json"), "w").write("{"), "run.json: not valid JSON"),
+    (lambda root: open(os.path.join(root, "run.json"), "w").write('{"commit": "x"}'), "key 'seed' missing"),
+    (lambda root: os.remove(os.path.join(root, "ae-p1", "scores.csv")), "ae-p1/scores.csv: missing"),
+    (lambda root: open(os.path.join(root, "nighthawk", "frames.csv"), "w").write("seq,file\n1,a.png\n"),
+     "nighthawk/frames.csv: header lacks time_s"),
+    (lambda root: os.remove(os.path.join(root, "ae-p0", "frame_000001.png")), "frame_000001.png: image not found"),
+    (lambda root: os.remove(os.path.join(root, "sweep", "p1_P0_e1000_1.png")), "p1_P0_e1000_1.png: image not found"),
+    (drop_line(os.path.join("sweep", "frames.csv"), 2), r"sweep/frames.csv line 3: pair = '0', expected 1"),
+    (drop_line(os.path.join("ae-p0", "frames.csv"), 1), r"ae-p0/scores.csv line 2: frame_seq 0 is not a seq"),
+])
+def test_malformed_directory_names_the_file(tmp_path, breakage, message):
+    make_experiment(str(tmp_path), frames=3)
+    breakage(str(tmp_path))
+    with pytest.raises(evaluate.ExperimentError, match=message):
+        evaluate.evaluate(str(tmp_path), evaluate.parse_args([str(tmp_path), "--study-detectors", "orb"]))
+
+
+def test_cli_reports_a_missing_directory_without_a_traceback(tmp_path):
+    done = run_cli(tmp_path / "absent")
+    assert done.returncode == 2
+    assert "absent: not a directory" in done.stderr and "Traceback" not in done.stderr
