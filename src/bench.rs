@@ -492,7 +492,7 @@ fn bench_score(seconds: f64, python: &str) -> Result<()> {
         );
     }
 
-    println!("\nclassic metrics and downsampling (one call)");
+    println!("\nclassic metrics, objective extras and downsampling (one call)");
     println!("| {:<34} | {:>10} |", "step", "ms");
     println!("|{:-<36}|{:-<12}|", "", "");
     let pixels = noise(160, 120);
@@ -510,6 +510,36 @@ fn bench_score(seconds: f64, python: &str) -> Result<()> {
             metric(&image).map(drop).map_err(Into::into)
         })?;
         println!("| {name:<34} | {ms:>10.3} |");
+    }
+    // What each score/r2d2 objective adds to the network pass: the 3x3 NMS over the output maps
+    // (keypoints, guarded) and the frame's noise estimate (guarded).
+    for (w, h) in [(160usize, 120usize), (320, 200)] {
+        let repeatability: Vec<f32> = noise(w, h).iter().map(|&v| v as f32 / 255.0).collect();
+        let reliability = vec![0.9f32; w * h];
+        let maps = nighthawk_score::r2d2::R2d2Maps {
+            width: w,
+            height: h,
+            repeatability: &repeatability,
+            reliability: &reliability,
+        };
+        let ms = time_per_call(seconds / 3.0, || {
+            std::hint::black_box(maps.keypoints(0.7, 0.7));
+            Ok(())
+        })?;
+        println!(
+            "| {:<34} | {ms:>10.3} |",
+            format!("keypoints (3x3 NMS), {w}x{h}")
+        );
+        let pixels = noise(w, h);
+        let image = GrayImage::new(w, h, w, &pixels)?;
+        let ms = time_per_call(seconds / 3.0, || {
+            std::hint::black_box(image.snr());
+            Ok(())
+        })?;
+        println!(
+            "| {:<34} | {ms:>10.3} |",
+            format!("guarded's SNR estimate, {w}x{h}")
+        );
     }
     let full = noise(640, 480);
     let resizer = nighthawk_downsample::resize::Resizer::new(640, 480, 160, 120)?;
