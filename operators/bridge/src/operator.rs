@@ -30,6 +30,9 @@ use crate::wire::{
     SpotAck, SpotRequest, StateTelemetry,
 };
 
+/// How often telemetry/state is restated when nothing changes.
+const STATE_HEARTBEAT: Duration = Duration::from_secs(1);
+
 /// The most previews a second: a JPEG per frame would swamp a robot's radio link.
 pub const MAX_PREVIEW_HZ: f64 = 2.0;
 
@@ -167,6 +170,7 @@ pub struct Bridge {
     last_preview: Option<Instant>,
     started: Instant,
     last_evaluation: Option<(u64, u32)>,
+    last_state_put: Instant,
     status: StatusReply,
     seq: u64,
 }
@@ -203,6 +207,7 @@ impl Bridge {
     fn on_status(&mut self, status: &OptimizerStatus) {
         let state = StateTelemetry::from(status);
         self.put_json(Telemetry::State, &state);
+        self.last_state_put = Instant::now();
         self.status.state = Some(state);
         if let Some(evaluation) = EpisodeTelemetry::from_status(status) {
             let id = (evaluation.episode, evaluation.iteration);
@@ -696,6 +701,7 @@ impl Operator for Bridge {
             last_preview: None,
             started: Instant::now(),
             last_evaluation: None,
+            last_state_put: Instant::now(),
             seq: 0,
         })
     }
@@ -720,6 +726,14 @@ impl Operator for Bridge {
             Event::Timer => {
                 self.poll_commands()?;
                 self.poll_spot()?;
+                // Between episodes the state changes rarely; restating it lets a monitor that
+                // connects late show it within a second.
+                if self.last_state_put.elapsed() >= STATE_HEARTBEAT {
+                    self.last_state_put = Instant::now();
+                    if let Some(state) = &self.status.state {
+                        self.put_json(Telemetry::State, state);
+                    }
+                }
             }
             Event::Stop => {
                 // Answer what is already queued, then leave the Zenoh network cleanly.
