@@ -2,87 +2,20 @@
 //! configured safe bounds, and reports what it applied.
 //!
 //! The LED goes through a [`LedDriver`]. `sim` publishes a `LedCommand` for the simulated LED on
-//! the `led` output; `none` means the rig has no controllable light. Hardware drivers (serial,
-//! PWM, Zenoh) plug in through the same trait.
+//! the `led` output; `none` means the rig has no controllable light; `serial`, `pwm-sysfs` and
+//! `zenoh` are the hardware drivers of `nighthawk-led`, each behind its limits and watchdog.
 
-use nighthawk_messages::{CameraControl, LedCommand, MessageKind, Setpoint};
+mod led;
+
+pub use led::{LedDriverKind, LedParams, NoLed, SimLed};
+pub use nighthawk_led::{LedDriver, LedError};
+use nighthawk_messages::{CameraControl, MessageKind, Setpoint};
 use nighthawk_runtime::{
     expect_message, Context, Event, Operator, OperatorError, Output, PortDecl,
 };
 use schemars::JsonSchema;
 use serde::Deserialize;
-use tracing::{debug, warn};
-
-#[derive(Debug, thiserror::Error)]
-pub enum LedError {
-    #[error("LED driver {driver}: {reason}")]
-    Device {
-        driver: &'static str,
-        reason: String,
-    },
-}
-
-/// Something that sets an LED's power (fraction of its maximum, already clamped).
-pub trait LedDriver {
-    fn set_power(&mut self, led_power: f32, frame_seq: u64) -> Result<(), LedError>;
-}
-
-/// The simulated LED: a `LedCommand` on the `led` output, which `capture/sim` listens to.
-pub struct SimLed {
-    output: Output<LedCommand>,
-    seq: u64,
-}
-
-impl LedDriver for SimLed {
-    fn set_power(&mut self, led_power: f32, frame_seq: u64) -> Result<(), LedError> {
-        self.seq += 1;
-        self.output
-            .send(LedCommand {
-                seq: self.seq,
-                frame_seq,
-                led_power,
-                _reserved: 0,
-            })
-            .map_err(|error| LedError::Device {
-                driver: "sim",
-                reason: error.to_string(),
-            })
-    }
-}
-
-/// No light to control: setpoints' LED power is reported as applied 0.
-pub struct NoLed;
-
-impl LedDriver for NoLed {
-    fn set_power(&mut self, _: f32, _: u64) -> Result<(), LedError> {
-        Ok(())
-    }
-}
-
-#[derive(Debug, Clone, Copy, Deserialize, JsonSchema, PartialEq, Eq)]
-#[serde(rename_all = "lowercase")]
-pub enum LedDriverKind {
-    Sim,
-    None,
-}
-
-#[derive(Debug, Clone, Deserialize, JsonSchema)]
-#[serde(deny_unknown_fields, default)]
-pub struct LedParams {
-    /// sim (the simulated LED, via the `led` output) or none.
-    pub driver: LedDriverKind,
-    /// Highest power ever applied, fraction of the LED's maximum (a thermal or battery limit).
-    pub max_power: f32,
-}
-
-impl Default for LedParams {
-    fn default() -> Self {
-        Self {
-            driver: LedDriverKind::Sim,
-            max_power: 1.0,
-        }
-    }
-}
+use tracing::{debug, info, warn};
 
 #[derive(Debug, Clone, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
@@ -133,9 +66,36 @@ pub fn clamp_setpoint(params: &ActuateParams, setpoint: &Setpoint) -> Setpoint {
 pub struct Actuate {
     params: ActuateParams,
     led: Box<dyn LedDriver>,
+    /// The LED driver lost its device and is re-opening it.
+    led_unavailable: bool,
     camera: Option<Output<CameraControl>>,
     applied: Option<Output<Setpoint>>,
     clamped: u64,
+}
+
+impl Actuate {
+    /// The power the LED is at after this setpoint. A driver that lost its device keeps the graph
+    /// going: the camera still gets its control, and the LED power is reported as NaN — unknown,
+    /// `null` in telemetry — until the driver has re-opened the device.
+    fn set_led(&mut self, setpoint: &Setpoint) -> Result<f32, OperatorError> {
+        match self.led.set_power(setpoint.led_power, setpoint.frame_seq) {
+            Ok(power) => {
+                if std::mem::replace(&mut self.led_unavailable, false) {
+                    info!(power, "the LED takes setpoints again");
+                }
+                Ok(power)
+            }
+            Err(error @ LedError::Unavailable { .. }) => {
+                if std::mem::replace(&mut self.led_unavailable, true) {
+                    debug!("{error}");
+                } else {
+                    warn!("{error}; the camera goes on, `applied` reports the LED power as unknown (NaN)");
+                }
+                Ok(f32::NAN)
+            }
+            Err(error) => Err(OperatorError::Failed(error.to_string())),
+        }
+    }
 }
 
 impl Operator for Actuate {
@@ -178,17 +138,10 @@ impl Operator for Actuate {
                 params.gain_db
             )));
         }
-        let led: Box<dyn LedDriver> = match params.led.driver {
-            LedDriverKind::None => Box::new(NoLed),
-            LedDriverKind::Sim => {
-                let output = ctx.output::<Output<LedCommand>>("led")?.ok_or_else(|| {
-                    OperatorError::Config("led driver `sim` needs the `led` output in `outputs:`, wired to the sim camera's `led` input".to_owned())
-                })?;
-                Box::new(SimLed { output, seq: 0 })
-            }
-        };
+        let led = params.led.open(ctx)?;
         Ok(Self {
             led,
+            led_unavailable: false,
             camera: ctx.output::<Output<CameraControl>>("camera_control")?,
             applied: ctx.output::<Output<Setpoint>>("applied")?,
             params,
@@ -211,9 +164,10 @@ impl Operator for Actuate {
             warn!(?requested, ?applied, "setpoint clamped to the safe bounds");
         }
         // The LED first: a lockstep camera renders its next frame as soon as the control arrives.
-        self.led
-            .set_power(applied.led_power, applied.frame_seq)
-            .map_err(|error| OperatorError::Failed(error.to_string()))?;
+        let applied = Setpoint {
+            led_power: self.set_led(&applied)?,
+            ..applied
+        };
         if let Some(camera) = &self.camera {
             camera.send(CameraControl {
                 seq: applied.seq,
@@ -279,5 +233,57 @@ mod tests {
             ..Setpoint::default()
         };
         assert_eq!(clamp_setpoint(&params, &fine), fine);
+    }
+
+    #[test]
+    fn a_lost_led_device_is_reported_as_unknown_power_until_it_is_back() {
+        let root = tempfile::tempdir().expect("temp dir");
+        let channel = root.path().join("pwmchip0/pwm0");
+        let plug_in = || {
+            std::fs::create_dir_all(&channel).expect("channel dir");
+            for attr in ["period", "duty_cycle", "enable"] {
+                std::fs::write(channel.join(attr), "0\n").expect("attribute");
+            }
+        };
+        plug_in();
+        let params = ActuateParams {
+            led: LedParams {
+                driver: LedDriverKind::PwmSysfs,
+                period_ns: Some(1000),
+                root: Some(root.path().to_path_buf()),
+                ..LedParams::default()
+            },
+            ..ActuateParams::default()
+        };
+        let mut actuate = Actuate {
+            led: params
+                .led
+                .open_hardware()
+                .expect("valid")
+                .expect("a hardware driver"),
+            params,
+            led_unavailable: false,
+            camera: None,
+            applied: None,
+            clamped: 0,
+        };
+        let setpoint = Setpoint {
+            led_power: 0.5,
+            ..Setpoint::default()
+        };
+        assert_eq!(actuate.set_led(&setpoint).expect("applied"), 0.5);
+        std::fs::remove_dir_all(&channel).expect("unplug");
+        assert!(actuate.set_led(&setpoint).expect("not an error").is_nan());
+        assert!(actuate.led_unavailable);
+        plug_in();
+        let started = std::time::Instant::now();
+        while actuate.set_led(&setpoint).expect("not an error").is_nan() {
+            assert!(
+                started.elapsed() < std::time::Duration::from_secs(10),
+                "never back"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        assert!(!actuate.led_unavailable);
     }
 }
