@@ -20,6 +20,8 @@ use tracing::{debug, info, warn};
 #[derive(Debug, Clone, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ActuateParams {
+    /// The LED: `{ driver: sim | none | serial | pwm-sysfs | zenoh, max_power, safe_power,
+    /// watchdog_ms, …and the driver's own keys }`.
     pub led: LedParams,
     /// Shortest exposure ever applied, microseconds.
     pub min_exposure_us: f64,

@@ -1,7 +1,10 @@
-//! Frame sources. `capture/sim` is the physically based simulated culvert; hardware cameras live
-//! in `hw-bridge/`.
+//! Frame sources. `capture/sim` is the physically based simulated culvert; `capture/replay` plays
+//! recorded frames; hardware cameras live in `hw-bridge/`.
 
+pub mod replay;
+mod replay_operator;
 pub mod sim;
 mod sim_operator;
 
+pub use replay_operator::{ReplayCamera, ReplayParams};
 pub use sim_operator::SimCamera;
