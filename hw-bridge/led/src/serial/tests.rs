@@ -202,22 +202,23 @@ fn the_watchdog_sets_the_safe_level_when_setpoints_stop() {
     let safety = Safety::new(1.0, 0.2, 300).expect("limits");
     let mut led = Guarded::new(serial(&firmware.path), safety).expect("driver opens the pty");
     // Setpoints every 50 ms for twice the watchdog time: it must not trip.
+    let mut last = Instant::now();
     for frame in 0..12 {
         led.set_power(0.8, frame).expect("applied");
+        last = Instant::now();
         std::thread::sleep(Duration::from_millis(50));
     }
     firmware.wait_for("twelve setpoints", Duration::from_secs(5), |seen| {
         seen.values.len() >= 13
     });
     assert_eq!(firmware.values()[1..], [204; 12]);
-    let last = Instant::now();
     firmware.wait_for("the safe level", Duration::from_secs(5), |seen| {
         seen.values.len() >= 14
     });
     let tripped_after = last.elapsed();
     assert_eq!(firmware.values().last(), Some(&51));
     assert!(
-        tripped_after >= Duration::from_millis(250),
+        tripped_after >= Duration::from_millis(280),
         "tripped after {tripped_after:?}"
     );
     // Setpoints again: the LED follows them again.
