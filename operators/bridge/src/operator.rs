@@ -227,10 +227,11 @@ impl Bridge {
     fn on_setpoint(&mut self, setpoint: &Setpoint) {
         let telemetry = SetpointTelemetry::from(setpoint);
         // Lockstep graphs restate the setting every frame; only changes are news.
+        // Only changes are news; an unknown LED power (null) stays unknown without repeating.
         let changed = self.status.setpoint.as_ref().is_none_or(|last| {
-            last.led_power != telemetry.led_power
-                || last.exposure_us != telemetry.exposure_us
-                || last.gain_db != telemetry.gain_db
+            last.led_power.map(f32::to_bits) != telemetry.led_power.map(f32::to_bits)
+                || last.exposure_us.to_bits() != telemetry.exposure_us.to_bits()
+                || last.gain_db.to_bits() != telemetry.gain_db.to_bits()
         });
         if changed {
             self.put_json(Telemetry::Setpoint, &telemetry);

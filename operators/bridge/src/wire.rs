@@ -156,7 +156,8 @@ impl EpisodeTelemetry {
 pub struct SetpointTelemetry {
     pub seq: u64,
     pub frame_seq: u64,
-    pub led_power: f32,
+    /// null while the LED driver has lost its device (the applied power is unknown).
+    pub led_power: Option<f32>,
     pub exposure_us: f64,
     pub gain_db: f32,
 }
@@ -166,7 +167,7 @@ impl From<&Setpoint> for SetpointTelemetry {
         Self {
             seq: setpoint.seq,
             frame_seq: setpoint.frame_seq,
-            led_power: setpoint.led_power,
+            led_power: finite32(setpoint.led_power),
             exposure_us: setpoint.exposure_us,
             gain_db: setpoint.gain_db,
         }
