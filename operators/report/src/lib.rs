@@ -20,7 +20,8 @@ pub struct ConsoleParams {
     /// Frame rate of the camera, to turn frames into seconds in the summary.
     pub fps: f64,
     /// Also log every score as CSV here: frame_seq, value, mean_repeatability,
-    /// mean_reliability, state (the optimiser's when the score arrived), episode.
+    /// mean_reliability, state (the optimiser's when the score arrived), episode, and the
+    /// exposure_us, gain_db, led_power the frame was taken with.
     pub scores_csv: Option<PathBuf>,
 }
 
@@ -124,8 +125,14 @@ impl Console {
         };
         writeln!(
             out,
-            "{},{},{},{},{state},{episode}",
-            score.frame_seq, score.value, score.mean_repeatability, score.mean_reliability
+            "{},{},{},{},{state},{episode},{},{},{}",
+            score.frame_seq,
+            score.value,
+            score.mean_repeatability,
+            score.mean_reliability,
+            score.exposure_us,
+            score.gain_db,
+            score.led_power
         )
         .map_err(|e| OperatorError::Failed(format!("cannot write the scores CSV: {e}")))
     }
@@ -208,9 +215,11 @@ impl Operator for Console {
                     .map_err(|e| {
                         OperatorError::Config(format!("cannot create {}: {e}", path.display()))
                     })?;
+                // The frame's settings go last, so readers of the first six columns by position
+                // (older tools) keep working.
                 writeln!(
                     file,
-                    "frame_seq,value,mean_repeatability,mean_reliability,state,episode"
+                    "frame_seq,value,mean_repeatability,mean_reliability,state,episode,exposure_us,gain_db,led_power"
                 )
                 .map_err(|e| {
                     OperatorError::Config(format!("cannot write {}: {e}", path.display()))

@@ -1,0 +1,342 @@
+//! Offline tuning on a recording, end to end: `nighthawk sim --out` records a short run,
+//! `capture/replay` plays it in lockstep through score → trigger → optimize → actuate, whose LED is
+//! a `pwm-sysfs` channel on a temporary tree laid out like /sys/class/pwm. Every recorded frame
+//! must be scored once with the settings the recording says it was taken with, and the LED must be
+//! left at its safe level when the graph ends — by itself at the end of the recording, or on
+//! SIGTERM while it loops.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+const FRAMES: usize = 12;
+/// PWM period and the duty cycles the graph may set, ns: the optimiser only asks for LED powers
+/// in [0.5, 1] and actuate caps them at 0.9, so a duty of 100 (safe_power 0.1) can only come
+/// from the safety layer putting the LED at its safe level.
+const PERIOD_NS: u64 = 1000;
+const SAFE_DUTY_NS: u64 = 100;
+
+fn nighthawk() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_nighthawk"))
+}
+
+/// Kills the graph if the test fails before it ends.
+struct Reaper(Child);
+
+impl Drop for Reaper {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl Reaper {
+    fn wait_for_exit(&mut self, limit: Duration, log: &Path) -> ExitStatus {
+        let started = Instant::now();
+        loop {
+            if let Some(status) = self.0.try_wait().expect("graph status") {
+                return status;
+            }
+            assert!(
+                started.elapsed() < limit,
+                "the graph did not end within {limit:?}:\n{}",
+                std::fs::read_to_string(log).unwrap_or_default()
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+/// One row of the recording's frames.csv.
+#[derive(Debug)]
+struct Recorded {
+    seq: u64,
+    exposure_us: f64,
+    led_power: f32,
+}
+
+fn column(header: &[&str], name: &str) -> usize {
+    header
+        .iter()
+        .position(|h| *h == name)
+        .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
+}
+
+/// Records FRAMES 160x120 frames with the camera's auto-exposure on, so that the exposure (and
+/// the LED, which ramps up to its setting) differ from frame to frame.
+fn record(dir: &Path) -> Vec<Recorded> {
+    let config = dir.join("sim.yaml");
+    std::fs::write(&config, "{ width: 160, height: 120, seed: 5 }\n").expect("sim config");
+    let out = dir.join("recording");
+    let sim = nighthawk()
+        .arg("sim")
+        .arg("--config")
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .args([
+            "--frames",
+            &FRAMES.to_string(),
+            "--auto-exposure",
+            "--led-power",
+            "0.3",
+        ])
+        .output()
+        .expect("nighthawk sim runs");
+    assert!(
+        sim.status.success(),
+        "{}",
+        String::from_utf8_lossy(&sim.stderr)
+    );
+    let text = std::fs::read_to_string(out.join("frames.csv")).expect("frames.csv");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let (seq, exposure, led) = (
+        column(&header, "seq"),
+        column(&header, "exposure_us"),
+        column(&header, "led_power"),
+    );
+    let rows: Vec<Recorded> = lines
+        .map(|line| {
+            let fields: Vec<&str> = line.split(',').collect();
+            Recorded {
+                seq: fields[seq].parse().expect("seq"),
+                exposure_us: fields[exposure].parse().expect("exposure_us"),
+                led_power: fields[led].parse().expect("led_power"),
+            }
+        })
+        .collect();
+    assert_eq!(rows.len(), FRAMES, "{text}");
+    assert!(
+        rows.iter().any(|r| r.exposure_us != rows[0].exposure_us),
+        "the recording's exposure does not vary, so it cannot show that each frame's own is replayed: {text}"
+    );
+    rows
+}
+
+/// A temporary tree laid out like /sys/class/pwm with pwmchip0/pwm0 already exported.
+fn fake_pwm(dir: &Path) -> (PathBuf, PathBuf) {
+    let root = dir.join("sys-class-pwm");
+    let channel = root.join("pwmchip0/pwm0");
+    std::fs::create_dir_all(&channel).expect("channel dir");
+    std::fs::write(root.join("pwmchip0/export"), "").expect("export");
+    for attr in ["period", "duty_cycle", "enable"] {
+        std::fs::write(channel.join(attr), "0\n").expect("attribute");
+    }
+    (root, channel.join("duty_cycle"))
+}
+
+fn duty_ns(path: &Path) -> Option<u64> {
+    std::fs::read_to_string(path).ok()?.trim().parse().ok()
+}
+
+fn graph(name: &str, recording: &Path, pwm_root: &Path, scores: &Path, repeat: bool) -> String {
+    format!(
+        "name: {name}
+nodes:
+  - id: camera
+    operator: capture/replay
+    params: {{ path: \"{recording}\", loop: {repeat} }}
+    inputs: {{ advance: score/scores }}
+    outputs: [frames]
+  - id: score
+    operator: score/mean-intensity
+    inputs: {{ frames: camera/frames }}
+    outputs: [scores]
+  - id: trigger
+    operator: trigger
+    inputs: {{ scores: score/scores, optimum: optimize/optimum }}
+    outputs: [events, scores]
+  - id: optimize
+    operator: optimize
+    params: {{ led_power: [0.5, 1], initial_led_power: 0.6, max_evaluations: 6, n_initial: 3, fps: 10, exposure_us: [100, 16000] }}
+    inputs: {{ events: trigger/events, scores: trigger/scores }}
+    outputs: [setpoints, optimum, status]
+  - id: actuate
+    operator: actuate
+    params:
+      led: {{ driver: pwm-sysfs, root: \"{pwm_root}\", period_ns: {PERIOD_NS}, max_power: 0.9, safe_power: 0.1, watchdog_ms: 60000 }}
+    inputs: {{ setpoints: optimize/setpoints }}
+    outputs: [camera_control]
+  - id: console
+    operator: report/console
+    params: {{ refresh_ms: 20, scores_csv: \"{scores}\" }}
+    inputs: {{ scores: score/scores, status: optimize/status }}
+",
+        recording = recording.display(),
+        pwm_root = pwm_root.display(),
+        scores = scores.display(),
+    )
+}
+
+/// One scores.csv row: the scored frame and the settings its header reported.
+#[derive(Debug)]
+struct Scored {
+    frame_seq: u64,
+    exposure_us: f64,
+    led_power: f32,
+}
+
+fn read_scores(path: &Path) -> Vec<Scored> {
+    let text = std::fs::read_to_string(path).expect("scores.csv written");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let (seq, exposure, led) = (
+        column(&header, "frame_seq"),
+        column(&header, "exposure_us"),
+        column(&header, "led_power"),
+    );
+    lines
+        .map(|line| {
+            let fields: Vec<&str> = line.split(',').collect();
+            Scored {
+                frame_seq: fields[seq].parse().expect("frame_seq"),
+                exposure_us: fields[exposure].parse().expect("exposure_us"),
+                led_power: fields[led].parse().expect("led_power"),
+            }
+        })
+        .collect()
+}
+
+/// Starts `nighthawk run` on the graph, its log in `log`.
+fn run(path: &Path, log: &Path) -> Reaper {
+    Reaper(
+        nighthawk()
+            .arg("run")
+            .arg(path)
+            .env("RUST_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(log).expect("graph log"))
+            .spawn()
+            .expect("nighthawk run"),
+    )
+}
+
+#[test]
+fn a_recording_replays_once_scored_with_its_settings_and_the_led_ends_safe() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let recorded = record(dir.path());
+    let (pwm_root, duty) = fake_pwm(dir.path());
+    let scores = dir.path().join("scores.csv");
+    let path = dir.path().join("replay.yaml");
+    std::fs::write(
+        &path,
+        graph(
+            "replay-once",
+            &dir.path().join("recording"),
+            &pwm_root,
+            &scores,
+            false,
+        ),
+    )
+    .expect("graph");
+    let log = dir.path().join("graph.log");
+
+    let status = run(&path, &log).wait_for_exit(Duration::from_secs(60), &log);
+    let stderr = std::fs::read_to_string(&log).unwrap_or_default();
+    assert!(status.success(), "{stderr}");
+    assert!(
+        stderr.contains("finished; every node stopped cleanly"),
+        "{stderr}"
+    );
+
+    let scored = read_scores(&scores);
+    assert_eq!(
+        scored.iter().map(|s| s.frame_seq).collect::<Vec<_>>(),
+        recorded.iter().map(|r| r.seq).collect::<Vec<_>>(),
+        "not exactly one score per recorded frame, in order:\n{stderr}"
+    );
+    for (score, frame) in scored.iter().zip(&recorded) {
+        assert!(
+            (score.exposure_us - frame.exposure_us).abs() < 1e-6
+                && (score.led_power - frame.led_power).abs() < 1e-6,
+            "frame {} was scored with {score:?}, recorded as {frame:?}",
+            frame.seq
+        );
+    }
+    assert_eq!(
+        duty_ns(&duty),
+        Some(SAFE_DUTY_NS),
+        "the LED was not left at its safe level:\n{stderr}"
+    );
+}
+
+#[test]
+fn a_looping_replay_stopped_by_sigterm_leaves_the_led_safe() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let recorded = record(dir.path());
+    let (pwm_root, duty) = fake_pwm(dir.path());
+    let scores = dir.path().join("scores.csv");
+    let path = dir.path().join("replay.yaml");
+    std::fs::write(
+        &path,
+        graph(
+            "replay-loop",
+            &dir.path().join("recording"),
+            &pwm_root,
+            &scores,
+            true,
+        ),
+    )
+    .expect("graph");
+    let log = dir.path().join("graph.log");
+    let mut graph = run(&path, &log);
+
+    // Signal only once the recording has wrapped around and the optimiser's setpoints drive the
+    // LED above its safe level, so a safe duty afterwards comes from the signal path.
+    let started = Instant::now();
+    let wrapped_frame = 2 * recorded.len() as u64;
+    loop {
+        let stderr = std::fs::read_to_string(&log).unwrap_or_default();
+        let last_frame = stderr
+            .rsplit("frame ")
+            .next()
+            .and_then(|rest| rest.split_whitespace().next())
+            .and_then(|n| n.parse::<u64>().ok());
+        let driven = duty_ns(&duty).is_some_and(|d| d > SAFE_DUTY_NS);
+        if driven && last_frame.is_some_and(|f| f >= wrapped_frame) {
+            break;
+        }
+        assert!(
+            graph.0.try_wait().expect("graph status").is_none(),
+            "a looping replay ended by itself:\n{stderr}"
+        );
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "the replay did not loop to frame {wrapped_frame} with the LED driven (duty {:?}):\n{stderr}",
+            duty_ns(&duty)
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let pid = libc::pid_t::try_from(graph.0.id()).expect("pid");
+    // SAFETY: kill(2) on the child we spawned and have not reaped, so the pid is still ours.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0, "SIGTERM sent");
+
+    let status = graph.wait_for_exit(Duration::from_secs(30), &log);
+    let stderr = std::fs::read_to_string(&log).unwrap_or_default();
+    assert!(status.success(), "{stderr}");
+    assert!(
+        stderr.contains("stopped by signal; every node stopped cleanly"),
+        "{stderr}"
+    );
+    assert_eq!(
+        duty_ns(&duty),
+        Some(SAFE_DUTY_NS),
+        "SIGTERM did not leave the LED at its safe level:\n{stderr}"
+    );
+    let scored = read_scores(&scores);
+    assert!(
+        scored.len() > recorded.len(),
+        "only {} scores: the replay did not loop",
+        scored.len()
+    );
+    for score in &scored {
+        let frame = &recorded[(score.frame_seq % recorded.len() as u64) as usize];
+        assert!(
+            (score.exposure_us - frame.exposure_us).abs() < 1e-6,
+            "looped frame {} was scored with {score:?}, recorded as {frame:?}",
+            score.frame_seq
+        );
+    }
+}
