@@ -27,7 +27,9 @@ nodes:
     outputs: [frames]
   - id: score
     operator: score/r2d2
-    params: { model: faster2d2, threads: 1 }
+    # guarded: R2D2 keypoints discounted by the frame's SNR (README, "Choosing the objective");
+    # `objective: mfeat` reproduces the paper.
+    params: { model: faster2d2, objective: guarded, threads: 1 }
     inputs: { frames: small/frames }
     outputs: [scores]
   - id: trigger

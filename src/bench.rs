@@ -423,6 +423,7 @@ fn bench_score(seconds: f64, python: &str) -> Result<()> {
     for model in MODELS {
         for threads in [1usize, 2] {
             let mut scorer = R2d2::new(&R2d2Config {
+                objective: nighthawk_score::r2d2::Objective::Mfeat,
                 model: model.to_owned(),
                 threads,
                 ..R2d2Config::default()

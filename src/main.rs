@@ -261,6 +261,14 @@ fn clean() -> Result<()> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     init_logging(cli.verbose);
+    if !matches!(cli.command, Command::Run { .. } | Command::Node { .. }) {
+        // A report piped into `head` ends quietly, as other Unix tools do, instead of panicking
+        // on EPIPE. Graph runs keep Rust's default so a closed stderr cannot kill a robot's loop.
+        // SAFETY: restoring a default signal disposition before any other thread exists.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+    }
     let registry = registry();
     let result = match cli.command {
         Command::Run { file } => run(&file, &registry),

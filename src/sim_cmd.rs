@@ -56,6 +56,7 @@ fn landscape(args: &SimArgs, config: SimConfig) -> Result<()> {
     sim.set_position_m(args.start_m.unwrap_or(8.0));
     sim.set_paused(true);
     let mut scorer = R2d2::new(&R2d2Config {
+        objective: nighthawk_score::r2d2::Objective::Mfeat,
         model: "faster2d2".to_owned(),
         threads: 2,
         ..R2d2Config::default()

@@ -46,8 +46,9 @@ pub enum Objective {
 #[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct R2d2Config {
-    /// mfeat (the paper's formula), keypoints (R2D2 detections per megapixel) or guarded
-    /// (keypoints discounted by the frame's estimated signal-to-noise ratio).
+    /// guarded (the default: keypoints discounted by the frame's estimated signal-to-noise
+    /// ratio; chosen by the metric study, see the README), keypoints (R2D2 detections per
+    /// megapixel) or mfeat (the paper's formula).
     pub objective: Objective,
     /// The SNR at which `guarded` keeps half of the keypoint count.
     pub guard_snr: f64,
@@ -66,7 +67,7 @@ pub struct R2d2Config {
 impl Default for R2d2Config {
     fn default() -> Self {
         Self {
-            objective: Objective::Mfeat,
+            objective: Objective::Guarded,
             guard_snr: 2.0,
             keypoint_repeatability: 0.7,
             keypoint_reliability: 0.7,

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use nighthawk_score::baseline::GrayImage;
-use nighthawk_score::r2d2::{R2d2, R2d2Config};
+use nighthawk_score::r2d2::{Objective, R2d2, R2d2Config};
 
 fn reference_dir() -> PathBuf {
     Path::new(concat!(
@@ -26,6 +26,7 @@ fn every_reference_case_agrees_within_1e4() {
         ("faster2d2", "faster2d2_WASF_N16"),
     ] {
         let mut scorer = R2d2::new(&R2d2Config {
+            objective: Objective::Mfeat,
             model: model.to_owned(),
             threads: 2,
             ..R2d2Config::default()
@@ -115,6 +116,7 @@ fn the_int8_model_ranks_the_reference_images_like_fp32() {
     let text = std::fs::read_to_string(reference_dir().join("r2d2_expected.json")).expect("json");
     let expected: serde_json::Value = serde_json::from_str(&text).expect("json");
     let mut int8 = R2d2::new(&R2d2Config {
+        objective: Objective::Mfeat,
         model: "faster2d2-int8".to_owned(),
         ..R2d2Config::default()
     })
