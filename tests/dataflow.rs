@@ -357,7 +357,11 @@ fn operators_lists_params_with_types_defaults_and_docs() {
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(stdout.contains("debug/pattern"), "{stdout}");
     assert!(stdout.contains("debug/check"), "{stdout}");
-    let fps = stdout
+    let pattern = stdout
+        .split("\n\n")
+        .find(|block| block.starts_with("debug/pattern"))
+        .expect("debug/pattern listed");
+    let fps = pattern
         .lines()
         .find(|l| l.contains("param") && l.contains(" fps "))
         .expect("fps listed");
