@@ -1,0 +1,16 @@
+//! `capture/v4l2`: UVC webcams and other V4L2 cameras as a NightHawk camera. The V4L2 calls are
+//! raw ioctls on hand-written ABI structs ([`sys`]) rather than the `v4l` crate, whose bindgen
+//! build needs libclang, a system package the project's set-up cannot install.
+//!
+//! The parts that need no camera — the control mapping ([`controls`]), the pixel conversion
+//! ([`convert`]), the ABI layout and the errors for a missing or wrong device — are tested here;
+//! streaming itself needs a real camera (see the README).
+
+pub mod controls;
+pub mod convert;
+pub mod device;
+mod operator;
+pub mod sys;
+
+pub use device::{Device, V4l2Error};
+pub use operator::{V4l2Camera, V4l2Params};
