@@ -66,7 +66,11 @@ impl SimCamera {
                 let name = format!("{:06}.png", info.header.seq);
                 crate::sim::save_png(&dir.join(&name), &info, loan.pixels_mut())
                     .map_err(OperatorError::Failed)?;
-                format!("{listed_as}/{name}")
+                if listed_as.is_empty() {
+                    name
+                } else {
+                    format!("{listed_as}/{name}")
+                }
             }
             None => String::new(),
         };
