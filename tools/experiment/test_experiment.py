@@ -300,3 +300,22 @@ def test_cli_reports_a_missing_directory_without_a_traceback(tmp_path):
     done = run_cli(tmp_path / "absent")
     assert done.returncode == 2
     assert "absent: not a directory" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_real_image_study_scores_and_matches_reference_pairs(tmp_path):
+    """The real-image metric study end to end on one scene: pairs, nighthawk's scores, ρ per detector."""
+    import real_images
+
+    binary = real_images.default_binary()
+    if not os.path.exists(binary):
+        pytest.skip(f"{binary} is not built (cargo build)")
+    out = tmp_path / "real"
+    assert real_images.main([str(out), "--scenes", "brick", "--nighthawk", binary]) == 0
+    results = json.loads((out / "results.json").read_text())
+    study = results["study"]
+    assert len(study["samples"]) == len(real_images.VARIANTS)
+    assert {"guarded_faster2d2", "m_feat_r2d2", "m_shim"} <= set(study["metrics"])
+    darkest = min(study["samples"], key=lambda s: s["exposure_us"])
+    original = next(s for s in study["samples"] if s["exposure_us"] == 1000)
+    assert darkest["matches"]["orb"] < original["matches"]["orb"], "a ×0.01 frame should match worse"
+    assert "Metric study: real images" in (out / "report.md").read_text()
