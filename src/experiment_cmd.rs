@@ -38,6 +38,8 @@ impl Config {
 pub enum Which {
     /// The simulated culvert mission.
     Culvert,
+    /// The metric study on the project's real reference images (tools/experiment/real_images.py).
+    RealImages,
 }
 
 #[derive(clap::Args)]
@@ -323,8 +325,43 @@ fn commit() -> String {
         .unwrap_or_else(|| "unknown".to_owned())
 }
 
+/// The project's Python environment running one of tools/experiment's scripts on `out`.
+fn python_tool(script: &str, out: &Path, extra: &[&str]) -> Result<()> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let python = root.join(".venv/bin/python");
+    let script = root.join("tools/experiment").join(script);
+    if !python.exists() {
+        bail!(
+            "{} is missing: run tools/setup (it installs OpenCV and the evaluation's packages)",
+            python.display()
+        );
+    }
+    eprintln!("running {}", script.display());
+    let status = std::process::Command::new(&python)
+        .arg(&script)
+        .arg(out)
+        .args(extra)
+        .status()
+        .with_context(|| format!("cannot start {}", python.display()))?;
+    if !status.success() {
+        bail!("{} failed ({status})", script.display());
+    }
+    eprintln!("report: {}", out.join("report.md").display());
+    Ok(())
+}
+
 pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
-    let Which::Culvert = args.which;
+    if args.which == Which::RealImages {
+        std::fs::create_dir_all(&args.out)
+            .with_context(|| format!("cannot create {}", args.out.display()))?;
+        let binary = std::env::current_exe().context("cannot find the nighthawk executable")?;
+        let binary = binary.display().to_string();
+        return python_tool(
+            "real_images.py",
+            &args.out,
+            &["--nighthawk", &binary, "--jobs", "2"],
+        );
+    }
     if args.configs.is_empty() {
         bail!("--configs is empty; choose from ae-p0, ae-p1, nighthawk");
     }
@@ -375,25 +412,5 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
     if args.no_evaluate {
         return Ok(());
     }
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let python = root.join(".venv/bin/python");
-    let script = root.join("tools/experiment/evaluate.py");
-    if !python.exists() {
-        bail!(
-            "{} is missing: run tools/setup (it installs OpenCV and the evaluation's packages)",
-            python.display()
-        );
-    }
-    eprintln!("evaluating with OpenCV: {}", script.display());
-    let status = std::process::Command::new(&python)
-        .arg(&script)
-        .arg(&out)
-        .args(["--jobs", "2"])
-        .status()
-        .with_context(|| format!("cannot start {}", python.display()))?;
-    if !status.success() {
-        bail!("{} failed ({status})", script.display());
-    }
-    eprintln!("report: {}", out.join("report.md").display());
-    Ok(())
+    python_tool("evaluate.py", &out, &["--jobs", "2"])
 }
