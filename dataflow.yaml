@@ -39,7 +39,8 @@ nodes:
     outputs: [events, scores]
   - id: optimize
     operator: optimize
-    params: { max_evaluations: 20, n_initial: 5, settle_frames: 1, fps: 30, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000 }
+    # 15 evaluations × 2 frames (the camera's one-frame latency + settle_frames) = 30 frames, 1 s at 30 fps.
+    params: { max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: 30, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000 }
     inputs: { events: trigger/events, scores: trigger/scores, params: bridge/params }
     outputs: [setpoints, optimum, status, robot]
   - id: actuate

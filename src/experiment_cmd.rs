@@ -152,7 +152,7 @@ fn graph(args: &ExperimentArgs, config: Config, dir: &Path) -> String {
     outputs: [events, scores]
   - id: optimize
     operator: optimize
-    params: {{ max_evaluations: 20, n_initial: 5, settle_frames: 1, fps: {FPS}, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000 }}
+    params: {{ max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: {FPS}, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000 }}
     inputs: {{ events: trigger/events, scores: trigger/scores }}
     outputs: [setpoints, optimum, status, robot]
   - id: actuate
