@@ -1,6 +1,7 @@
 //! Frame sources. `capture/sim` is the physically based simulated culvert; `capture/replay` plays
 //! recorded frames; hardware cameras live in `hw-bridge/`.
 
+mod lockstep;
 pub mod replay;
 mod replay_operator;
 pub mod sim;

@@ -3,7 +3,7 @@
 //! on; the frame headers report what the recording (or the params) say was in effect.
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use nighthawk_messages::{FrameHeader, MessageKind, PixelFormat, Score};
 use nighthawk_runtime::{
@@ -13,6 +13,7 @@ use schemars::JsonSchema;
 use serde::Deserialize;
 use tracing::{info, warn};
 
+use crate::lockstep::LockstepClock;
 use crate::replay::{self, Entry};
 
 fn default_fps() -> f32 {
@@ -55,11 +56,8 @@ pub struct ReplayCamera {
     next: usize,
     seq: u64,
     output: FrameOutput,
-    lockstep: bool,
-    /// Lockstep: the seq of the frame the graph must answer before the next one goes.
-    awaiting: Option<u64>,
-    last_frame: Instant,
-    stalls: u64,
+    /// Set when `advance` is wired.
+    lockstep: Option<LockstepClock>,
     finished: bool,
 }
 
@@ -102,9 +100,8 @@ impl ReplayCamera {
         loan.send()?;
         self.next += 1;
         self.seq += 1;
-        self.last_frame = Instant::now();
-        if self.lockstep {
-            self.awaiting = Some(header.seq);
+        if let Some(clock) = &mut self.lockstep {
+            clock.sent(header.seq);
         }
         Ok(())
     }
@@ -159,28 +156,25 @@ impl Operator for ReplayCamera {
             next: 0,
             seq: 0,
             output,
-            lockstep,
-            awaiting: None,
-            last_frame: Instant::now(),
-            stalls: 0,
+            lockstep: lockstep.then(|| LockstepClock::new(timeout)),
             finished: false,
         })
     }
 
     fn on_event(&mut self, event: Event<'_>, ctx: &mut Context) -> Result<(), OperatorError> {
         match event {
-            Event::Timer if !self.lockstep => self.publish(ctx),
             Event::Timer => {
-                let timeout = Duration::from_millis(self.params.lockstep_timeout_ms);
+                let Some(clock) = &mut self.lockstep else {
+                    return self.publish(ctx);
+                };
                 if self.seq == 0 {
                     self.publish(ctx)
-                } else if self.awaiting.is_some() && self.last_frame.elapsed() > timeout {
-                    self.stalls += 1;
+                } else if let Some(frame) = clock.overdue() {
                     warn!(
-                        frame = ?self.awaiting,
-                        "no score of the last frame within {timeout:?}; sending the next one anyway"
+                        frame,
+                        "no score of the last frame within {:?}; sending the next one anyway",
+                        clock.timeout()
                     );
-                    self.awaiting = None;
                     self.publish(ctx)
                 } else {
                     Ok(())
@@ -192,17 +186,18 @@ impl Operator for ReplayCamera {
             } => {
                 let score = expect_message::<Score>("advance", data)?;
                 if self
-                    .awaiting
-                    .is_some_and(|awaited| score.frame_seq >= awaited)
+                    .lockstep
+                    .as_mut()
+                    .is_some_and(|clock| clock.answered(score.frame_seq))
                 {
-                    self.awaiting = None;
                     self.publish(ctx)?;
                 }
                 Ok(())
             }
             Event::Input { .. } => Ok(()),
             Event::Stop => {
-                info!(frames = self.seq, stalls = self.stalls, "replay stopped");
+                let stalls = self.lockstep.as_ref().map_or(0, LockstepClock::stalls);
+                info!(frames = self.seq, stalls, "replay stopped");
                 Ok(())
             }
         }

@@ -9,6 +9,7 @@ use nighthawk_runtime::{
 };
 use tracing::{debug, info, warn};
 
+use crate::lockstep::LockstepClock;
 use crate::sim::{SimConfig, SimMode, Simulator, TraceWriter};
 
 type Trace = TraceWriter<std::io::BufWriter<std::fs::File>>;
@@ -16,11 +17,9 @@ type Trace = TraceWriter<std::io::BufWriter<std::fs::File>>;
 pub struct SimCamera {
     sim: Simulator,
     output: Option<FrameOutput>,
-    /// Lockstep: the seq of the frame the graph must answer before the next one is rendered.
-    awaiting: Option<u64>,
+    lockstep: LockstepClock,
     clock_input: Option<&'static str>,
     last_frame_wall: Instant,
-    stalls: u64,
     late_frames: u64,
     started_wall: Instant,
     finished: bool,
@@ -38,7 +37,7 @@ impl SimCamera {
             self.finished = true;
             info!(
                 frames = self.sim.frames_rendered(),
-                stalls = self.stalls,
+                stalls = self.lockstep.stalls(),
                 late = self.late_frames,
                 "the robot walked out of the culvert"
             );
@@ -82,7 +81,7 @@ impl SimCamera {
         loan.send()?;
         self.last_frame_wall = Instant::now();
         if self.clock_input.is_some() {
-            self.awaiting = Some(info.header.seq);
+            self.lockstep.sent(info.header.seq);
         }
         Ok(())
     }
@@ -100,8 +99,7 @@ impl SimCamera {
     }
 
     fn answered(&mut self, frame_seq: u64, ctx: &mut Context) -> Result<(), OperatorError> {
-        if self.awaiting.is_some_and(|awaited| frame_seq >= awaited) {
-            self.awaiting = None;
+        if self.lockstep.answered(frame_seq) {
             self.publish(ctx)?;
         }
         Ok(())
@@ -199,10 +197,9 @@ impl Operator for SimCamera {
         Ok(Self {
             sim,
             output: ctx.output::<FrameOutput>("frames")?,
-            awaiting: None,
+            lockstep: LockstepClock::new(timeout),
             clock_input,
             last_frame_wall: Instant::now(),
-            stalls: 0,
             late_frames: 0,
             started_wall: Instant::now(),
             finished: false,
@@ -224,17 +221,15 @@ impl Operator for SimCamera {
                 }
                 (SimMode::Lockstep, None) => self.publish(ctx),
                 (SimMode::Lockstep, Some(clock)) => {
-                    let timeout = Duration::from_millis(self.sim.config().lockstep_timeout_ms);
                     if self.sim.frames_rendered() == 0 {
                         self.publish(ctx)
-                    } else if self.awaiting.is_some() && self.last_frame_wall.elapsed() > timeout {
-                        self.stalls += 1;
+                    } else if let Some(frame) = self.lockstep.overdue() {
                         warn!(
                             input = clock,
-                            frame = ?self.awaiting,
-                            "no answer to the last frame within {timeout:?}; rendering the next one anyway"
+                            frame,
+                            "no answer to the last frame within {:?}; rendering the next one anyway",
+                            self.lockstep.timeout()
                         );
-                        self.awaiting = None;
                         self.publish(ctx)
                     } else {
                         Ok(())
@@ -302,7 +297,7 @@ impl Operator for SimCamera {
                 info!(
                     frames = self.sim.frames_rendered(),
                     position_m = self.sim.position_m(),
-                    stalls = self.stalls,
+                    stalls = self.lockstep.stalls(),
                     late = self.late_frames,
                     "simulator stopped"
                 );
