@@ -140,30 +140,34 @@ impl R2d2Maps<'_> {
     /// Every objective from this one pass; `image_snr` is the scored frame's
     /// [`GrayImage::snr`].
     pub fn objectives(&self, config: &R2d2Config, image_snr: f64) -> Objectives {
-        let m_feat = self.m_feat();
-        let pixels = (self.width * self.height).max(1) as f64;
-        let count = self.keypoints(config.keypoint_repeatability, config.keypoint_reliability);
-        let keypoints_per_mpx = count as f64 * 1e6 / pixels;
+        let keypoints_per_mpx = self.keypoints_per_mpx(config);
         Objectives {
-            m_feat,
+            m_feat: self.m_feat(),
             keypoints_per_mpx,
             guarded: keypoints_per_mpx * snr_weight(image_snr, config.guard_snr),
             image_snr,
         }
     }
 
-    /// The configured objective, with both means beside it.
+    /// R2D2's detections per megapixel of the output maps.
+    fn keypoints_per_mpx(&self, config: &R2d2Config) -> f64 {
+        let pixels = (self.width * self.height).max(1) as f64;
+        let count = self.keypoints(config.keypoint_repeatability, config.keypoint_reliability);
+        count as f64 * 1e6 / pixels
+    }
+
+    /// The configured objective, with both means beside it; only that objective's work is done
+    /// (no NMS for `mfeat`).
     pub fn utility(&self, config: &R2d2Config, image_snr: f64) -> Utility {
-        let all = self.objectives(config, image_snr);
+        let m_feat = self.m_feat();
         let value = match config.objective {
-            Objective::Mfeat => all.m_feat.value,
-            Objective::Keypoints => all.keypoints_per_mpx,
-            Objective::Guarded => all.guarded,
+            Objective::Mfeat => m_feat.value,
+            Objective::Keypoints => self.keypoints_per_mpx(config),
+            Objective::Guarded => {
+                self.keypoints_per_mpx(config) * snr_weight(image_snr, config.guard_snr)
+            }
         };
-        Utility {
-            value,
-            ..all.m_feat
-        }
+        Utility { value, ..m_feat }
     }
 
     /// The paper's M_feat = mean(repeatability) · mean(reliability)², with both means.
