@@ -4,9 +4,12 @@
 //! brute-force grid search at the same spot. A monitor in another process receives the
 //! telemetry; a malformed command is rejected while the graph carries on.
 
+mod common;
+
+use common::{nighthawk, Reaper};
 use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use nighthawk_capture::sim::{SimConfig, Simulator};
@@ -19,25 +22,11 @@ use nighthawk_score::Scorer;
 const CAMERA: &str = "mode: lockstep, width: 320, height: 240, fps: 30, seed: 11, exposure_us: 2000, \
                       pipe_length_m: 6, speed_m_s: 1.0, start_before_m: 1.5, end_after_m: 0.5, texture_mm: 5";
 
-/// Kills a helper process when the test ends, however it ends.
-struct Reaper(Child);
-
-impl Drop for Reaper {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|listener| listener.local_addr())
         .map(|addr| addr.port())
         .expect("a free port")
-}
-
-fn nighthawk() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_nighthawk"))
 }
 
 /// The Spot sidecar with its simulated-robot backend, listening on `port`, once it is ready.
@@ -229,8 +218,6 @@ fn the_loop_optimises_pauses_the_robot_and_finds_the_grid_optimum() {
     let mut graph = nighthawk()
         .arg("run")
         .arg(&path)
-        .env("RUST_LOG", "info")
-        .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&graph_log).expect("graph log"))
         .spawn()

@@ -1,19 +1,16 @@
 //! Whole-graph runs of the `nighthawk` binary: threads, isolated processes, shutdown, failures.
 
+mod common;
+
+use common::nighthawk;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Output, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 /// Graph runs share /dev/shm; running them one at a time keeps the leftover-file check exact.
 static SERIAL: Mutex<()> = Mutex::new(());
-
-fn nighthawk() -> Command {
-    let mut command = Command::new(env!("CARGO_BIN_EXE_nighthawk"));
-    command.env("RUST_LOG", "info").stdin(Stdio::null());
-    command
-}
 
 fn write_graph(dir: &Path, name: &str, yaml: &str) -> PathBuf {
     let path = dir.join(format!("{name}.yaml"));

@@ -5,8 +5,11 @@
 //! left at its safe level when the graph ends — by itself at the end of the recording, or on
 //! SIGTERM while it loops.
 
+mod common;
+
+use common::{nighthawk, Reaper};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 const FRAMES: usize = 12;
@@ -15,20 +18,6 @@ const FRAMES: usize = 12;
 /// from the safety layer putting the LED at its safe level.
 const PERIOD_NS: u64 = 1000;
 const SAFE_DUTY_NS: u64 = 100;
-
-fn nighthawk() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_nighthawk"))
-}
-
-/// Kills the graph if the test fails before it ends.
-struct Reaper(Child);
-
-impl Drop for Reaper {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 impl Reaper {
     fn wait_for_exit(&mut self, limit: Duration, log: &Path) -> ExitStatus {

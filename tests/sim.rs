@@ -1,12 +1,8 @@
 //! The simulated culvert from the command line and as a graph node.
 
-use std::process::{Command, Stdio};
+mod common;
 
-fn nighthawk() -> Command {
-    let mut command = Command::new(env!("CARGO_BIN_EXE_nighthawk"));
-    command.env("RUST_LOG", "info").stdin(Stdio::null());
-    command
-}
+use common::nighthawk;
 
 const SMALL: &str = "width: 64\nheight: 48\npipe_length_m: 4\ntexture_mm: 10\nspeed_m_s: 5\nstart_before_m: 1\nend_after_m: 1\n";
 
