@@ -15,8 +15,9 @@ use crate::error::{NodeFailure, RunError, TransportError};
 use crate::graph::{Graph, ProcessMode, RestartPolicy};
 use crate::node::{run_node, StopFlag, MAX_RESTARTS};
 use crate::ports::{
-    control_service_name, create_node, wake_service_name, WakeListener, Waker, CONTROL_READY_BASE,
-    CONTROL_STOP_REQUEST, WAKE_GO, WAKE_STOP,
+    control_service_name, create_node, wake_service_name, WakeListener, Waker,
+    CONTROL_CONNECTED_BASE, CONTROL_READY_BASE, CONTROL_STOP_REQUEST, WAKE_CONNECT, WAKE_GO,
+    WAKE_STOP,
 };
 use crate::registry::Registry;
 
@@ -265,6 +266,71 @@ fn poll_exit(
     }
 }
 
+/// Start-up in two steps, so no sample is sent into a connection whose subscriber has not
+/// attached: every node reports READY once its ports exist, then is told to CONNECT its inputs
+/// and reports CONNECTED, and only when all have does anyone GO. A node that restarts during
+/// start-up announces itself again and is sent whichever step the others are at.
+struct StartupBarrier {
+    ready: Vec<bool>,
+    connected: Vec<bool>,
+    all_ready: bool,
+    all_connected: bool,
+}
+
+impl StartupBarrier {
+    fn new(nodes: usize) -> Self {
+        Self {
+            ready: vec![false; nodes],
+            connected: vec![false; nodes],
+            all_ready: false,
+            all_connected: false,
+        }
+    }
+
+    /// Feeds one control event; returns the wake-ups to send as (node index, event).
+    fn on_event(&mut self, event: usize) -> Vec<(usize, iceoryx2::prelude::EventId)> {
+        let nodes = self.ready.len();
+        let mut wakes = Vec::new();
+        if let Some(index) = event
+            .checked_sub(CONTROL_CONNECTED_BASE)
+            .filter(|&i| i < nodes)
+        {
+            self.connected[index] = true;
+            if !self.all_connected && self.connected.iter().all(|&c| c) {
+                self.all_connected = true;
+                debug!("all {nodes} nodes connected");
+                wakes.extend((0..nodes).map(|i| (i, WAKE_GO)));
+            }
+        } else if let Some(index) = event.checked_sub(CONTROL_READY_BASE).filter(|&i| i < nodes) {
+            self.ready[index] = true;
+            if self.all_connected {
+                wakes.push((index, WAKE_GO));
+            } else if self.all_ready {
+                // Ready again after a restart during the barrier: connect like everyone else.
+                wakes.push((index, WAKE_CONNECT));
+            } else if self.ready.iter().all(|&r| r) {
+                self.all_ready = true;
+                debug!("all {nodes} nodes ready");
+                wakes.extend((0..nodes).map(|i| (i, WAKE_CONNECT)));
+            }
+        }
+        wakes
+    }
+
+    /// The first node still holding up the start, if any.
+    fn laggard(&self) -> Option<usize> {
+        if self.all_connected {
+            return None;
+        }
+        let pending = if self.all_ready {
+            &self.connected
+        } else {
+            &self.ready
+        };
+        pending.iter().position(|&done| !done)
+    }
+}
+
 fn supervise(
     graph: &Graph,
     options: &LaunchOptions,
@@ -274,43 +340,29 @@ fn supervise(
     terminate: &AtomicBool,
 ) -> Result<StopCause, SuperviseError> {
     let started = Instant::now();
-    let mut ready = vec![false; slots.len()];
-    let mut all_ready = false;
+    let mut startup = StartupBarrier::new(slots.len());
     loop {
         let mut stop_requested = false;
-        let mut newly_ready = Vec::new();
+        let mut events = Vec::new();
         control.wait(Duration::from_millis(50), |id| {
             if id == CONTROL_STOP_REQUEST {
                 stop_requested = true;
-            } else if let Some(index) = id.as_value().checked_sub(CONTROL_READY_BASE) {
-                newly_ready.push(index);
+            } else {
+                events.push(id.as_value());
             }
         })?;
-        let count = ready.len();
-        for index in newly_ready.into_iter().filter(|&i| i < count) {
-            ready[index] = true;
-            // A node restarted after the start-up barrier is let go at once.
-            if all_ready {
-                wakers[index].notify(WAKE_GO)?;
+        for event in events {
+            for (index, step) in startup.on_event(event) {
+                wakers[index].notify(step)?;
             }
         }
-        if !all_ready && ready.iter().all(|&r| r) {
-            all_ready = true;
-            debug!(
-                "all {} nodes ready after {:?}",
-                ready.len(),
-                started.elapsed()
-            );
-            for waker in wakers {
-                waker.notify(WAKE_GO)?;
+        if let Some(laggard) = startup.laggard() {
+            if started.elapsed() > options.start_timeout {
+                return Err(SuperviseError::Fatal(RunError::StartTimeout {
+                    node: slots[laggard].id.clone(),
+                    seconds: options.start_timeout.as_secs(),
+                }));
             }
-        }
-        if !all_ready && started.elapsed() > options.start_timeout {
-            let laggard = ready.iter().position(|r| !r).unwrap_or(0);
-            return Err(SuperviseError::Fatal(RunError::StartTimeout {
-                node: slots[laggard].id.clone(),
-                seconds: options.start_timeout.as_secs(),
-            }));
         }
 
         let mut failures = Vec::new();
@@ -436,5 +488,55 @@ fn die_with_parent() {
     // SAFETY: prctl(PR_SET_PDEATHSIG) only sets a flag on the calling process.
     unsafe {
         libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ready(index: usize) -> usize {
+        CONTROL_READY_BASE + index
+    }
+
+    fn connected(index: usize) -> usize {
+        CONTROL_CONNECTED_BASE + index
+    }
+
+    #[test]
+    fn nobody_goes_before_every_node_has_connected() {
+        let mut barrier = StartupBarrier::new(2);
+        assert!(barrier.on_event(ready(1)).is_empty());
+        assert_eq!(barrier.laggard(), Some(0));
+        assert_eq!(
+            barrier.on_event(ready(0)),
+            vec![(0, WAKE_CONNECT), (1, WAKE_CONNECT)]
+        );
+        assert!(barrier.on_event(connected(0)).is_empty());
+        assert_eq!(barrier.laggard(), Some(1));
+        assert_eq!(
+            barrier.on_event(connected(1)),
+            vec![(0, WAKE_GO), (1, WAKE_GO)]
+        );
+        assert_eq!(barrier.laggard(), None);
+    }
+
+    #[test]
+    fn a_node_restarted_during_start_up_joins_the_current_step() {
+        let mut barrier = StartupBarrier::new(2);
+        barrier.on_event(ready(0));
+        barrier.on_event(ready(1));
+        assert_eq!(barrier.on_event(ready(1)), vec![(1, WAKE_CONNECT)]);
+        barrier.on_event(connected(0));
+        barrier.on_event(connected(1));
+        assert_eq!(barrier.on_event(ready(0)), vec![(0, WAKE_GO)]);
+    }
+
+    #[test]
+    fn events_of_unknown_nodes_are_ignored() {
+        let mut barrier = StartupBarrier::new(1);
+        assert!(barrier.on_event(ready(5)).is_empty());
+        assert!(barrier.on_event(connected(5)).is_empty());
+        assert_eq!(barrier.laggard(), Some(0));
     }
 }

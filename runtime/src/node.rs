@@ -17,7 +17,8 @@ use crate::graph::{Graph, NodeSpec, QueuePolicy, RestartPolicy, WaitMode};
 use crate::ports::{
     control_service_name, create_node, output_service_name, wake_service_name, FrameInput,
     FrameOutput, FrameSample, IpcNode, MessageInput, Output, ServiceSettings, TypedInput,
-    WakeListener, Waker, CONTROL_READY_BASE, CONTROL_STOP_REQUEST, WAKE_GO, WAKE_STOP,
+    WakeListener, Waker, CONTROL_CONNECTED_BASE, CONTROL_READY_BASE, CONTROL_STOP_REQUEST,
+    WAKE_CONNECT, WAKE_GO, WAKE_STOP,
 };
 use crate::registry::{OperatorInfo, Registry};
 use crate::validate::effective_queue;
@@ -399,6 +400,37 @@ pub fn run_node(
     }
 }
 
+/// Waits for the launcher's next start-up step: `WAKE_CONNECT` (connect, then report) or
+/// `WAKE_GO` (run; what a node restarted after start-up gets at once). `None`: stop instead.
+fn await_launcher(
+    ports: &NodePorts,
+    stop: &StopFlag,
+) -> Result<Option<iceoryx2::prelude::EventId>, TransportError> {
+    let mut step = None;
+    while step.is_none() {
+        if stop.is_set() {
+            return Ok(None);
+        }
+        ports.wake.wait(STOP_POLL, |id| {
+            if id == WAKE_GO || id == WAKE_CONNECT {
+                step = Some(id);
+            } else if id == WAKE_STOP {
+                stop.set();
+            }
+        })?;
+    }
+    Ok(step)
+}
+
+impl NodePorts {
+    fn connect_inputs(&self) -> Result<(), TransportError> {
+        self.inputs.iter().try_for_each(|input| match &input.port {
+            InputPort::Frame(port) => port.connect(),
+            InputPort::Message(port) => port.connect(),
+        })
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn run_operator(
     graph: &Graph,
@@ -422,21 +454,22 @@ fn run_operator(
 
     if !*announced {
         // Every port exists before anyone sends: no lossless message is published into a void.
+        // Then every input attaches to its publishers before anyone sends: a publisher drops a
+        // lossless sample when the queue is full and its subscriber has not attached yet.
         ports
             .control
             .notify(iceoryx2::prelude::EventId::new(CONTROL_READY_BASE + index))?;
-        let mut go = false;
-        while !go {
-            if stop.is_set() {
+        let Some(phase) = await_launcher(ports, stop)? else {
+            return Ok(());
+        };
+        ports.connect_inputs()?;
+        if phase == WAKE_CONNECT {
+            ports.control.notify(iceoryx2::prelude::EventId::new(
+                CONTROL_CONNECTED_BASE + index,
+            ))?;
+            if await_launcher(ports, stop)?.is_none() {
                 return Ok(());
             }
-            ports.wake.wait(STOP_POLL, |id| {
-                if id == WAKE_GO {
-                    go = true;
-                } else if id == WAKE_STOP {
-                    stop.set();
-                }
-            })?;
         }
         *announced = true;
         debug!("running");

@@ -8,6 +8,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::sample_mut::SampleMut;
@@ -22,9 +23,13 @@ pub type IpcNode = iceoryx2::node::Node<ipc::Service>;
 pub const WAKE_DATA: EventId = EventId::new(0);
 pub(crate) const WAKE_STOP: EventId = EventId::new(1);
 pub(crate) const WAKE_GO: EventId = EventId::new(2);
-/// Event ids on the launcher's control service; READY is offset by the node's index.
+pub(crate) const WAKE_CONNECT: EventId = EventId::new(3);
+/// Event ids on the launcher's control service; READY and CONNECTED are offset by the node's index.
 pub(crate) const CONTROL_STOP_REQUEST: EventId = EventId::new(1);
 pub(crate) const CONTROL_READY_BASE: usize = 1000;
+pub(crate) const CONTROL_CONNECTED_BASE: usize = 4096;
+/// The most nodes one graph may have: every node needs its own READY and CONNECTED event id.
+pub const MAX_NODES: usize = CONTROL_CONNECTED_BASE - CONTROL_READY_BASE;
 const EVENT_ID_MAX: usize = 8191;
 /// Monitors, benchmarks and tests may attach beside the graph's own consumers.
 const SPARE_SUBSCRIBERS: usize = 4;
@@ -410,6 +415,13 @@ impl FrameInput {
         })
     }
 
+    /// Attaches to every publisher that exists now. A publisher whose subscriber has not attached
+    /// yet drops samples once the queue is full, even on a lossless edge, so the start-up barrier
+    /// connects every input before anyone sends.
+    pub fn connect(&self) -> Result<(), TransportError> {
+        connect_subscriber(&self.subscriber, &self.service)
+    }
+
     pub fn receive(&self) -> Result<Option<FrameSample>, TransportError> {
         self.subscriber
             .receive()
@@ -423,6 +435,20 @@ impl FrameInput {
 /// A typed message input behind one interface, whatever its message type.
 pub trait MessageInput {
     fn receive(&self) -> Result<Option<Message>, TransportError>;
+    /// See [`FrameInput::connect`].
+    fn connect(&self) -> Result<(), TransportError>;
+}
+
+fn connect_subscriber(
+    subscriber: &impl UpdateConnections,
+    service: &str,
+) -> Result<(), TransportError> {
+    subscriber
+        .update_connections()
+        .map_err(|error| TransportError::Port {
+            service: service.to_owned(),
+            reason: format!("cannot connect to its publishers: {error:?}"),
+        })
 }
 
 pub struct TypedInput<T: WireMessage> {
@@ -465,5 +491,75 @@ impl<T: WireMessage> TypedInput<T> {
 impl<T: WireMessage> MessageInput for TypedInput<T> {
     fn receive(&self) -> Result<Option<Message>, TransportError> {
         Ok(self.receive_typed()?.map(WireMessage::into_message))
+    }
+
+    fn connect(&self) -> Result<(), TransportError> {
+        connect_subscriber(&self.subscriber, &self.service)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nighthawk_messages::PixelFormat;
+
+    fn mono8_header(seq: u64) -> FrameHeader {
+        FrameHeader {
+            seq,
+            width: 4,
+            height: 2,
+            stride_bytes: 4,
+            pixel_format: PixelFormat::Mono8 as u32,
+            ..FrameHeader::default()
+        }
+    }
+
+    /// A publisher that fills the queue before its subscriber first receives must wait, not drop:
+    /// the start-up barrier's CONNECT step exists for this.
+    #[test]
+    fn a_connected_lossless_input_loses_nothing_sent_before_its_first_receive() {
+        let service = format!("nighthawk-test/{}/connect", std::process::id());
+        let depth = 2;
+        let settings = ServiceSettings {
+            policy: QueuePolicy::Lossless,
+            max_depth: depth,
+            consumers: 1,
+        };
+        let node = create_node(&format!("nighthawk-test-rx-{}", std::process::id())).expect("node");
+        let input = FrameInput::open(&node, &service, settings, depth).expect("input");
+
+        let frames = depth as u64 + 3;
+        let (created_tx, created_rx) = std::sync::mpsc::channel();
+        let (connected_tx, connected_rx) = std::sync::mpsc::channel();
+        std::thread::scope(|scope| {
+            let service = service.as_str();
+            scope.spawn(move || {
+                let node = create_node(&format!("nighthawk-test-tx-{}", std::process::id()))
+                    .expect("node");
+                let output = FrameOutput::open(&node, service, settings, &[]).expect("output");
+                created_tx.send(()).expect("created");
+                connected_rx.recv().expect("connected");
+                for seq in 0..frames {
+                    output
+                        .loan(mono8_header(seq))
+                        .expect("loan")
+                        .send()
+                        .expect("send");
+                }
+            });
+            created_rx.recv().expect("publisher created");
+            input.connect().expect("connect");
+            connected_tx.send(()).expect("go");
+            // Let the publisher run into the full queue before anything is received.
+            std::thread::sleep(Duration::from_millis(200));
+            let mut received = Vec::new();
+            let deadline = std::time::Instant::now() + Duration::from_secs(5);
+            while received.len() < frames as usize && std::time::Instant::now() < deadline {
+                if let Some(sample) = input.receive().expect("receive") {
+                    received.push(sample.user_header().seq);
+                }
+            }
+            assert_eq!(received, (0..frames).collect::<Vec<_>>());
+        });
     }
 }

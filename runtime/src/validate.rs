@@ -4,6 +4,7 @@ use nighthawk_messages::MessageKind;
 
 use crate::error::{Diagnostic, DiagnosticKind, GraphErrors, Location};
 use crate::graph::{Graph, InputSpec, QueuePolicy};
+use crate::ports::MAX_NODES;
 use crate::registry::Registry;
 
 /// Default queue depth of a lossless input: deep enough to absorb a burst of scores while the
@@ -45,6 +46,19 @@ pub fn validate(graph: &Graph, registry: &Registry) -> Result<(), Vec<Diagnostic
             help,
         ));
     };
+
+    if let Some(node) = graph.nodes.get(MAX_NODES) {
+        error(
+            &node.location,
+            &node.id,
+            DiagnosticKind::InvalidValue,
+            format!(
+                "the graph has {} nodes; one graph runs at most {MAX_NODES}",
+                graph.nodes.len()
+            ),
+            "split it into graphs that talk over the Zenoh bridge".to_owned(),
+        );
+    }
 
     for node in &graph.nodes {
         let Some(info) = registry.get(&node.operator) else {
