@@ -89,6 +89,7 @@ fn registry() -> Registry {
         .register::<nighthawk_capture::SimCamera>()
         .register::<nighthawk_capture::ReplayCamera>()
         .register::<nighthawk_v4l2::V4l2Camera>()
+        .register::<nighthawk_aravis::AravisCamera>()
         .register::<nighthawk_downsample::Downsample>()
         .register::<nighthawk_score::ScoreNode<nighthawk_score::R2d2Kind>>()
         .register::<nighthawk_score::ScoreNode<nighthawk_score::MeanIntensity>>()
