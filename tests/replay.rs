@@ -9,7 +9,7 @@ mod common;
 
 use common::{nighthawk, Reaper};
 use std::path::{Path, PathBuf};
-use std::process::{ExitStatus, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 const FRAMES: usize = 12;
@@ -18,23 +18,6 @@ const FRAMES: usize = 12;
 /// from the safety layer putting the LED at its safe level.
 const PERIOD_NS: u64 = 1000;
 const SAFE_DUTY_NS: u64 = 100;
-
-impl Reaper {
-    fn wait_for_exit(&mut self, limit: Duration, log: &Path) -> ExitStatus {
-        let started = Instant::now();
-        loop {
-            if let Some(status) = self.0.try_wait().expect("graph status") {
-                return status;
-            }
-            assert!(
-                started.elapsed() < limit,
-                "the graph did not end within {limit:?}:\n{}",
-                std::fs::read_to_string(log).unwrap_or_default()
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
-}
 
 /// One row of the recording's frames.csv.
 #[derive(Debug)]
@@ -298,9 +281,7 @@ fn a_looping_replay_stopped_by_sigterm_leaves_the_led_safe() {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
-    let pid = libc::pid_t::try_from(graph.0.id()).expect("pid");
-    // SAFETY: kill(2) on the child we spawned and have not reaped, so the pid is still ours.
-    assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0, "SIGTERM sent");
+    graph.terminate();
 
     let status = graph.wait_for_exit(Duration::from_secs(30), &log);
     let stderr = std::fs::read_to_string(&log).unwrap_or_default();
