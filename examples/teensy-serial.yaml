@@ -1,7 +1,7 @@
 # The paper's LED on the bench: a dimmable LED behind the reference implementation's Teensy
 # firmware on USB serial (one line per setpoint, the 8-bit duty 0–255 as ASCII), driven by the
-# whole NightHawk loop. The paper's camera, a FLIR Blackfly S, needs capture/aravis, which is not
-# built yet: capture/sim stands in for it. Swap the camera node for capture/aravis when it lands.
+# whole NightHawk loop, with capture/sim standing in for the paper's camera so that the LED side
+# can be checked without one (examples/blackfly-aravis.yaml is the rig with its FLIR Blackfly S).
 #
 #   ls -l /dev/serial/by-id/            # the Teensy's stable name (usb-Teensyduino_…); use it as
 #                                       # `device:` so a re-plug keeps the name
