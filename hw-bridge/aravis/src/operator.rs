@@ -414,8 +414,12 @@ impl Operator for AravisCamera {
         let mut camera = Camera::open(&config).map_err(config_error)?;
         // Reconnects open this camera again, even if another is found first by then.
         config.camera = Some(camera.name().to_owned());
-        let fps = camera.frame_rate().or(params.fps).unwrap_or(30.0);
-        if let (Some(asked), Some(chosen)) = (params.fps, camera.frame_rate()) {
+        // A camera may report a rate of 0 (free-running or triggered): then the asked one.
+        let reported = camera
+            .frame_rate()
+            .filter(|fps| fps.is_finite() && *fps > 0.0);
+        let fps = reported.or(params.fps).unwrap_or(30.0);
+        if let (Some(asked), Some(chosen)) = (params.fps, reported) {
             if (asked - chosen).abs() > 0.01 {
                 warn!(asked, chosen, "the camera chose another frame rate");
             }
