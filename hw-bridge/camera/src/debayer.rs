@@ -96,8 +96,8 @@ pub fn debayer_rggb8(
             let diagonal = || {
                 (at(x - 1, y - 1) + at(x + 1, y - 1) + at(x - 1, y + 1) + at(x + 1, y + 1) + 2) / 4
             };
-            let across = || (at(x - 1, y) + at(x + 1, y) + 1) / 2;
-            let along = || (at(x, y - 1) + at(x, y + 1) + 1) / 2;
+            let across = || (at(x - 1, y) + at(x + 1, y)).div_ceil(2);
+            let along = || (at(x, y - 1) + at(x, y + 1)).div_ceil(2);
             let (r, g, b) = match (y % 2 == 0, x % 2 == 0) {
                 (true, true) => (centre, cross(), diagonal()),
                 (true, false) => (across(), centre, along()),
