@@ -618,7 +618,7 @@ impl Simulator {
             headwall: &self.headwall,
             length_m: config.pipe_length_m,
             ambient_w_m2: &self.ambient,
-            ambient_step_m: AMBIENT_STEP_M,
+            ambient_samples_per_m: 1.0 / AMBIENT_STEP_M,
         };
         let width = config.width as usize;
         let height = config.height as usize;

@@ -84,7 +84,11 @@ pub fn fbm(seed: u64, x: f32, y: f32, octaves: u32, period_x: f32) -> f32 {
 /// misses, and it costs a few adds where a table lookup would miss the cache.
 #[inline]
 pub fn standard_normal(bits: u64) -> f32 {
-    let sum = (bits & 0xFFFF) + ((bits >> 16) & 0xFFFF) + ((bits >> 32) & 0xFFFF) + (bits >> 48);
+    // Summed as u32: a u64-to-float conversion costs a branch on x86-64.
+    let sum = (bits & 0xFFFF) as u32
+        + ((bits >> 16) & 0xFFFF) as u32
+        + ((bits >> 32) & 0xFFFF) as u32
+        + (bits >> 48) as u32;
     (sum as f32 / 65536.0 - 2.0) * 3f32.sqrt()
 }
 

@@ -9,7 +9,7 @@
 use std::f32::consts::PI;
 
 use super::noise::{splitmix64, standard_normal};
-use super::world::{Tile, Wall, DETAIL_PER_TEXEL};
+use super::world::{Tile, Wall, WallTap, DETAIL_PER_TEXEL};
 
 /// What the rays need to know of the scene's geometry (metres, the pipe axis is the z axis).
 #[derive(Debug, Clone, Copy)]
@@ -27,20 +27,23 @@ pub struct Geometry {
     pub specular_exponent: f32,
 }
 
-/// Per-pixel quantities that do not change while the camera moves along the axis.
+/// Where a pixel's ray meets the pipe wall, in the camera's frame: all a frame inside the pipe
+/// needs, kept apart from [`Ray`] so that loop streams through as few bytes as possible.
+#[derive(Debug, Clone, Copy, Default)]
+struct WallRay {
+    /// Where in the texture (the mip level matches the pixel's footprint).
+    tap: WallTap,
+    /// Offset of the hit along the axis (infinite for a ray parallel to it).
+    dz_m: f32,
+    /// LED diffuse factor (cos^n α · cos β / d²) and specular factor.
+    led: f32,
+    spec: f32,
+}
+
+/// The rest of a pixel's ray, for frames outside or near the ends of the pipe.
 #[derive(Debug, Clone, Copy, Default)]
 struct Ray {
     dir: [f32; 3],
-    /// Wall hit: texture column (texels around), offset along the axis, LED diffuse factor
-    /// (cos^n α · cos β / d²) and specular factor.
-    wall_u: f32,
-    wall_dz_m: f32,
-    wall_led: f32,
-    wall_spec: f32,
-    /// Mip level matching the pixel's footprint on the wall, and how much fine grain survives
-    /// averaging over that footprint.
-    wall_level: u32,
-    wall_grain: f32,
     /// Ground hit (outside the pipe, `NaN` when the ray does not go down).
     ground_x_m: f32,
     ground_dz_m: f32,
@@ -49,8 +52,12 @@ struct Ray {
 
 pub struct Optics {
     geometry: Geometry,
+    wall_rays: Vec<WallRay>,
     rays: Vec<Ray>,
 }
+
+/// Pixels rendered together: their radiance sums stay in L1 across the blur samples.
+const CHUNK: usize = 256;
 
 fn normalize(v: [f32; 3]) -> [f32; 3] {
     let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
@@ -104,6 +111,7 @@ impl Optics {
         ];
         let r = g.radius_m;
         let mut rays = Vec::with_capacity(g.width * g.height);
+        let mut wall_rays = Vec::with_capacity(g.width * g.height);
         for row in 0..g.height {
             for column in 0..g.width {
                 let x = (column as f32 + 0.5 - g.width as f32 / 2.0) / focal;
@@ -119,6 +127,7 @@ impl Optics {
                     ground_dz_m: f32::NAN,
                     ..Ray::default()
                 };
+                let mut wall_ray = WallRay::default();
                 // Inside the cylinder x² + y² = r²: the positive root of the 2-D quadratic.
                 let a = dir[0] * dir[0] + dir[1] * dir[1];
                 if a > 1e-9 {
@@ -131,20 +140,20 @@ impl Optics {
                     let angle = (point[0])
                         .atan2(-point[1])
                         .rem_euclid(std::f32::consts::TAU);
-                    ray.wall_u = angle / std::f32::consts::TAU * wall_columns as f32;
-                    ray.wall_dz_m = point[2];
+                    let wall_u = angle / std::f32::consts::TAU * wall_columns as f32;
+                    wall_ray.dz_m = point[2];
                     // The pixel's footprint: its angular size times distance, stretched by the
                     // grazing angle (geometric mean of the two axes of the ellipse).
                     let cos_view = (-dot(normal, dir)).max(0.02);
                     let footprint_m = t / focal / cos_view.sqrt();
                     let level = (footprint_m / wall.texel_m).max(1.0).log2().floor();
-                    ray.wall_level = (level as u32).min(wall.levels() as u32 - 1);
                     let detail_m = wall.texel_m / DETAIL_PER_TEXEL;
-                    ray.wall_grain = 0.5 * (detail_m / footprint_m).min(1.0);
-                    (ray.wall_led, ray.wall_spec) =
+                    let grain = 0.5 * (detail_m / footprint_m).min(1.0);
+                    wall_ray.tap = wall.tap(wall_u, level as usize, grain);
+                    (wall_ray.led, wall_ray.spec) =
                         led_factors(point, normal, dir, led, forward, &g);
                 } else {
-                    ray.wall_dz_m = f32::INFINITY;
+                    wall_ray.dz_m = f32::INFINITY;
                 }
                 // Ground plane at the invert's level, outside the pipe.
                 if dir[1] < -1e-6 {
@@ -155,9 +164,14 @@ impl Optics {
                     ray.ground_led = led_factors(point, [0.0, 1.0, 0.0], dir, led, forward, &g).0;
                 }
                 rays.push(ray);
+                wall_rays.push(wall_ray);
             }
         }
-        Optics { geometry, rays }
+        Optics {
+            geometry,
+            wall_rays,
+            rays,
+        }
     }
 }
 
@@ -175,15 +189,16 @@ pub struct Scene<'a> {
     pub ground: &'a Tile,
     pub headwall: &'a Tile,
     pub length_m: f32,
-    /// Ambient irradiance along the pipe, one value per `ambient_step_m`.
+    /// Ambient irradiance along the pipe, `ambient_samples_per_m` values per metre.
     pub ambient_w_m2: &'a [f32],
-    pub ambient_step_m: f32,
+    pub ambient_samples_per_m: f32,
 }
 
 impl Scene<'_> {
     #[inline]
     fn ambient(&self, z_m: f32) -> f32 {
-        let index = (z_m / self.ambient_step_m).clamp(0.0, (self.ambient_w_m2.len() - 1) as f32);
+        let index =
+            (z_m * self.ambient_samples_per_m).clamp(0.0, (self.ambient_w_m2.len() - 1) as f32);
         let i0 = index as usize;
         let i1 = (i0 + 1).min(self.ambient_w_m2.len() - 1);
         let f = index - i0 as f32;
@@ -219,6 +234,32 @@ const ALGAE_TINT: [f32; 3] = [0.55, 1.0, 0.45];
 const HEADWALL_HALF_WIDTH_M: f32 = 3.0;
 const HEADWALL_TOP_M: f32 = 1.5;
 
+/// Radiance (per channel) of the wall where `ray` meets it, `hit_z` along the axis.
+#[inline(always)]
+fn wall_radiance(
+    ray: &WallRay,
+    hit_z: f32,
+    scene: &Scene<'_>,
+    light: &Lighting,
+    rgb: bool,
+) -> [f32; 3] {
+    let led = light.led_intensity_w_sr;
+    let (albedo, wet, algae) = scene.wall.sample(&ray.tap, hit_z, !rgb);
+    let irradiance = scene.ambient(hit_z) + led * ray.led;
+    let specular = light.specular_strength * wet * led * ray.spec;
+    if rgb {
+        let mut out = [0.0; 3];
+        for (channel, value) in out.iter_mut().enumerate() {
+            let tint = 1.0 + (ALGAE_TINT[channel] - 1.0) * algae;
+            *value = albedo * tint * (1.0 / PI) * irradiance + specular;
+        }
+        out
+    } else {
+        let value = albedo * (1.0 / PI) * irradiance + specular;
+        [value; 3]
+    }
+}
+
 impl Optics {
     /// Radiance (per channel) of pixel `index` with the camera at `z_m`.
     #[inline(always)]
@@ -250,31 +291,11 @@ impl Optics {
                 sky
             }
         };
-        let wall = |hit_z: f32| {
-            let (albedo, wet, algae) = scene.wall.sample(
-                ray.wall_u,
-                hit_z,
-                ray.wall_level as usize,
-                ray.wall_grain,
-                !rgb,
-            );
-            let irradiance = scene.ambient(hit_z) + led * ray.wall_led;
-            let specular = light.specular_strength * wet * led * ray.wall_spec;
-            if rgb {
-                let mut out = [0.0; 3];
-                for (channel, value) in out.iter_mut().enumerate() {
-                    let tint = 1.0 + (ALGAE_TINT[channel] - 1.0) * algae;
-                    *value = albedo * tint / PI * irradiance + specular;
-                }
-                out
-            } else {
-                let value = albedo / PI * irradiance + specular;
-                [value; 3]
-            }
-        };
+        let wall_ray = &self.wall_rays[index];
+        let wall = |hit_z: f32| wall_radiance(wall_ray, hit_z, scene, light, rgb);
 
         if z_m >= 0.0 && z_m <= scene.length_m {
-            let hit = z_m + ray.wall_dz_m;
+            let hit = z_m + wall_ray.dz_m;
             return if hit <= scene.length_m {
                 wall(hit)
             } else {
@@ -293,7 +314,7 @@ impl Optics {
             return outside_ground(ray.ground_led);
         }
         if x * x + y * y < g.radius_m * g.radius_m {
-            let hit = z_m + ray.wall_dz_m;
+            let hit = z_m + wall_ray.dz_m;
             return if hit < 0.0 {
                 beyond()
             } else if hit <= scene.length_m {
@@ -316,6 +337,27 @@ impl Optics {
         beyond()
     }
 
+    /// Adds the mono radiance of the pixels from `start` on, with the camera at `z_m` inside the
+    /// pipe, to `radiance`: the loop nearly every frame spends its time in.
+    fn add_inside_mono(
+        &self,
+        start: usize,
+        z_m: f32,
+        scene: &Scene<'_>,
+        light: &Lighting,
+        radiance: &mut [f32],
+    ) {
+        let rays = &self.wall_rays[start..start + radiance.len()];
+        for (offset, (ray, value)) in rays.iter().zip(radiance.iter_mut()).enumerate() {
+            let hit = z_m + ray.dz_m;
+            *value += if hit <= scene.length_m {
+                wall_radiance(ray, hit, scene, light, false)[0]
+            } else {
+                self.radiance(start + offset, z_m, scene, light, false)[0]
+            };
+        }
+    }
+
     /// Renders rows `rows` of one frame into `out` (8-bit, 1 or 3 bytes per pixel) and returns
     /// the sum of the output values, for the frame's mean.
     pub fn expose(
@@ -328,38 +370,80 @@ impl Optics {
     ) -> u64 {
         let width = self.geometry.width;
         let channels = if exposure.rgb { 3 } else { 1 };
-        let samples = exposure.z_samples_m.len().max(1) as f32;
-        let to_electrons = sensor.electrons_per_radiance_s * exposure.exposure_s / samples;
-        let dark_e = sensor.dark_current_e_s * exposure.exposure_s;
-        let dn_per_e = 255.0 / sensor.full_well_e * 10f32.powf(sensor.gain_db / 20.0);
-        let inverse_gamma = 1.0 / sensor.gamma;
-        let read_variance = sensor.read_noise_e * sensor.read_noise_e;
+        let inside = exposure
+            .z_samples_m
+            .iter()
+            .all(|&z| (0.0..=scene.length_m).contains(&z));
+        let digitiser = Digitiser::new(sensor, exposure);
+        let mut radiance = [0.0f32; CHUNK * 3];
         let mut sum = 0u64;
-        for (offset, pixel) in out.chunks_exact_mut(channels).enumerate() {
-            let index = rows.start * width + offset;
-            let mut radiance = [0.0f32; 3];
+        for (chunk, out) in out.chunks_mut(CHUNK * channels).enumerate() {
+            let start = rows.start * width + chunk * CHUNK;
+            let radiance = &mut radiance[..out.len()];
+            radiance.fill(0.0);
             for &z in exposure.z_samples_m {
-                let sample = self.radiance(index, z, scene, &exposure.lighting, exposure.rgb);
-                for channel in 0..channels {
-                    radiance[channel] += sample[channel];
+                if inside && !exposure.rgb {
+                    self.add_inside_mono(start, z, scene, &exposure.lighting, radiance);
+                    continue;
+                }
+                for (offset, values) in radiance.chunks_exact_mut(channels).enumerate() {
+                    let sample =
+                        self.radiance(start + offset, z, scene, &exposure.lighting, exposure.rgb);
+                    for (value, add) in values.iter_mut().zip(sample) {
+                        *value += add;
+                    }
                 }
             }
-            let mut bits = exposure.noise_seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-            for (channel, value) in pixel.iter_mut().enumerate() {
-                bits = splitmix64(bits);
-                let mean_e = radiance[channel] * to_electrons + dark_e;
-                // Shot noise (variance = mean) and read noise are independent Gaussians: one
-                // draw with the summed variance.
-                let sigma_e = (mean_e + read_variance).sqrt();
-                let electrons =
-                    (mean_e + sigma_e * standard_normal(bits)).clamp(0.0, sensor.full_well_e);
-                let mut dn = electrons * dn_per_e;
-                if inverse_gamma != 1.0 {
-                    dn = 255.0 * (dn / 255.0).min(1.0).powf(inverse_gamma);
-                }
-                *value = (dn + 0.5).min(255.0) as u8;
-                sum += *value as u64;
+            sum += digitiser.digitise(start * channels, radiance, out);
+        }
+        sum
+    }
+}
+
+/// The sensor's conversion of one frame's radiance into digital numbers.
+struct Digitiser {
+    to_electrons: f32,
+    dark_e: f32,
+    read_variance: f32,
+    full_well_e: f32,
+    dn_per_e: f32,
+    inverse_gamma: f32,
+    noise_seed: u64,
+}
+
+impl Digitiser {
+    fn new(sensor: &Sensor, exposure: &Exposure<'_>) -> Self {
+        let samples = exposure.z_samples_m.len().max(1) as f32;
+        Self {
+            to_electrons: sensor.electrons_per_radiance_s * exposure.exposure_s / samples,
+            dark_e: sensor.dark_current_e_s * exposure.exposure_s,
+            read_variance: sensor.read_noise_e * sensor.read_noise_e,
+            full_well_e: sensor.full_well_e,
+            dn_per_e: 255.0 / sensor.full_well_e * 10f32.powf(sensor.gain_db / 20.0),
+            inverse_gamma: 1.0 / sensor.gamma,
+            noise_seed: exposure.noise_seed,
+        }
+    }
+
+    /// Turns radiance sums (of the values from `first` on, channels interleaved) into output
+    /// values; returns their sum.
+    fn digitise(&self, first: usize, radiance: &[f32], out: &mut [u8]) -> u64 {
+        let mut sum = 0u64;
+        for (offset, (&radiance, value)) in radiance.iter().zip(out.iter_mut()).enumerate() {
+            let bits = splitmix64(
+                self.noise_seed ^ ((first + offset) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            );
+            let mean_e = radiance * self.to_electrons + self.dark_e;
+            // Shot noise (variance = mean) and read noise are independent Gaussians: one
+            // draw with the summed variance.
+            let sigma_e = (mean_e + self.read_variance).sqrt();
+            let electrons = (mean_e + sigma_e * standard_normal(bits)).clamp(0.0, self.full_well_e);
+            let mut dn = electrons * self.dn_per_e;
+            if self.inverse_gamma != 1.0 {
+                dn = 255.0 * (dn / 255.0).min(1.0).powf(self.inverse_gamma);
             }
+            *value = (dn + 0.5).min(255.0) as u8;
+            sum += *value as u64;
         }
         sum
     }

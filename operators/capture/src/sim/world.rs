@@ -76,49 +76,50 @@ impl Level {
         }
         coarse
     }
+}
 
-    /// Bilinear lookup of the `N` channels `channels` at `u` columns around and `v` rows along
-    /// (texel centres at +0.5).
-    #[inline(always)]
-    fn bilinear<const N: usize>(&self, u: f32, v: f32, channels: [usize; N]) -> [f32; N] {
-        let v = (v - 0.5).clamp(0.0, (self.rows - 1) as f32);
-        let u = u - 0.5;
-        let column0 = floor_i64(u);
-        let fu = u - column0 as f32;
-        let column0 = if column0 < 0 {
-            self.columns - 1
-        } else {
-            (column0 as usize).min(self.columns - 1)
-        };
-        let column1 = if column0 + 1 >= self.columns {
-            0
-        } else {
-            column0 + 1
-        };
-        let row0 = v as usize;
-        let row1 = (row0 + 1).min(self.rows - 1);
-        let fv = v - row0 as f32;
-        let (a, b, c, d) = (
-            self.texel(row0, column0),
-            self.texel(row0, column1),
-            self.texel(row1, column0),
-            self.texel(row1, column1),
-        );
-        let mut out = [0.0f32; N];
-        for (value, &i) in out.iter_mut().zip(channels.iter()) {
-            let top = a[i] as f32 + (b[i] as f32 - a[i] as f32) * fu;
-            let bottom = c[i] as f32 + (d[i] as f32 - c[i] as f32) * fu;
-            *value = top + (bottom - top) * fv;
-        }
-        out
-    }
+/// The size and place of one mip level in [`Wall`]'s texels, once generated.
+#[derive(Debug, Clone, Copy)]
+struct LevelShape {
+    columns: usize,
+    rows: usize,
+    tiles_per_row: usize,
+    /// Index of the level's first texel.
+    base: usize,
+}
+
+/// Where one ray reads the wall, as far as it does not depend on the camera's position: the
+/// camera only moves along the axis, so a pixel's column around the pipe and its mip level are
+/// fixed for the whole mission, and only the row changes from frame to frame. A lookup then
+/// touches nothing but this and the texels.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct WallTap {
+    /// Index parts of the two columns the bilinear filter blends (the level's base included).
+    column0: u32,
+    column1: u32,
+    /// Weight of `column1`.
+    fu: f32,
+    /// Rows of the tap's level per metre along the axis.
+    rows_per_m: f32,
+    /// The level's last row and its texels per row of tiles (the row part of an index).
+    last_row: u32,
+    tile_row_texels: u32,
+    /// Column in the fine-grain tile.
+    detail_column: u32,
+    /// Relative amplitude of the fine grain that survives averaging over the pixel (0: none).
+    grain: f32,
 }
 
 /// The pipe wall unrolled: column = angle around the axis, row = distance along it, with a
 /// mip-map so that a distant pixel averages the wall it covers instead of aliasing one texel.
 pub struct Wall {
     pub texel_m: f32,
-    levels: Vec<Level>,
+    /// Fine-grain rows per metre along the axis.
+    detail_per_m: f32,
+    /// Every mip level's texels (see [`Level`]), finest first, one after another: a lookup
+    /// needs no per-level indirection.
+    texels: Vec<[u8; 4]>,
+    levels: Vec<LevelShape>,
     /// Fine aggregate at a quarter of the texel size, in a small tile that stays in cache: it
     /// gives close walls their grain without a texture of hundreds of megabytes.
     detail: Vec<u8>,
@@ -188,9 +189,25 @@ impl Wall {
                 (grain * 255.0 + 0.5) as u8
             })
             .collect();
+        let mut texels = Vec::with_capacity(levels.iter().map(|level| level.texels.len()).sum());
+        let shapes = levels
+            .into_iter()
+            .map(|level| {
+                let shape = LevelShape {
+                    columns: level.columns,
+                    rows: level.rows,
+                    tiles_per_row: level.tiles_per_row,
+                    base: texels.len(),
+                };
+                texels.extend_from_slice(&level.texels);
+                shape
+            })
+            .collect();
         Wall {
             texel_m: spec.texel_m,
-            levels,
+            detail_per_m: DETAIL_PER_TEXEL / spec.texel_m,
+            texels,
+            levels: shapes,
             detail,
         }
     }
@@ -200,40 +217,79 @@ impl Wall {
         self.levels[0].columns
     }
 
-    pub fn levels(&self) -> usize {
-        self.levels.len()
+    /// The lookup of a ray that meets the wall `u` full-resolution texels around, read from mip
+    /// level `level` with fine grain of relative amplitude `grain`.
+    pub fn tap(&self, u: f32, level: usize, grain: f32) -> WallTap {
+        let level_index = level.min(self.levels.len() - 1);
+        let level = self.levels[level_index];
+        let detail_column = (u * DETAIL_PER_TEXEL) as u32 & (DETAIL_SIZE as u32 - 1);
+        let u = u / (1u32 << level_index) as f32 - 0.5;
+        let column0 = floor_i64(u);
+        let fu = u - column0 as f32;
+        let column0 = if column0 < 0 {
+            level.columns - 1
+        } else {
+            (column0 as usize).min(level.columns - 1)
+        };
+        let column1 = if column0 + 1 >= level.columns {
+            0
+        } else {
+            column0 + 1
+        };
+        let column_part = |column: usize| (column / TILE) * TILE * TILE + column % TILE;
+        WallTap {
+            column0: (level.base + column_part(column0)) as u32,
+            column1: (level.base + column_part(column1)) as u32,
+            fu,
+            rows_per_m: 1.0 / (self.texel_m * (1u32 << level_index) as f32),
+            last_row: (level.rows - 1) as u32,
+            tile_row_texels: (level.tiles_per_row * TILE * TILE) as u32,
+            detail_column,
+            grain,
+        }
     }
 
-    /// (albedo, wetness, algae) at `u` full-resolution texels around and `z_m` along the pipe,
-    /// from mip level `level`, with fine grain of relative amplitude `grain` (0: none). With
+    /// (albedo, wetness, algae) where `tap`'s ray meets the wall, `z_m` along the axis. With
     /// `mono` the albedo is the grey one with the algae baked in, and algae is 0.
     #[inline(always)]
-    pub fn sample(
-        &self,
-        u: f32,
-        z_m: f32,
-        level: usize,
-        grain: f32,
-        mono: bool,
-    ) -> (f32, f32, f32) {
-        let level_index = level.min(self.levels.len() - 1);
-        let scale = 1.0 / (1u32 << level_index) as f32;
-        let v = z_m / self.texel_m;
-        let level = &self.levels[level_index];
+    pub fn sample(&self, tap: &WallTap, z_m: f32, mono: bool) -> (f32, f32, f32) {
         let mut factor = ALBEDO_SCALE;
-        if grain > 0.0 {
+        if tap.grain > 0.0 {
             let mask = DETAIL_SIZE - 1;
-            let detail_column = (u * DETAIL_PER_TEXEL) as usize & mask;
-            let detail_row = (v.max(0.0) * DETAIL_PER_TEXEL) as usize & mask;
-            let value = self.detail[detail_row * DETAIL_SIZE + detail_column] as f32 / 255.0 - 0.5;
-            factor *= 1.0 + grain * value;
+            let detail_row = (z_m.max(0.0) * self.detail_per_m) as usize & mask;
+            // Multiplications by reciprocals throughout: a division costs several of them.
+            let value = self.detail[detail_row * DETAIL_SIZE + tap.detail_column as usize] as f32
+                * (1.0 / 255.0)
+                - 0.5;
+            factor *= 1.0 + tap.grain * value;
         }
+        // Bilinear between the tap's two columns and the two rows around `z_m` (texel centres
+        // at +0.5).
+        let v = (z_m * tap.rows_per_m - 0.5).clamp(0.0, tap.last_row as f32);
+        let row0 = v as u32;
+        let row1 = (row0 + 1).min(tap.last_row);
+        let fv = v - row0 as f32;
+        let row_part = |row: u32| {
+            ((row / TILE as u32) * tap.tile_row_texels + (row % TILE as u32) * TILE as u32) as usize
+        };
+        let (top, bottom) = (row_part(row0), row_part(row1));
+        let (column0, column1) = (tap.column0 as usize, tap.column1 as usize);
+        let (a, b, c, d) = (
+            self.texels[top + column0],
+            self.texels[top + column1],
+            self.texels[bottom + column0],
+            self.texels[bottom + column1],
+        );
+        let lerp = |channel: usize| {
+            let top = a[channel] as f32 + (b[channel] as f32 - a[channel] as f32) * tap.fu;
+            let bottom = c[channel] as f32 + (d[channel] as f32 - c[channel] as f32) * tap.fu;
+            top + (bottom - top) * fv
+        };
+        let unit = 1.0 / 255.0;
         if mono {
-            let [grey, wet] = level.bilinear(u * scale, v * scale, [3, 1]);
-            (grey * factor, wet / 255.0, 0.0)
+            (lerp(3) * factor, lerp(1) * unit, 0.0)
         } else {
-            let [albedo, wet, algae] = level.bilinear(u * scale, v * scale, [0, 1, 2]);
-            (albedo * factor, wet / 255.0, algae / 255.0)
+            (lerp(0) * factor, lerp(1) * unit, lerp(2) * unit)
         }
     }
 }
