@@ -605,6 +605,8 @@ impl Simulator {
         let rgb = config.pixel_format == SimPixelFormat::Rgb8;
         let exposure = Exposure {
             z_samples_m: &z_samples,
+            start_z_m: self.z_m as f32,
+            motion_m: motion_m as f32,
             exposure_s: exposure_s as f32,
             lighting,
             noise_seed: noise::splitmix64(
@@ -624,17 +626,31 @@ impl Simulator {
         let height = config.height as usize;
         let row_bytes = width * if rgb { 3 } else { 1 };
         let threads = (config.threads as usize).min(height);
-        let rows_per_thread = height.div_ceil(threads);
+        // Bands of rows dealt out in turn: the near floor at the bottom takes more blur samples
+        // than the far wall at the top, so halves would leave one thread idle.
+        let band_rows = 8;
+        let mut work: Vec<Vec<(usize, &mut [u8])>> = (0..threads).map(|_| Vec::new()).collect();
+        for (band, out) in pixels[..row_bytes * height]
+            .chunks_mut(band_rows * row_bytes)
+            .enumerate()
+        {
+            work[band % threads].push((band * band_rows, out));
+        }
         let optics = &self.optics;
         let sum: u64 = std::thread::scope(|scope| {
-            let handles: Vec<_> = pixels[..row_bytes * height]
-                .chunks_mut(rows_per_thread * row_bytes)
-                .enumerate()
-                .map(|(chunk, out)| {
+            let handles: Vec<_> = work
+                .into_iter()
+                .map(|bands| {
                     let (scene, sensor, exposure) = (&scene, &sensor, &exposure);
-                    let start = chunk * rows_per_thread;
-                    let rows = start..(start + out.len() / row_bytes);
-                    scope.spawn(move || optics.expose(scene, sensor, exposure, rows, out))
+                    scope.spawn(move || {
+                        bands
+                            .into_iter()
+                            .map(|(start, out)| {
+                                let rows = start..(start + out.len() / row_bytes);
+                                optics.expose(scene, sensor, exposure, rows, out)
+                            })
+                            .sum::<u64>()
+                    })
                 })
                 .collect();
             handles.into_iter().map(|h| h.join().unwrap_or(0)).sum()

@@ -38,6 +38,9 @@ struct WallRay {
     /// LED diffuse factor (cos^n α · cos β / d²) and specular factor.
     led: f32,
     spec: f32,
+    /// Inverse of the pixel's size on the wall, 1/m: motion blur shorter than a pixel needs no
+    /// sub-frame samples.
+    per_footprint_m: f32,
 }
 
 /// The rest of a pixel's ray, for frames outside or near the ends of the pipe.
@@ -56,8 +59,19 @@ pub struct Optics {
     rays: Vec<Ray>,
 }
 
-/// Pixels rendered together: their radiance sums stay in L1 across the blur samples.
+/// Pixels rendered together: their radiance stays in L1 until the sensor step.
 const CHUNK: usize = 256;
+
+/// 1/n for every sub-frame sample count n the config allows (a division costs more).
+const INVERSE: [f32; 17] = {
+    let mut table = [0.0; 17];
+    let mut n = 1;
+    while n < 17 {
+        table[n] = 1.0 / n as f32;
+        n += 1;
+    }
+    table
+};
 
 fn normalize(v: [f32; 3]) -> [f32; 3] {
     let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
@@ -149,6 +163,7 @@ impl Optics {
                     let level = (footprint_m / wall.texel_m).max(1.0).log2().floor();
                     let detail_m = wall.texel_m / DETAIL_PER_TEXEL;
                     let grain = 0.5 * (detail_m / footprint_m).min(1.0);
+                    wall_ray.per_footprint_m = 1.0 / footprint_m.max(detail_m);
                     wall_ray.tap = wall.tap(wall_u, level as usize, grain);
                     (wall_ray.led, wall_ray.spec) =
                         led_factors(point, normal, dir, led, forward, &g);
@@ -197,10 +212,10 @@ pub struct Scene<'a> {
 impl Scene<'_> {
     #[inline]
     fn ambient(&self, z_m: f32) -> f32 {
-        let index =
-            (z_m * self.ambient_samples_per_m).clamp(0.0, (self.ambient_w_m2.len() - 1) as f32);
-        let i0 = index as usize;
-        let i1 = (i0 + 1).min(self.ambient_w_m2.len() - 1);
+        let last = self.ambient_w_m2.len() - 1;
+        let index = (z_m * self.ambient_samples_per_m).clamp(0.0, last as f32);
+        let i0 = (index as usize).min(last);
+        let i1 = (i0 + 1).min(last);
         let f = index - i0 as f32;
         self.ambient_w_m2[i0] * (1.0 - f) + self.ambient_w_m2[i1] * f
     }
@@ -224,6 +239,9 @@ pub struct Sensor {
 pub struct Exposure<'a> {
     /// Camera position along the axis at each sub-frame sample (metres, 0 = entrance).
     pub z_samples_m: &'a [f32],
+    /// Where the exposure starts and how far the camera moves during it, metres.
+    pub start_z_m: f32,
+    pub motion_m: f32,
     pub exposure_s: f32,
     pub lighting: Lighting,
     pub noise_seed: u64,
@@ -337,25 +355,64 @@ impl Optics {
         beyond()
     }
 
-    /// Adds the mono radiance of the pixels from `start` on, with the camera at `z_m` inside the
-    /// pipe, to `radiance`: the loop nearly every frame spends its time in.
-    fn add_inside_mono(
+    /// Mono radiance, averaged over the exposure, of the pixels from `start` on with the camera
+    /// inside the pipe all along: the loop nearly every frame spends its time in. Each pixel
+    /// takes as many sub-frame samples as the motion spans pixel footprints on the wall (up to
+    /// the frame's count): a far pixel, larger than the whole motion, needs one.
+    fn inside_mono(
         &self,
         start: usize,
-        z_m: f32,
         scene: &Scene<'_>,
-        light: &Lighting,
+        exposure: &Exposure<'_>,
         radiance: &mut [f32],
     ) {
         let rays = &self.wall_rays[start..start + radiance.len()];
-        for (offset, (ray, value)) in rays.iter().zip(radiance.iter_mut()).enumerate() {
-            let hit = z_m + ray.dz_m;
-            *value += if hit <= scene.length_m {
-                wall_radiance(ray, hit, scene, light, false)[0]
-            } else {
-                self.radiance(start + offset, z_m, scene, light, false)[0]
-            };
+        let (z0, motion) = (exposure.start_z_m, exposure.motion_m);
+        let most = exposure.z_samples_m.len().max(1) as u32;
+        let light = &exposure.lighting;
+        if most == 1 {
+            // Every ray as if it met the wall (a loop without branches runs fastest), then the
+            // few that look out of the far end, again.
+            let z = z0 + 0.5 * motion;
+            for (ray, value) in rays.iter().zip(radiance.iter_mut()) {
+                let hit = (z + ray.dz_m).min(scene.length_m);
+                *value = wall_radiance(ray, hit, scene, light, false)[0];
+            }
+            for (offset, ray) in rays.iter().enumerate() {
+                if z + ray.dz_m > scene.length_m {
+                    radiance[offset] = self.mean_radiance(start + offset, scene, exposure)[0];
+                }
+            }
+            return;
         }
+        for (offset, (ray, value)) in rays.iter().zip(radiance.iter_mut()).enumerate() {
+            if z0 + motion + ray.dz_m > scene.length_m {
+                // Looking out of the far end at some point of the exposure.
+                *value = self.mean_radiance(start + offset, scene, exposure)[0];
+                continue;
+            }
+            // One more than the whole pixels of motion (no libm `ceil` on baseline x86-64).
+            let samples = ((motion * ray.per_footprint_m) as u32 + 1).min(most) as usize;
+            let step = motion * INVERSE[samples];
+            let mut sum = 0.0;
+            for sample in 0..samples {
+                let hit = z0 + step * (sample as f32 + 0.5) + ray.dz_m;
+                sum += wall_radiance(ray, hit, scene, light, false)[0];
+            }
+            *value = sum * INVERSE[samples];
+        }
+    }
+
+    /// Radiance of pixel `index` averaged over the frame's sub-frame samples.
+    fn mean_radiance(&self, index: usize, scene: &Scene<'_>, exposure: &Exposure<'_>) -> [f32; 3] {
+        let mut mean = [0.0f32; 3];
+        for &z in exposure.z_samples_m {
+            let sample = self.radiance(index, z, scene, &exposure.lighting, exposure.rgb);
+            for (value, add) in mean.iter_mut().zip(sample) {
+                *value += add;
+            }
+        }
+        mean.map(|value| value / exposure.z_samples_m.len().max(1) as f32)
     }
 
     /// Renders rows `rows` of one frame into `out` (8-bit, 1 or 3 bytes per pixel) and returns
@@ -370,28 +427,20 @@ impl Optics {
     ) -> u64 {
         let width = self.geometry.width;
         let channels = if exposure.rgb { 3 } else { 1 };
-        let inside = exposure
-            .z_samples_m
-            .iter()
-            .all(|&z| (0.0..=scene.length_m).contains(&z));
+        let inside =
+            exposure.start_z_m >= 0.0 && exposure.start_z_m + exposure.motion_m <= scene.length_m;
         let digitiser = Digitiser::new(sensor, exposure);
         let mut radiance = [0.0f32; CHUNK * 3];
         let mut sum = 0u64;
         for (chunk, out) in out.chunks_mut(CHUNK * channels).enumerate() {
             let start = rows.start * width + chunk * CHUNK;
             let radiance = &mut radiance[..out.len()];
-            radiance.fill(0.0);
-            for &z in exposure.z_samples_m {
-                if inside && !exposure.rgb {
-                    self.add_inside_mono(start, z, scene, &exposure.lighting, radiance);
-                    continue;
-                }
+            if inside && !exposure.rgb {
+                self.inside_mono(start, scene, exposure, radiance);
+            } else {
                 for (offset, values) in radiance.chunks_exact_mut(channels).enumerate() {
-                    let sample =
-                        self.radiance(start + offset, z, scene, &exposure.lighting, exposure.rgb);
-                    for (value, add) in values.iter_mut().zip(sample) {
-                        *value += add;
-                    }
+                    let mean = self.mean_radiance(start + offset, scene, exposure);
+                    values.copy_from_slice(&mean[..channels]);
                 }
             }
             sum += digitiser.digitise(start * channels, radiance, out);
@@ -413,9 +462,8 @@ struct Digitiser {
 
 impl Digitiser {
     fn new(sensor: &Sensor, exposure: &Exposure<'_>) -> Self {
-        let samples = exposure.z_samples_m.len().max(1) as f32;
         Self {
-            to_electrons: sensor.electrons_per_radiance_s * exposure.exposure_s / samples,
+            to_electrons: sensor.electrons_per_radiance_s * exposure.exposure_s,
             dark_e: sensor.dark_current_e_s * exposure.exposure_s,
             read_variance: sensor.read_noise_e * sensor.read_noise_e,
             full_well_e: sensor.full_well_e,
@@ -425,7 +473,7 @@ impl Digitiser {
         }
     }
 
-    /// Turns radiance sums (of the values from `first` on, channels interleaved) into output
+    /// Turns mean radiance (of the values from `first` on, channels interleaved) into output
     /// values; returns their sum.
     fn digitise(&self, first: usize, radiance: &[f32], out: &mut [u8]) -> u64 {
         let mut sum = 0u64;

@@ -344,3 +344,44 @@ fn invalid_configs_name_the_field_and_the_range() {
     .expect("rejected");
     assert!(error.to_string().contains("camera_height_m"), "{error}");
 }
+
+#[test]
+fn walking_during_a_long_exposure_blurs_the_near_floor() {
+    let frame = |blur_samples| {
+        let mut sim = Simulator::new(SimConfig {
+            width: 320,
+            height: 240,
+            speed_m_s: 2.0,
+            exposure_us: 30_000.0,
+            led_power: 0.3,
+            blur_samples,
+            ..small()
+        })
+        .expect("valid config");
+        sim.set_position_m(8.0);
+        render(&mut sim).0
+    };
+    // Vertical gradient energy of the bottom third, where the floor streams down the image.
+    let sharpness = |pixels: &[u8]| {
+        let (width, height) = (320, 240);
+        let mut energy = 0.0;
+        for y in 2 * height / 3..height - 1 {
+            for x in 0..width {
+                let d = pixels[(y + 1) * width + x] as f64 - pixels[y * width + x] as f64;
+                energy += d * d;
+            }
+        }
+        energy
+    };
+    let (sharp, blurred) = (frame(1), frame(4));
+    assert!(
+        mean(&sharp) > 20.0 && mean(&sharp) < 200.0,
+        "{}",
+        mean(&sharp)
+    );
+    let ratio = sharpness(&blurred) / sharpness(&sharp);
+    assert!(
+        ratio < 0.85,
+        "6 cm of motion hardly blurred the floor: {ratio}"
+    );
+}

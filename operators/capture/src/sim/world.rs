@@ -122,7 +122,7 @@ pub struct Wall {
     levels: Vec<LevelShape>,
     /// Fine aggregate at a quarter of the texel size, in a small tile that stays in cache: it
     /// gives close walls their grain without a texture of hundreds of megabytes.
-    detail: Vec<u8>,
+    detail: Box<[u8; DETAIL_SIZE * DETAIL_SIZE]>,
 }
 
 const DETAIL_SIZE: usize = 256;
@@ -188,7 +188,9 @@ impl Wall {
                 );
                 (grain * 255.0 + 0.5) as u8
             })
-            .collect();
+            .collect::<Vec<u8>>()
+            .try_into()
+            .unwrap_or_else(|_| unreachable!("the tile has DETAIL_SIZE² texels"));
         let mut texels = Vec::with_capacity(levels.iter().map(|level| level.texels.len()).sum());
         let shapes = levels
             .into_iter()
@@ -253,16 +255,15 @@ impl Wall {
     /// `mono` the albedo is the grey one with the algae baked in, and algae is 0.
     #[inline(always)]
     pub fn sample(&self, tap: &WallTap, z_m: f32, mono: bool) -> (f32, f32, f32) {
-        let mut factor = ALBEDO_SCALE;
-        if tap.grain > 0.0 {
-            let mask = DETAIL_SIZE - 1;
-            let detail_row = (z_m.max(0.0) * self.detail_per_m) as usize & mask;
-            // Multiplications by reciprocals throughout: a division costs several of them.
-            let value = self.detail[detail_row * DETAIL_SIZE + tap.detail_column as usize] as f32
-                * (1.0 / 255.0)
-                - 0.5;
-            factor *= 1.0 + tap.grain * value;
-        }
+        // Written without branches or possible panics (indices are masked or clamped), so the
+        // compiler can vectorise a loop over pixels. Multiplications by reciprocals throughout:
+        // a division costs several of them.
+        let mask = DETAIL_SIZE as u32 - 1;
+        let detail_row = (z_m.max(0.0) * self.detail_per_m) as u32 & mask;
+        let detail_index = (detail_row * DETAIL_SIZE as u32 + tap.detail_column)
+            & (DETAIL_SIZE * DETAIL_SIZE - 1) as u32;
+        let grain = self.detail[detail_index as usize] as f32 * (1.0 / 255.0) - 0.5;
+        let factor = ALBEDO_SCALE * (1.0 + tap.grain * grain);
         // Bilinear between the tap's two columns and the two rows around `z_m` (texel centres
         // at +0.5).
         let v = (z_m * tap.rows_per_m - 0.5).clamp(0.0, tap.last_row as f32);
@@ -274,11 +275,13 @@ impl Wall {
         };
         let (top, bottom) = (row_part(row0), row_part(row1));
         let (column0, column1) = (tap.column0 as usize, tap.column1 as usize);
+        let last = self.texels.len() - 1;
+        let texel = |index: usize| self.texels[index.min(last)];
         let (a, b, c, d) = (
-            self.texels[top + column0],
-            self.texels[top + column1],
-            self.texels[bottom + column0],
-            self.texels[bottom + column1],
+            texel(top + column0),
+            texel(top + column1),
+            texel(bottom + column0),
+            texel(bottom + column1),
         );
         let lerp = |channel: usize| {
             let top = a[channel] as f32 + (b[channel] as f32 - a[channel] as f32) * tap.fu;
