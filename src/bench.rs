@@ -360,6 +360,23 @@ fn bench_sim(frames: u64) -> Result<()> {
     Ok(())
 }
 
+/// Milliseconds of the fastest call of `work` in about `seconds` (at least 3 calls): on a shared
+/// machine the other tenants only ever add time, so the fastest call is the one nearest to what
+/// the code costs. The Python peer reports the same statistic.
+fn fastest_call(seconds: f64, mut work: impl FnMut() -> Result<()>) -> Result<f64> {
+    work()?;
+    let started = Instant::now();
+    let mut calls = 0u32;
+    let mut fastest = f64::INFINITY;
+    while calls < 3 || started.elapsed().as_secs_f64() < seconds {
+        let call = Instant::now();
+        work()?;
+        fastest = fastest.min(call.elapsed().as_secs_f64() * 1000.0);
+        calls += 1;
+    }
+    Ok(fastest)
+}
+
 /// Milliseconds per call of `work`, over about `seconds` (at least 3 calls).
 fn time_per_call(seconds: f64, mut work: impl FnMut() -> Result<()>) -> Result<f64> {
     work()?;
@@ -434,7 +451,7 @@ fn bench_score(seconds: f64, python: &str) -> Result<()> {
                 for (cell, (width, height)) in SIZES.into_iter().enumerate() {
                     let pixels = noise(width, height);
                     let image = GrayImage::new(width, height, width, &pixels)?;
-                    let ms = time_per_call(seconds, || {
+                    let ms = fastest_call(seconds, || {
                         scorer.score(&image).map(drop).map_err(Into::into)
                     })?;
                     best_rust[cell] = best_rust[cell].min(ms);
@@ -462,6 +479,9 @@ fn bench_score(seconds: f64, python: &str) -> Result<()> {
         "M_feat per frame (ort {}), ONNX Runtime at {}",
         "2.0.0-rc.15",
         nighthawk_score::onnx::runtime_library().map_or("?".into(), |p| p.display().to_string())
+    );
+    println!(
+        "(fastest call in {seconds} s of calls, best of 2 passes, both sides; Rust includes the grey-to-tensor step and the reduction to M_feat, Python only session.run)"
     );
     println!(
         "| {:<10} | {:>7} | {:>8} | {:>10} | {:>9} | {:>12} | {:>16} |",

@@ -1,6 +1,8 @@
 """ONNX Runtime's own Python API on the project's models: the peer `nighthawk bench score` compares against.
 
-Prints one JSON object per line: {"model", "width", "height", "threads", "ms_per_frame"}.
+Prints one JSON object per line: {"model", "width", "height", "threads", "ms_per_frame"}, where
+ms_per_frame is the fastest call in the time budget (the statistic the Rust side reports too:
+other tenants of a shared machine only ever add time).
 """
 import argparse
 import json
@@ -29,13 +31,14 @@ def main() -> None:
                 width, height = (int(v) for v in size.split("x"))
                 image = rng.normal(size=(1, 3, height, width)).astype(np.float32)
                 session.run(None, {"image": image})
-                runs, started = 0, time.perf_counter()
+                runs, started, fastest = 0, time.perf_counter(), float("inf")
                 while runs < 3 or time.perf_counter() - started < args.seconds:
+                    call = time.perf_counter()
                     session.run(None, {"image": image})
+                    fastest = min(fastest, time.perf_counter() - call)
                     runs += 1
-                elapsed = time.perf_counter() - started
                 print(json.dumps({"model": name, "width": width, "height": height, "threads": threads,
-                                  "ms_per_frame": 1000.0 * elapsed / runs}), flush=True)
+                                  "ms_per_frame": 1000.0 * fastest}), flush=True)
 
 
 if __name__ == "__main__":
