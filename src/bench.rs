@@ -360,23 +360,6 @@ fn bench_sim(frames: u64) -> Result<()> {
     Ok(())
 }
 
-/// Milliseconds of the fastest call of `work` in about `seconds` (at least 3 calls): on a shared
-/// machine the other tenants only ever add time, so the fastest call is the one nearest to what
-/// the code costs. The Python peer reports the same statistic.
-fn fastest_call(seconds: f64, mut work: impl FnMut() -> Result<()>) -> Result<f64> {
-    work()?;
-    let started = Instant::now();
-    let mut calls = 0u32;
-    let mut fastest = f64::INFINITY;
-    while calls < 3 || started.elapsed().as_secs_f64() < seconds {
-        let call = Instant::now();
-        work()?;
-        fastest = fastest.min(call.elapsed().as_secs_f64() * 1000.0);
-        calls += 1;
-    }
-    Ok(fastest)
-}
-
 /// Milliseconds per call of `work`, over about `seconds` (at least 3 calls).
 fn time_per_call(seconds: f64, mut work: impl FnMut() -> Result<()>) -> Result<f64> {
     work()?;
@@ -387,6 +370,74 @@ fn time_per_call(seconds: f64, mut work: impl FnMut() -> Result<()>) -> Result<f
         calls += 1;
     }
     Ok(started.elapsed().as_secs_f64() * 1000.0 / calls as f64)
+}
+
+/// onnxruntime's Python API on the same model, one `session.run` per request
+/// (`tools/bench-score/ort_python.py`).
+struct PythonPeer {
+    child: std::process::Child,
+    requests: std::process::ChildStdin,
+    replies: BufReader<std::process::ChildStdout>,
+}
+
+impl PythonPeer {
+    fn start(
+        python: &str,
+        model: &std::path::Path,
+        threads: usize,
+        sizes: &[(usize, usize)],
+    ) -> Result<Self> {
+        let mut command = Command::new(python);
+        command
+            .arg("tools/bench-score/ort_python.py")
+            .arg("--model")
+            .arg(model)
+            .arg("--threads")
+            .arg(threads.to_string())
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped());
+        for (width, height) in sizes {
+            command.arg("--size").arg(format!("{width}x{height}"));
+        }
+        let mut child = command
+            .spawn()
+            .with_context(|| format!("cannot start {python}; run tools/setup"))?;
+        let (Some(requests), Some(replies)) = (child.stdin.take(), child.stdout.take()) else {
+            bail!("the python peer has no pipes");
+        };
+        let mut peer = Self {
+            child,
+            requests,
+            replies: BufReader::new(replies),
+        };
+        let mut ready = String::new();
+        peer.replies.read_line(&mut ready)?;
+        if ready.trim() != "ready" {
+            bail!("the python peer did not start (said {ready:?}); see its error above");
+        }
+        Ok(peer)
+    }
+
+    /// Milliseconds of one `session.run` on a `width`×`height` input.
+    fn call(&mut self, width: usize, height: usize) -> Result<f64> {
+        use std::io::Write as _;
+        writeln!(self.requests, "{width}x{height}")?;
+        self.requests.flush()?;
+        let mut reply = String::new();
+        self.replies.read_line(&mut reply)?;
+        reply
+            .trim()
+            .parse()
+            .with_context(|| format!("the python peer answered {reply:?}"))
+    }
+}
+
+impl Drop for PythonPeer {
+    fn drop(&mut self) {
+        // A peer left behind would keep its model and threads.
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
 }
 
 fn bench_score(seconds: f64, python: &str) -> Result<()> {
@@ -400,43 +451,7 @@ fn bench_score(seconds: f64, python: &str) -> Result<()> {
             .map(|i| (nighthawk_capture::sim::noise::splitmix64(i as u64) >> 56) as u8)
             .collect()
     };
-    // The same model file through onnxruntime's Python API, right after the Rust cells of the
-    // same model and thread count, twice each: the machine drifts less between neighbours, and
-    // the faster of two passes discounts a noisy neighbour.
-    let python_cells =
-        |model: &str, path: &std::path::Path, threads: usize| -> Vec<serde_json::Value> {
-            let mut command = Command::new(python);
-            command
-                .arg("tools/bench-score/ort_python.py")
-                .arg("--seconds")
-                .arg(seconds.to_string())
-                .arg("--model")
-                .arg(format!("{model}={}", path.display()))
-                .arg("--threads")
-                .arg(threads.to_string());
-            for (width, height) in SIZES {
-                command.arg("--size").arg(format!("{width}x{height}"));
-            }
-            match command.output() {
-                Ok(output) if output.status.success() => String::from_utf8_lossy(&output.stdout)
-                    .lines()
-                    .filter_map(|line| serde_json::from_str(line).ok())
-                    .collect(),
-                Ok(output) => {
-                    eprintln!(
-                        "python peer failed: {}",
-                        String::from_utf8_lossy(&output.stderr)
-                    );
-                    Vec::new()
-                }
-                Err(error) => {
-                    eprintln!("python peer not run ({python}: {error}); run tools/setup");
-                    Vec::new()
-                }
-            }
-        };
-    let mut rust = Vec::new();
-    let mut python_rows: Vec<serde_json::Value> = Vec::new();
+    let mut rows = Vec::new();
     for model in MODELS {
         for threads in [1usize, 2] {
             let mut scorer = R2d2::new(&R2d2Config {
@@ -445,33 +460,39 @@ fn bench_score(seconds: f64, python: &str) -> Result<()> {
                 threads,
                 ..R2d2Config::default()
             })?;
-            let path = scorer.model_path().to_path_buf();
-            let mut best_rust = vec![f64::INFINITY; SIZES.len()];
-            for _pass in 0..2 {
-                for (cell, (width, height)) in SIZES.into_iter().enumerate() {
-                    let pixels = noise(width, height);
-                    let image = GrayImage::new(width, height, width, &pixels)?;
-                    let ms = fastest_call(seconds, || {
-                        scorer.score(&image).map(drop).map_err(Into::into)
-                    })?;
-                    best_rust[cell] = best_rust[cell].min(ms);
-                }
-                for row in python_cells(model, &path, threads) {
-                    let faster = python_rows.iter_mut().find(|other| {
-                        other["model"] == row["model"]
-                            && other["threads"] == row["threads"]
-                            && other["width"] == row["width"]
-                    });
-                    match faster {
-                        Some(other)
-                            if other["ms_per_frame"].as_f64() <= row["ms_per_frame"].as_f64() => {}
-                        Some(other) => *other = row,
-                        None => python_rows.push(row),
-                    }
-                }
+            // The same model file through onnxruntime's Python API, one call of it after each
+            // Rust call: both sides see the same machine, whatever the other tenants do.
+            let mut peer = PythonPeer::start(python, scorer.model_path(), threads, &SIZES);
+            if let Err(error) = &peer {
+                eprintln!("python peer not run: {error:#}");
             }
-            for ((width, height), ms) in SIZES.into_iter().zip(best_rust) {
-                rust.push((model, threads, width, height, ms));
+            for (width, height) in SIZES {
+                let pixels = noise(width, height);
+                let image = GrayImage::new(width, height, width, &pixels)?;
+                let mut rust_ms = f64::INFINITY;
+                let mut python_ms = f64::INFINITY;
+                let started = Instant::now();
+                let mut calls = 0;
+                while calls < 4 || started.elapsed().as_secs_f64() < 2.0 * seconds {
+                    let call = Instant::now();
+                    scorer.score(&image)?;
+                    // The first call of each side warms it up and is not counted.
+                    if calls > 0 {
+                        rust_ms = rust_ms.min(call.elapsed().as_secs_f64() * 1000.0);
+                    }
+                    if let Ok(live) = &mut peer {
+                        match live.call(width, height) {
+                            Ok(ms) if calls > 0 => python_ms = python_ms.min(ms),
+                            Ok(_) => {}
+                            Err(error) => {
+                                eprintln!("python peer failed: {error:#}");
+                                peer = Err(error);
+                            }
+                        }
+                    }
+                    calls += 1;
+                }
+                rows.push((model, threads, width, height, rust_ms, python_ms));
             }
         }
     }
@@ -481,7 +502,8 @@ fn bench_score(seconds: f64, python: &str) -> Result<()> {
         nighthawk_score::onnx::runtime_library().map_or("?".into(), |p| p.display().to_string())
     );
     println!(
-        "(fastest call in {seconds} s of calls, best of 2 passes, both sides; Rust includes the grey-to-tensor step and the reduction to M_feat, Python only session.run)"
+        "(fastest call of each side, Rust and Python calls alternating for about {} s a cell; Rust includes the grey-to-tensor step and the reduction to M_feat, Python only session.run)",
+        2.0 * seconds
     );
     println!(
         "| {:<10} | {:>7} | {:>8} | {:>10} | {:>9} | {:>12} | {:>16} |",
@@ -491,25 +513,17 @@ fn bench_score(seconds: f64, python: &str) -> Result<()> {
         "|{:-<12}|{:-<9}|{:-<10}|{:-<12}|{:-<11}|{:-<14}|{:-<18}|",
         "", "", "", "", "", "", ""
     );
-    for (model, threads, width, height, ms) in &rust {
-        let python_ms = python_rows
-            .iter()
-            .find(|row| {
-                row["model"] == *model
-                    && row["threads"] == *threads
-                    && row["width"] == *width
-                    && row["height"] == *height
-            })
-            .and_then(|row| row["ms_per_frame"].as_f64());
+    for (model, threads, width, height, rust_ms, python_ms) in &rows {
+        let python = python_ms.is_finite().then_some(*python_ms);
         println!(
             "| {:<10} | {:>7} | {:>8} | {:>10.2} | {:>9.1} | {:>12} | {:>16} |",
             model,
             threads,
             format!("{width}x{height}"),
-            ms,
-            1000.0 / ms,
-            python_ms.map_or("-".to_owned(), |v| format!("{v:.2}")),
-            python_ms.map_or("-".to_owned(), |v| format!("{:.2}x", v / ms)),
+            rust_ms,
+            1000.0 / rust_ms,
+            python.map_or("-".to_owned(), |v| format!("{v:.2}")),
+            python.map_or("-".to_owned(), |v| format!("{:.2}x", v / rust_ms)),
         );
     }
 
