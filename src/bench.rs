@@ -38,6 +38,15 @@ pub enum Which {
         /// Python interpreter with onnxruntime (default: the project's .venv).
         #[arg(long, default_value = ".venv/bin/python")]
         python: String,
+        /// Models to measure (repeatable).
+        #[arg(long = "model", default_values_t = ["r2d2".to_owned(), "faster2d2".to_owned()])]
+        models: Vec<String>,
+        /// Intra-op thread counts to measure (repeatable).
+        #[arg(long = "threads", default_values_t = [1usize, 2])]
+        threads: Vec<usize>,
+        /// Frame sizes to measure, WIDTHxHEIGHT (repeatable).
+        #[arg(long = "size", value_parser = parse_size, default_values = ["80x60", "160x120", "320x240", "640x480"])]
+        sizes: Vec<(usize, usize)>,
     },
     /// The receiving end of the cross-process measurement (started by `bench transport`).
     #[command(hide = true)]
@@ -372,7 +381,7 @@ fn time_per_call(seconds: f64, mut work: impl FnMut() -> Result<()>) -> Result<f
     Ok(started.elapsed().as_secs_f64() * 1000.0 / calls as f64)
 }
 
-/// onnxruntime's Python API on the same model, one `session.run` per request
+/// onnxruntime's Python API on the same model and frames, one M_feat per request
 /// (`tools/bench-score/ort_python.py`).
 struct PythonPeer {
     child: std::process::Child,
@@ -380,26 +389,32 @@ struct PythonPeer {
     replies: BufReader<std::process::ChildStdout>,
 }
 
+/// One timed M_feat of either side.
+#[derive(Debug, Clone, Copy)]
+struct Call {
+    wall_ms: f64,
+    cpu_ms: f64,
+    /// Of `wall_ms`, the time spent in ONNX Runtime's `Run`.
+    session_run_ms: f64,
+    m_feat: f64,
+}
+
 impl PythonPeer {
     fn start(
         python: &str,
         model: &std::path::Path,
         threads: usize,
-        sizes: &[(usize, usize)],
+        frames: &[(usize, usize, Vec<u8>)],
     ) -> Result<Self> {
-        let mut command = Command::new(python);
-        command
+        use std::io::Write as _;
+        let mut child = Command::new(python)
             .arg("tools/bench-score/ort_python.py")
             .arg("--model")
             .arg(model)
             .arg("--threads")
             .arg(threads.to_string())
             .stdin(Stdio::piped())
-            .stdout(Stdio::piped());
-        for (width, height) in sizes {
-            command.arg("--size").arg(format!("{width}x{height}"));
-        }
-        let mut child = command
+            .stdout(Stdio::piped())
             .spawn()
             .with_context(|| format!("cannot start {python}; run tools/setup"))?;
         let (Some(requests), Some(replies)) = (child.stdin.take(), child.stdout.take()) else {
@@ -410,6 +425,12 @@ impl PythonPeer {
             requests,
             replies: BufReader::new(replies),
         };
+        for (width, height, pixels) in frames {
+            writeln!(peer.requests, "{width}x{height}")?;
+            peer.requests.write_all(pixels)?;
+        }
+        writeln!(peer.requests)?;
+        peer.requests.flush()?;
         let mut ready = String::new();
         peer.replies.read_line(&mut ready)?;
         if ready.trim() != "ready" {
@@ -418,17 +439,27 @@ impl PythonPeer {
         Ok(peer)
     }
 
-    /// Milliseconds of one `session.run` on a `width`×`height` input.
-    fn call(&mut self, width: usize, height: usize) -> Result<f64> {
+    /// One M_feat of the `width`×`height` frame it was given.
+    fn call(&mut self, width: usize, height: usize) -> Result<Call> {
         use std::io::Write as _;
         writeln!(self.requests, "{width}x{height}")?;
         self.requests.flush()?;
         let mut reply = String::new();
         self.replies.read_line(&mut reply)?;
-        reply
-            .trim()
-            .parse()
-            .with_context(|| format!("the python peer answered {reply:?}"))
+        let fields: Vec<f64> = reply
+            .split_whitespace()
+            .map(str::parse)
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("the python peer answered {reply:?}"))?;
+        let [wall_ms, cpu_ms, session_run_ms, m_feat] = fields[..] else {
+            bail!("the python peer answered {reply:?}, expected WALL_MS CPU_MS RUN_MS M_FEAT");
+        };
+        Ok(Call {
+            wall_ms,
+            cpu_ms,
+            session_run_ms,
+            m_feat,
+        })
     }
 }
 
@@ -440,92 +471,188 @@ impl Drop for PythonPeer {
     }
 }
 
-fn bench_score(seconds: f64, python: &str) -> Result<()> {
+/// The fastest wall-clock and the least CPU time of one side over a cell: other tenants' steal and
+/// cache traffic only ever add time, so the minimum is the best estimate of the work itself.
+#[derive(Debug, Clone, Copy)]
+struct Fastest {
+    wall_ms: f64,
+    cpu_ms: f64,
+    /// The least time a call spent outside ONNX Runtime's `Run`: the wrapper's own cost.
+    outside_session_run_ms: f64,
+    calls: usize,
+}
+
+impl Fastest {
+    const NONE: Fastest = Fastest {
+        wall_ms: f64::INFINITY,
+        cpu_ms: f64::INFINITY,
+        outside_session_run_ms: f64::INFINITY,
+        calls: 0,
+    };
+
+    fn add(&mut self, call: Call) {
+        self.wall_ms = self.wall_ms.min(call.wall_ms);
+        self.cpu_ms = self.cpu_ms.min(call.cpu_ms);
+        self.outside_session_run_ms = self
+            .outside_session_run_ms
+            .min(call.wall_ms - call.session_run_ms);
+        self.calls += 1;
+    }
+}
+
+fn parse_size(text: &str) -> Result<(usize, usize), String> {
+    text.split_once('x')
+        .and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?)))
+        .ok_or_else(|| format!("{text:?} is not WIDTHxHEIGHT, e.g. 160x120"))
+}
+
+fn bench_score(
+    seconds: f64,
+    python: &str,
+    models: &[String],
+    thread_counts: &[usize],
+    sizes: &[(usize, usize)],
+) -> Result<()> {
     use nighthawk_score::baseline::GrayImage;
     use nighthawk_score::r2d2::{R2d2, R2d2Config};
     use nighthawk_score::Scorer;
-    const SIZES: [(usize, usize); 4] = [(80, 60), (160, 120), (320, 240), (640, 480)];
-    const MODELS: [&str; 2] = ["r2d2", "faster2d2"];
+    const MIN_CALLS: usize = 8;
+    // Long enough for an ONNX Runtime worker that has just finished to stop spinning, so neither
+    // side's call competes with the other's idle threads.
+    const SETTLE: Duration = Duration::from_millis(30);
     let noise = |width: usize, height: usize| -> Vec<u8> {
         (0..width * height)
             .map(|i| (nighthawk_capture::sim::noise::splitmix64(i as u64) >> 56) as u8)
             .collect()
     };
+    let frames: Vec<(usize, usize, Vec<u8>)> = sizes
+        .iter()
+        .map(|&(width, height)| (width, height, noise(width, height)))
+        .collect();
     let mut rows = Vec::new();
-    for model in MODELS {
-        for threads in [1usize, 2] {
+    for model in models {
+        for &threads in thread_counts {
             let mut scorer = R2d2::new(&R2d2Config {
                 objective: nighthawk_score::r2d2::Objective::Mfeat,
                 model: model.to_owned(),
                 threads,
                 ..R2d2Config::default()
             })?;
-            // The same model file through onnxruntime's Python API, one call of it after each
-            // Rust call: both sides see the same machine, whatever the other tenants do.
-            let mut peer = PythonPeer::start(python, scorer.model_path(), threads, &SIZES);
+            // The same model file and frames through onnxruntime's Python API, one call of it
+            // after each Rust call: both sides see the same machine, whatever the other tenants do.
+            let mut peer = PythonPeer::start(python, scorer.model_path(), threads, &frames);
             if let Err(error) = &peer {
                 eprintln!("python peer not run: {error:#}");
             }
-            for (width, height) in SIZES {
-                let pixels = noise(width, height);
-                let image = GrayImage::new(width, height, width, &pixels)?;
-                let mut rust_ms = f64::INFINITY;
-                let mut python_ms = f64::INFINITY;
+            for (width, height, pixels) in &frames {
+                let (width, height) = (*width, *height);
+                let image = GrayImage::new(width, height, width, pixels)?;
+                let mut rust = Fastest::NONE;
+                let mut python = Fastest::NONE;
                 let started = Instant::now();
-                let mut calls = 0;
-                while calls < 4 || started.elapsed().as_secs_f64() < 2.0 * seconds {
-                    let call = Instant::now();
-                    scorer.score(&image)?;
-                    // The first call of each side warms it up and is not counted.
-                    if calls > 0 {
-                        rust_ms = rust_ms.min(call.elapsed().as_secs_f64() * 1000.0);
+                // The first call of each side warms it up and is not counted.
+                for call in 0.. {
+                    if call > MIN_CALLS && started.elapsed().as_secs_f64() >= 2.0 * seconds {
+                        break;
                     }
+                    let (wall, cpu) = (Instant::now(), process_cpu_s());
+                    let m_feat = scorer.score(&image)?.value;
+                    let ours = Call {
+                        wall_ms: wall.elapsed().as_secs_f64() * 1000.0,
+                        cpu_ms: (process_cpu_s() - cpu) * 1000.0,
+                        session_run_ms: scorer.last_session_run().as_secs_f64() * 1000.0,
+                        m_feat,
+                    };
+                    if call > 0 {
+                        rust.add(ours);
+                    }
+                    std::thread::sleep(SETTLE);
                     if let Ok(live) = &mut peer {
                         match live.call(width, height) {
-                            Ok(ms) if calls > 0 => python_ms = python_ms.min(ms),
-                            Ok(_) => {}
+                            Ok(theirs) => {
+                                if (theirs.m_feat - m_feat).abs() > 1e-6 * m_feat.abs().max(1e-6) {
+                                    bail!(
+                                        "{model} {width}x{height}: Python's M_feat {} differs from Rust's {m_feat}; the two sides are not doing the same work",
+                                        theirs.m_feat
+                                    );
+                                }
+                                if call > 0 {
+                                    python.add(theirs);
+                                }
+                            }
                             Err(error) => {
                                 eprintln!("python peer failed: {error:#}");
                                 peer = Err(error);
                             }
                         }
+                        std::thread::sleep(SETTLE);
                     }
-                    calls += 1;
                 }
-                rows.push((model, threads, width, height, rust_ms, python_ms));
+                rows.push((model, threads, width, height, rust, python));
             }
         }
     }
     println!(
-        "M_feat per frame (ort {}), ONNX Runtime at {}",
-        "2.0.0-rc.15",
+        "M_feat of a grey frame (ort 2.0.0-rc.15), ONNX Runtime at {}",
         nighthawk_score::onnx::runtime_library().map_or("?".into(), |p| p.display().to_string())
     );
     println!(
-        "(fastest call of each side, Rust and Python calls alternating for about {} s a cell; Rust includes the grey-to-tensor step and the reduction to M_feat, Python only session.run)",
+        "(both sides: grey uint8 frame → normalised tensor → session.run → M_feat, same model file, same frame, same value; \
+         Rust and Python calls alternate with {} ms between them for at least {} s and {MIN_CALLS} calls a side; \
+         fastest wall-clock call and least CPU time (process, all threads; the hypervisor's steal is not counted) of each side)",
+        SETTLE.as_millis(),
         2.0 * seconds
     );
     println!(
-        "| {:<10} | {:>7} | {:>8} | {:>10} | {:>9} | {:>12} | {:>16} |",
-        "model", "threads", "size", "Rust ms", "Rust fps", "Python ms", "Python / Rust"
+        "| {:<10} | {:>7} | {:>8} | {:>5} | {:>9} | {:>8} | {:>9} | {:>11} | {:>9} | {:>10} | {:>11} | {:>11} | {:>11} |",
+        "model", "threads", "size", "calls", "Rust ms", "Rust fps", "Python ms", "Python/Rust",
+        "Rust CPU", "Python CPU", "CPU Py/Rust", "Rust out µs", "Py out µs"
     );
     println!(
-        "|{:-<12}|{:-<9}|{:-<10}|{:-<12}|{:-<11}|{:-<14}|{:-<18}|",
-        "", "", "", "", "", "", ""
+        "|{:-<12}|{:-<9}|{:-<10}|{:-<7}|{:-<11}|{:-<10}|{:-<11}|{:-<13}|{:-<11}|{:-<12}|{:-<13}|{:-<13}|{:-<13}|",
+        "", "", "", "", "", "", "", "", "", "", "", "", ""
     );
-    for (model, threads, width, height, rust_ms, python_ms) in &rows {
-        let python = python_ms.is_finite().then_some(*python_ms);
+    let mut log_ratios = (0.0, 0.0, 0usize);
+    for (model, threads, width, height, rust, python) in &rows {
+        let python = (python.calls > 0).then_some(python);
+        let number = |value: Option<f64>, digits: usize| {
+            value.map_or("-".to_owned(), |v| format!("{v:.digits$}"))
+        };
+        if let Some(python) = python {
+            log_ratios.0 += (python.wall_ms / rust.wall_ms).ln();
+            log_ratios.1 += (python.cpu_ms / rust.cpu_ms).ln();
+            log_ratios.2 += 1;
+        }
         println!(
-            "| {:<10} | {:>7} | {:>8} | {:>10.2} | {:>9.1} | {:>12} | {:>16} |",
+            "| {:<10} | {:>7} | {:>8} | {:>5} | {:>9.2} | {:>8.1} | {:>9} | {:>11} | {:>9.2} | {:>10} | {:>11} | {:>11.0} | {:>11} |",
             model,
             threads,
             format!("{width}x{height}"),
-            rust_ms,
-            1000.0 / rust_ms,
-            python.map_or("-".to_owned(), |v| format!("{v:.2}")),
-            python.map_or("-".to_owned(), |v| format!("{:.2}x", v / rust_ms)),
+            rust.calls,
+            rust.wall_ms,
+            1000.0 / rust.wall_ms,
+            number(python.map(|p| p.wall_ms), 2),
+            number(python.map(|p| p.wall_ms / rust.wall_ms), 3),
+            rust.cpu_ms,
+            number(python.map(|p| p.cpu_ms), 2),
+            number(python.map(|p| p.cpu_ms / rust.cpu_ms), 3),
+            rust.outside_session_run_ms * 1000.0,
+            number(python.map(|p| p.outside_session_run_ms * 1000.0), 0),
         );
     }
+    if log_ratios.2 > 0 {
+        let cells = log_ratios.2 as f64;
+        println!(
+            "geometric mean over {} cells: Python/Rust {:.3} wall-clock, {:.3} CPU",
+            log_ratios.2,
+            (log_ratios.0 / cells).exp(),
+            (log_ratios.1 / cells).exp()
+        );
+    }
+    println!(
+        "(\"out µs\": the least time a call spent outside ONNX Runtime's Run — grey-to-tensor, the binding's \
+         own cost around Run, the reduction to M_feat — the only place the two sides' work differs)"
+    );
 
     println!("\nclassic metrics, objective extras and downsampling (one call)");
     println!("| {:<34} | {:>10} |", "step", "ms");
@@ -593,7 +720,13 @@ fn bench_score(seconds: f64, python: &str) -> Result<()> {
 
 pub fn run(which: Which) -> Result<()> {
     match which {
-        Which::Score { seconds, python } => bench_score(seconds, &python),
+        Which::Score {
+            seconds,
+            python,
+            models,
+            threads,
+            sizes,
+        } => bench_score(seconds, &python, &models, &threads, &sizes),
         Which::Sim { frames } => bench_sim(frames),
         Which::TransportPeer {
             service,

@@ -321,7 +321,9 @@ impl ParamUpdate {
     /// Every field that is set is in range. Receivers re-check: a value from another process is
     /// never trusted.
     pub fn validate(&self) -> Result<(), String> {
-        if !self.epsilon.is_nan() && !(self.epsilon.is_finite() && self.epsilon >= 0.0) {
+        // NaN means "not set"; anything else must be a finite, non-negative number.
+        let epsilon_ok = self.epsilon.is_nan() || (self.epsilon.is_finite() && self.epsilon >= 0.0);
+        if !epsilon_ok {
             return Err(format!("epsilon {} must be a number ≥ 0", self.epsilon));
         }
         if !self.epsilon_rel.is_nan() && !(0.0..=1.0).contains(&self.epsilon_rel) {

@@ -395,7 +395,7 @@ impl Parser {
                 return None;
             }
             None => Node::Mapping(marked_yaml::types::MarkedMappingNode::new_empty(
-                mapping.span().clone(),
+                *mapping.span(),
             )),
         };
 

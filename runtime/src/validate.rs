@@ -279,7 +279,7 @@ fn find_key_span(node: &marked_yaml::Node, field: &str) -> Option<marked_yaml::S
     match node {
         marked_yaml::Node::Mapping(mapping) => mapping.iter().find_map(|(key, value)| {
             if key.as_str() == field {
-                Some(key.span().clone())
+                Some(*key.span())
             } else {
                 find_key_span(value, field)
             }

@@ -191,14 +191,14 @@ impl EpisodeDriver {
             Some(episode) => (
                 episode.optimizer.observations().len() as u32,
                 episode.frames,
-                episode.last.clone(),
+                episode.last,
             ),
             None => (0, 0, None),
         };
         let (best_point, best_value) = match self.episode.as_ref().and_then(|e| e.optimizer.best())
         {
-            Some(best) => (best.point.clone(), best.value),
-            None => (self.current.clone(), self.best_value),
+            Some(best) => (best.point, best.value),
+            None => (self.current, self.best_value),
         };
         let (last_point, last_value) = last.map_or((None, f64::NAN), |(p, v)| (Some(p), v));
         OptimizerStatus {
@@ -242,7 +242,7 @@ impl EpisodeDriver {
             delta: self.params.early_stop_delta,
             ..EarlyStop::default()
         });
-        config.current_setting = Some(self.current.clone());
+        config.current_setting = Some(self.current);
         config
     }
 
@@ -287,7 +287,7 @@ impl EpisodeDriver {
                         reason = result.stop_reason.map_or("stopped", |r| r.as_str()),
                         "optimisation episode done"
                     );
-                    self.current = result.best.point.clone();
+                    self.current = result.best.point;
                     self.best_value = result.best.value;
                 }
                 OptimizerState::Normal
@@ -303,7 +303,7 @@ impl EpisodeDriver {
         let message = self.status_message(state);
         // Resume before the setpoint: a lockstep camera renders its next frame on the setpoint.
         self.robot(RobotAction::Resume)?;
-        let current = self.current.clone();
+        let current = self.current;
         self.send_setpoint(current, frame_seq)?;
         if let Some(output) = &self.optimum {
             output.send(OptimizerStatus {
@@ -327,7 +327,7 @@ impl EpisodeDriver {
         let timeout = self.params.timeout_frames;
         let Some(episode) = &mut self.episode else {
             // Nothing to change: restate the setting, which keeps a lockstep camera going.
-            let current = self.current.clone();
+            let current = self.current;
             return self.send_setpoint(current, score.frame_seq);
         };
         episode.frames += 1;
@@ -341,24 +341,24 @@ impl EpisodeDriver {
                 );
                 return self.finish(score.frame_seq, Some(reason));
             }
-            let point = evaluation.point.clone();
+            let point = evaluation.point;
             return self.send_setpoint(point, score.frame_seq);
         }
         if evaluation.settle_left > 0 {
             evaluation.settle_left -= 1;
-            let point = evaluation.point.clone();
+            let point = evaluation.point;
             return self.send_setpoint(point, score.frame_seq);
         }
         evaluation.values.push(score.value);
         if evaluation.values.len() < frames_per_eval {
-            let point = evaluation.point.clone();
+            let point = evaluation.point;
             return self.send_setpoint(point, score.frame_seq);
         }
         let value = evaluation.values.iter().sum::<f64>() / evaluation.values.len() as f64;
-        let point = evaluation.point.clone();
+        let point = evaluation.point;
         episode
             .optimizer
-            .tell(point.clone(), value)
+            .tell(point, value)
             .map_err(|e| OperatorError::Failed(e.to_string()))?;
         episode.last = Some((point, value));
         self.publish_status(OptimizerState::Optimizing)?;
@@ -372,7 +372,7 @@ impl EpisodeDriver {
             .optimizer
             .ask()
             .map_err(|e| OperatorError::Failed(e.to_string()))?;
-        let evaluation = Evaluation::new(next.clone(), self.params.settle_frames);
+        let evaluation = Evaluation::new(next, self.params.settle_frames);
         if let Some(episode) = &mut self.episode {
             episode.evaluation = evaluation;
         }

@@ -172,9 +172,6 @@ impl R2d2Maps<'_> {
 
     /// The paper's M_feat = mean(repeatability) · mean(reliability)², with both means.
     pub fn m_feat(&self) -> Utility {
-        let mean = |values: &[f32]| {
-            values.iter().map(|&v| v as f64).sum::<f64>() / values.len().max(1) as f64
-        };
         let repeatability = mean(self.repeatability);
         let reliability = mean(self.reliability);
         Utility {
@@ -185,6 +182,20 @@ impl R2d2Maps<'_> {
     }
 }
 
+/// Mean in f64 over eight running sums: one sum is a chain of dependent adds, four cycles each,
+/// which at 640x480 cost more than the rest of the work around the network pass together.
+fn mean(values: &[f32]) -> f64 {
+    let mut lanes = [0.0f64; 8];
+    let chunks = values.chunks_exact(lanes.len());
+    let rest: f64 = chunks.remainder().iter().map(|&v| v as f64).sum();
+    for chunk in chunks {
+        for (lane, &value) in lanes.iter_mut().zip(chunk) {
+            *lane += value as f64;
+        }
+    }
+    (lanes.iter().sum::<f64>() + rest) / values.len().max(1) as f64
+}
+
 pub struct R2d2 {
     session: Session,
     config: R2d2Config,
@@ -193,6 +204,9 @@ pub struct R2d2 {
     /// Grey level → normalised value per channel, so preprocessing is three lookups a pixel.
     lookup: [[f32; 256]; 3],
     name: String,
+    /// How long the last `session.run` took, so callers can tell ONNX Runtime's time from the
+    /// time this wrapper adds around it.
+    last_session_run: std::time::Duration,
 }
 
 fn session_error(path: &std::path::Path, error: impl std::fmt::Display) -> ScoreError {
@@ -279,11 +293,17 @@ impl R2d2 {
             model_path,
             input: Vec::new(),
             lookup,
+            last_session_run: std::time::Duration::ZERO,
         })
     }
 
     pub fn model_path(&self) -> &std::path::Path {
         &self.model_path
+    }
+
+    /// The duration of the last network pass alone (ONNX Runtime's `Run`).
+    pub fn last_session_run(&self) -> std::time::Duration {
+        self.last_session_run
     }
 
     /// Every objective of one frame from one network pass (for studies and `nighthawk score`).
@@ -321,10 +341,12 @@ impl R2d2 {
         let tensor =
             TensorRef::from_array_view(([1usize, 3, height, width], self.input.as_slice()))
                 .map_err(|error| ScoreError::Inference(error.to_string()))?;
+        let started = std::time::Instant::now();
         let outputs = self
             .session
             .run(ort::inputs!["image" => tensor])
             .map_err(|error| ScoreError::Inference(error.to_string()))?;
+        self.last_session_run = started.elapsed();
         let extract = |name: &str| -> Result<(usize, usize, &[f32]), ScoreError> {
             let value = outputs
                 .get(name)
@@ -376,6 +398,15 @@ impl Scorer for R2d2 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn mean_counts_every_value_including_the_tail_past_the_lanes() {
+        // 1003 values: 125 full lanes of 8 and a tail of 3 that a lane-only sum would drop.
+        let values: Vec<f32> = (0..1003).map(|i| i as f32).collect();
+        assert_eq!(mean(&values), 501.0);
+        assert_eq!(mean(&[2.0, 4.0]), 3.0);
+        assert_eq!(mean(&[]), 0.0);
+    }
 
     #[test]
     fn keypoints_are_thresholded_3x3_maxima_counted_once_per_plateau() {
