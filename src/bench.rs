@@ -317,19 +317,31 @@ fn process_cpu_s() -> f64 {
 }
 
 fn bench_sim(frames: u64) -> Result<()> {
-    use nighthawk_capture::sim::{SimConfig, Simulator};
+    use nighthawk_capture::sim::{Kernel, SimConfig, Simulator};
+    const ROUNDS: u64 = 10;
     println!("simulator render speed, 640x480 Mono8, walking inside the pipe, 15 ms exposure, LED at 50 %, {frames} frames per row");
     println!(
-        "(CPU ms/frame counts only this process: it is what frames/s would be on an idle machine)"
+        "(kernels alternate in {ROUNDS} rounds on the same simulator; CPU ms/frame counts only this process: \
+         it is what frames/s would be on an idle machine)"
     );
     println!(
-        "| {:<26} | {:>7} | {:>15} | {:>15} | {:>14} |",
-        "blur", "threads", "frames/s (wall)", "wall ms/frame", "CPU ms/frame"
+        "| {:<20} | {:>7} | {:>6} | {:>15} | {:>13} | {:>12} | {:>13} |",
+        "blur",
+        "threads",
+        "kernel",
+        "frames/s (wall)",
+        "wall ms/frame",
+        "CPU ms/frame",
+        "CPU vs scalar"
     );
     println!(
-        "|{:-<28}|{:-<9}|{:-<17}|{:-<17}|{:-<16}|",
-        "", "", "", "", ""
+        "|{:-<22}|{:-<9}|{:-<8}|{:-<17}|{:-<15}|{:-<14}|{:-<15}|",
+        "", "", "", "", "", "", ""
     );
+    let mut kernels = vec![Kernel::Scalar];
+    if Kernel::best() != Kernel::Scalar {
+        kernels.push(Kernel::best());
+    }
     for blur_samples in [1, 4] {
         for threads in [1, 2] {
             let config = SimConfig {
@@ -343,27 +355,39 @@ fn bench_sim(frames: u64) -> Result<()> {
             let mut sim = Simulator::new(config)?;
             sim.set_position_m(10.0);
             let mut pixels = vec![0u8; sim.frame_bytes()];
-            sim.render(&mut pixels);
-            let started = Instant::now();
-            let cpu_started = process_cpu_s();
-            for _ in 0..frames {
-                std::hint::black_box(sim.render(&mut pixels));
+            // (wall seconds, CPU seconds) per kernel.
+            let mut spent = vec![(0.0, 0.0); kernels.len()];
+            for _ in 0..ROUNDS {
+                for (kernel, spent) in kernels.iter().zip(&mut spent) {
+                    sim.set_kernel(*kernel);
+                    sim.render(&mut pixels);
+                    let started = Instant::now();
+                    let cpu_started = process_cpu_s();
+                    for _ in 0..frames.div_ceil(ROUNDS) {
+                        std::hint::black_box(sim.render(&mut pixels));
+                    }
+                    spent.0 += started.elapsed().as_secs_f64();
+                    spent.1 += process_cpu_s() - cpu_started;
+                }
             }
-            let seconds = started.elapsed().as_secs_f64();
-            let cpu_seconds = process_cpu_s() - cpu_started;
             let label = if blur_samples == 1 {
                 "none".to_owned()
             } else {
                 format!("{blur_samples} sub-frame samples")
             };
-            println!(
-                "| {:<26} | {:>7} | {:>15.0} | {:>15.2} | {:>14.2} |",
-                label,
-                threads,
-                frames as f64 / seconds,
-                seconds * 1000.0 / frames as f64,
-                cpu_seconds * 1000.0 / frames as f64
-            );
+            let rendered = (frames.div_ceil(ROUNDS) * ROUNDS) as f64;
+            for (kernel, (seconds, cpu_seconds)) in kernels.iter().zip(&spent) {
+                println!(
+                    "| {:<20} | {:>7} | {:>6} | {:>15.0} | {:>13.2} | {:>12.2} | {:>12.2}x |",
+                    label,
+                    threads,
+                    format!("{kernel:?}").to_lowercase(),
+                    rendered / seconds,
+                    seconds * 1000.0 / rendered,
+                    cpu_seconds * 1000.0 / rendered,
+                    spent[0].1 / cpu_seconds,
+                );
+            }
         }
     }
     Ok(())

@@ -4,6 +4,8 @@
 
 pub mod noise;
 mod optics;
+#[cfg(target_arch = "x86_64")]
+mod simd;
 mod world;
 
 use std::collections::VecDeque;
@@ -12,6 +14,7 @@ use nighthawk_messages::{FrameHeader, PixelFormat};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+pub use optics::Kernel;
 use optics::{Exposure, Geometry, Lighting, Optics, Scene, Sensor};
 use world::{Tile, Wall, WallSpec};
 
@@ -520,6 +523,16 @@ impl Simulator {
     }
 
     /// Moves the robot (for sweeps at chosen positions along the pipe).
+    /// How the inside-the-pipe loop runs (the fastest this CPU has, unless changed).
+    pub fn kernel(&self) -> Kernel {
+        self.optics.kernel()
+    }
+
+    /// Chooses the render kernel, for benchmarks and tests; `None` when this CPU cannot run it.
+    pub fn set_kernel(&mut self, kernel: Kernel) -> Option<Kernel> {
+        self.optics.set_kernel(kernel)
+    }
+
     pub fn set_position_m(&mut self, z_m: f64) {
         self.z_m = z_m;
     }
@@ -637,23 +650,28 @@ impl Simulator {
             work[band % threads].push((band * band_rows, out));
         }
         let optics = &self.optics;
-        let sum: u64 = std::thread::scope(|scope| {
-            let handles: Vec<_> = work
+        let render_bands = |bands: Vec<(usize, &mut [u8])>| {
+            bands
                 .into_iter()
-                .map(|bands| {
-                    let (scene, sensor, exposure) = (&scene, &sensor, &exposure);
-                    scope.spawn(move || {
-                        bands
-                            .into_iter()
-                            .map(|(start, out)| {
-                                let rows = start..(start + out.len() / row_bytes);
-                                optics.expose(scene, sensor, exposure, rows, out)
-                            })
-                            .sum::<u64>()
-                    })
+                .map(|(start, out)| {
+                    let rows = start..(start + out.len() / row_bytes);
+                    optics.expose(&scene, &sensor, &exposure, rows, out)
                 })
+                .sum::<u64>()
+        };
+        // This thread renders the first share itself: one thread fewer to start every frame.
+        let mut shares = work.into_iter();
+        let own = shares.next().unwrap_or_default();
+        let sum: u64 = std::thread::scope(|scope| {
+            let handles: Vec<_> = shares
+                .map(|bands| scope.spawn(|| render_bands(bands)))
                 .collect();
-            handles.into_iter().map(|h| h.join().unwrap_or(0)).sum()
+            let own_sum = render_bands(own);
+            own_sum
+                + handles
+                    .into_iter()
+                    .map(|h| h.join().unwrap_or(0))
+                    .sum::<u64>()
         });
         let mean_intensity = sum as f32 / (width * height * if rgb { 3 } else { 1 }) as f32;
 

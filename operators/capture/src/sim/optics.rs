@@ -11,6 +11,9 @@ use std::f32::consts::PI;
 use super::noise::{splitmix64, standard_normal};
 use super::world::{Tile, Wall, WallTap, DETAIL_PER_TEXEL};
 
+/// Sub-frame sample counts go up to this (the config's limit).
+pub(super) const MOST_SAMPLES: usize = 16;
+
 /// What the rays need to know of the scene's geometry (metres, the pipe axis is the z axis).
 #[derive(Debug, Clone, Copy)]
 pub struct Geometry {
@@ -53,20 +56,103 @@ struct Ray {
     ground_led: f32,
 }
 
+/// Every pixel's [`WallRay`], one array per field: eight neighbouring pixels load with one
+/// eight-lane load per field (see [`super::simd`]).
+#[derive(Default)]
+pub(super) struct WallRays {
+    pub(super) column0: Vec<u32>,
+    pub(super) column1: Vec<u32>,
+    pub(super) fu: Vec<f32>,
+    pub(super) rows_per_m: Vec<f32>,
+    pub(super) last_row: Vec<u32>,
+    pub(super) tile_row_texels: Vec<u32>,
+    pub(super) detail_column: Vec<u32>,
+    pub(super) grain: Vec<f32>,
+    pub(super) dz_m: Vec<f32>,
+    pub(super) led: Vec<f32>,
+    pub(super) spec: Vec<f32>,
+    pub(super) per_footprint_m: Vec<f32>,
+}
+
+impl WallRays {
+    fn push(&mut self, ray: WallRay) {
+        let WallRay {
+            tap,
+            dz_m,
+            led,
+            spec,
+            per_footprint_m,
+        } = ray;
+        self.column0.push(tap.column0);
+        self.column1.push(tap.column1);
+        self.fu.push(tap.fu);
+        self.rows_per_m.push(tap.rows_per_m);
+        self.last_row.push(tap.last_row);
+        self.tile_row_texels.push(tap.tile_row_texels);
+        self.detail_column.push(tap.detail_column);
+        self.grain.push(tap.grain);
+        self.dz_m.push(dz_m);
+        self.led.push(led);
+        self.spec.push(spec);
+        self.per_footprint_m.push(per_footprint_m);
+    }
+
+    #[inline(always)]
+    fn get(&self, index: usize) -> WallRay {
+        WallRay {
+            tap: WallTap {
+                column0: self.column0[index],
+                column1: self.column1[index],
+                fu: self.fu[index],
+                rows_per_m: self.rows_per_m[index],
+                last_row: self.last_row[index],
+                tile_row_texels: self.tile_row_texels[index],
+                detail_column: self.detail_column[index],
+                grain: self.grain[index],
+            },
+            dz_m: self.dz_m[index],
+            led: self.led[index],
+            spec: self.spec[index],
+            per_footprint_m: self.per_footprint_m[index],
+        }
+    }
+}
+
+/// How the inside-the-pipe mono loop and the sensor step run: eight pixels at a time where the
+/// CPU has AVX2, one at a time otherwise. Both give the same frames, bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    Scalar,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+}
+
+impl Kernel {
+    /// The fastest kernel this CPU runs.
+    pub fn best() -> Kernel {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            return Kernel::Avx2;
+        }
+        Kernel::Scalar
+    }
+}
+
 pub struct Optics {
     geometry: Geometry,
-    wall_rays: Vec<WallRay>,
+    wall_rays: WallRays,
     rays: Vec<Ray>,
+    kernel: Kernel,
 }
 
 /// Pixels rendered together: their radiance stays in L1 until the sensor step.
 const CHUNK: usize = 256;
 
 /// 1/n for every sub-frame sample count n the config allows (a division costs more).
-const INVERSE: [f32; 17] = {
-    let mut table = [0.0; 17];
+pub(super) static INVERSE: [f32; MOST_SAMPLES + 1] = {
+    let mut table = [0.0; MOST_SAMPLES + 1];
     let mut n = 1;
-    while n < 17 {
+    while n <= MOST_SAMPLES {
         table[n] = 1.0 / n as f32;
         n += 1;
     }
@@ -125,7 +211,7 @@ impl Optics {
         ];
         let r = g.radius_m;
         let mut rays = Vec::with_capacity(g.width * g.height);
-        let mut wall_rays = Vec::with_capacity(g.width * g.height);
+        let mut wall_rays = WallRays::default();
         for row in 0..g.height {
             for column in 0..g.width {
                 let x = (column as f32 + 0.5 - g.width as f32 / 2.0) / focal;
@@ -186,7 +272,23 @@ impl Optics {
             geometry,
             wall_rays,
             rays,
+            kernel: Kernel::best(),
         }
+    }
+
+    pub fn kernel(&self) -> Kernel {
+        self.kernel
+    }
+
+    /// Chooses the kernel (for benchmarks and the test that both give the same frames); `None`
+    /// when this CPU cannot run it.
+    pub fn set_kernel(&mut self, kernel: Kernel) -> Option<Kernel> {
+        #[cfg(target_arch = "x86_64")]
+        if kernel == Kernel::Avx2 && !std::arch::is_x86_feature_detected!("avx2") {
+            return None;
+        }
+        self.kernel = kernel;
+        Some(kernel)
     }
 }
 
@@ -309,8 +411,8 @@ impl Optics {
                 sky
             }
         };
-        let wall_ray = &self.wall_rays[index];
-        let wall = |hit_z: f32| wall_radiance(wall_ray, hit_z, scene, light, rgb);
+        let wall_ray = self.wall_rays.get(index);
+        let wall = |hit_z: f32| wall_radiance(&wall_ray, hit_z, scene, light, rgb);
 
         if z_m >= 0.0 && z_m <= scene.length_m {
             let hit = z_m + wall_ray.dz_m;
@@ -366,40 +468,55 @@ impl Optics {
         exposure: &Exposure<'_>,
         radiance: &mut [f32],
     ) {
-        let rays = &self.wall_rays[start..start + radiance.len()];
         let (z0, motion) = (exposure.start_z_m, exposure.motion_m);
-        let most = exposure.z_samples_m.len().max(1) as u32;
+        let most = exposure.z_samples_m.len().clamp(1, MOST_SAMPLES) as u32;
         let light = &exposure.lighting;
+        // The pixels the eight-lane kernel did; the loops below do the rest one at a time.
+        let done = match self.kernel {
+            Kernel::Scalar => 0,
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Kernel::Avx2` is only ever chosen where the CPU has AVX2.
+            Kernel::Avx2 => unsafe {
+                super::simd::inside_mono(&self.wall_rays, start, scene, exposure, most, radiance)
+            },
+        };
+        let dz_m = &self.wall_rays.dz_m[start..start + radiance.len()];
+        // Where the camera sees out of the far end at some point of the exposure: every kernel
+        // treats those as if they met the wall (a loop without branches runs fastest) and they
+        // are redone here.
+        let beyond_from_z = if most == 1 {
+            z0 + 0.5 * motion
+        } else {
+            z0 + motion
+        };
         if most == 1 {
-            // Every ray as if it met the wall (a loop without branches runs fastest), then the
-            // few that look out of the far end, again.
             let z = z0 + 0.5 * motion;
-            for (ray, value) in rays.iter().zip(radiance.iter_mut()) {
+            for (offset, value) in radiance.iter_mut().enumerate().skip(done) {
+                let ray = self.wall_rays.get(start + offset);
                 let hit = (z + ray.dz_m).min(scene.length_m);
-                *value = wall_radiance(ray, hit, scene, light, false)[0];
+                *value = wall_radiance(&ray, hit, scene, light, false)[0];
             }
-            for (offset, ray) in rays.iter().enumerate() {
-                if z + ray.dz_m > scene.length_m {
-                    radiance[offset] = self.mean_radiance(start + offset, scene, exposure)[0];
+        } else {
+            for (offset, value) in radiance.iter_mut().enumerate().skip(done) {
+                let ray = self.wall_rays.get(start + offset);
+                if beyond_from_z + ray.dz_m > scene.length_m {
+                    continue;
                 }
+                // One more than the whole pixels of motion (no libm `ceil` on baseline x86-64).
+                let samples = ((motion * ray.per_footprint_m) as u32 + 1).min(most) as usize;
+                let step = motion * INVERSE[samples];
+                let mut sum = 0.0;
+                for sample in 0..samples {
+                    let hit = z0 + step * (sample as f32 + 0.5) + ray.dz_m;
+                    sum += wall_radiance(&ray, hit, scene, light, false)[0];
+                }
+                *value = sum * INVERSE[samples];
             }
-            return;
         }
-        for (offset, (ray, value)) in rays.iter().zip(radiance.iter_mut()).enumerate() {
-            if z0 + motion + ray.dz_m > scene.length_m {
-                // Looking out of the far end at some point of the exposure.
-                *value = self.mean_radiance(start + offset, scene, exposure)[0];
-                continue;
+        for (offset, &dz_m) in dz_m.iter().enumerate() {
+            if beyond_from_z + dz_m > scene.length_m {
+                radiance[offset] = self.mean_radiance(start + offset, scene, exposure)[0];
             }
-            // One more than the whole pixels of motion (no libm `ceil` on baseline x86-64).
-            let samples = ((motion * ray.per_footprint_m) as u32 + 1).min(most) as usize;
-            let step = motion * INVERSE[samples];
-            let mut sum = 0.0;
-            for sample in 0..samples {
-                let hit = z0 + step * (sample as f32 + 0.5) + ray.dz_m;
-                sum += wall_radiance(ray, hit, scene, light, false)[0];
-            }
-            *value = sum * INVERSE[samples];
         }
     }
 

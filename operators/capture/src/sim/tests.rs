@@ -385,3 +385,47 @@ fn walking_during_a_long_exposure_blurs_the_near_floor() {
         "6 cm of motion hardly blurred the floor: {ratio}"
     );
 }
+
+#[test]
+fn every_kernel_renders_the_same_frames_bit_for_bit() {
+    let kernels = [Kernel::Scalar, Kernel::best()];
+    if kernels[1] == Kernel::Scalar {
+        eprintln!("this CPU runs only the scalar kernel; nothing to compare");
+        return;
+    }
+    // Sharp and blurred, LED glare on wet walls and darkness, and the far end coming into view
+    // (those pixels leave the fast loop); a width that is no multiple of 8 leaves a tail.
+    let cases = [
+        (1, 0.0, 8.0, 0.0),
+        (1, 0.4, 8.0, 1.0),
+        (4, 2.0, 8.0, 0.3),
+        (16, 2.0, 3.0, 1.0),
+        (4, 2.0, 17.0, 0.5),
+        (1, 0.4, 19.5, 0.5),
+    ];
+    for (blur_samples, speed_m_s, position_m, led_power) in cases {
+        let frames = kernels.map(|kernel| {
+            let mut sim = Simulator::new(SimConfig {
+                width: 165,
+                height: 120,
+                speed_m_s,
+                exposure_us: 30_000.0,
+                led_power,
+                blur_samples,
+                ..small()
+            })
+            .expect("valid config");
+            assert_eq!(sim.set_kernel(kernel), Some(kernel));
+            sim.set_position_m(position_m);
+            (0..2).map(|_| render(&mut sim).0).collect::<Vec<_>>()
+        });
+        assert!(mean(&frames[0][1]) > 1.0, "a black frame proves nothing");
+        for (frame, (scalar, fast)) in frames[0].iter().zip(&frames[1]).enumerate() {
+            let differing = scalar.iter().zip(fast).filter(|(a, b)| a != b).count();
+            assert_eq!(
+                differing, 0,
+                "{blur_samples} samples at {position_m} m, frame {frame}: {differing} pixels differ"
+            );
+        }
+    }
+}

@@ -31,7 +31,7 @@ struct Level {
     texels: Vec<[u8; 4]>,
 }
 
-const TILE: usize = 8;
+pub(super) const TILE: usize = 8;
 
 impl Level {
     fn empty(columns: usize, rows: usize) -> Level {
@@ -95,19 +95,19 @@ struct LevelShape {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct WallTap {
     /// Index parts of the two columns the bilinear filter blends (the level's base included).
-    column0: u32,
-    column1: u32,
+    pub(super) column0: u32,
+    pub(super) column1: u32,
     /// Weight of `column1`.
-    fu: f32,
+    pub(super) fu: f32,
     /// Rows of the tap's level per metre along the axis.
-    rows_per_m: f32,
+    pub(super) rows_per_m: f32,
     /// The level's last row and its texels per row of tiles (the row part of an index).
-    last_row: u32,
-    tile_row_texels: u32,
+    pub(super) last_row: u32,
+    pub(super) tile_row_texels: u32,
     /// Column in the fine-grain tile.
-    detail_column: u32,
+    pub(super) detail_column: u32,
     /// Relative amplitude of the fine grain that survives averaging over the pixel (0: none).
-    grain: f32,
+    pub(super) grain: f32,
 }
 
 /// The pipe wall unrolled: column = angle around the axis, row = distance along it, with a
@@ -115,17 +115,17 @@ pub struct WallTap {
 pub struct Wall {
     pub texel_m: f32,
     /// Fine-grain rows per metre along the axis.
-    detail_per_m: f32,
+    pub(super) detail_per_m: f32,
     /// Every mip level's texels (see [`Level`]), finest first, one after another: a lookup
     /// needs no per-level indirection.
-    texels: Vec<[u8; 4]>,
+    pub(super) texels: Vec<[u8; 4]>,
     levels: Vec<LevelShape>,
     /// Fine aggregate at a quarter of the texel size, in a small tile that stays in cache: it
     /// gives close walls their grain without a texture of hundreds of megabytes.
-    detail: Box<[u8; DETAIL_SIZE * DETAIL_SIZE]>,
+    pub(super) detail: Box<[u8; DETAIL_SIZE * DETAIL_SIZE]>,
 }
 
-const DETAIL_SIZE: usize = 256;
+pub(super) const DETAIL_SIZE: usize = 256;
 /// Fine-grain texels per wall texel.
 pub const DETAIL_PER_TEXEL: f32 = 4.0;
 /// Luminance of the algae tint (0.55, 1.0, 0.45) under Rec. 601 weights.

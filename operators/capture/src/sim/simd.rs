@@ -1,0 +1,299 @@
+//! The inside-the-pipe mono loop with AVX2: eight pixels per step. It performs the scalar code's
+//! operations in the scalar code's order (no fused multiply-adds, the same clamps and
+//! conversions), so both kernels render the same frames bit for bit — a test holds them to it.
+//! The loop does not auto-vectorise because every pixel reads the texture at its own place:
+//! here those reads are AVX2 gathers.
+
+use std::arch::x86_64::*;
+use std::f32::consts::PI;
+
+use super::optics::{Exposure, Scene, WallRays, INVERSE, MOST_SAMPLES};
+use super::world::{ALBEDO_SCALE, DETAIL_SIZE, TILE};
+
+const LANES: usize = 8;
+// Rows split into tiles with a shift and a mask.
+const _: () = assert!(TILE.is_power_of_two());
+
+/// Everything that is the same for every pixel of the frame, broadcast to eight lanes.
+struct Frame {
+    texels: *const i32,
+    last_texel: __m256i,
+    detail: *const i32,
+    detail_per_m: __m256,
+    ambient: *const f32,
+    last_ambient: __m256i,
+    last_ambient_f: __m256,
+    ambient_per_m: __m256,
+    led: __m256,
+    specular: __m256,
+}
+
+/// Eight neighbouring pixels' rays.
+struct Rays {
+    column0: __m256i,
+    column1: __m256i,
+    fu: __m256,
+    rows_per_m: __m256,
+    last_row: __m256i,
+    last_row_f: __m256,
+    tile_row_texels: __m256i,
+    detail_column: __m256i,
+    grain: __m256,
+    dz_m: __m256,
+    led: __m256,
+    spec: __m256,
+    per_footprint_m: __m256,
+}
+
+#[inline]
+#[target_feature(enable = "avx2")]
+fn splat(value: f32) -> __m256 {
+    _mm256_set1_ps(value)
+}
+
+#[inline]
+#[target_feature(enable = "avx2")]
+fn splat_i(value: u32) -> __m256i {
+    _mm256_set1_epi32(value as i32)
+}
+
+impl Rays {
+    /// The rays of pixels `index..index + 8`.
+    ///
+    /// # Safety
+    /// `index + 8` must not exceed the number of rays.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn load(rays: &WallRays, index: usize) -> Rays {
+        debug_assert!(index + LANES <= rays.dz_m.len());
+        // SAFETY (all loads): every field has one value per ray and the caller keeps
+        // index + 8 within them.
+        let f = |values: &[f32]| unsafe { _mm256_loadu_ps(values.as_ptr().add(index)) };
+        let u = |values: &[u32]| unsafe {
+            _mm256_loadu_si256(values.as_ptr().add(index) as *const __m256i)
+        };
+        let last_row = u(&rays.last_row);
+        Rays {
+            column0: u(&rays.column0),
+            column1: u(&rays.column1),
+            fu: f(&rays.fu),
+            rows_per_m: f(&rays.rows_per_m),
+            last_row,
+            // Rows are far below 2^24: the signed conversion is the scalar `as f32`.
+            last_row_f: _mm256_cvtepi32_ps(last_row),
+            tile_row_texels: u(&rays.tile_row_texels),
+            detail_column: u(&rays.detail_column),
+            grain: f(&rays.grain),
+            dz_m: f(&rays.dz_m),
+            led: f(&rays.led),
+            spec: f(&rays.spec),
+            per_footprint_m: f(&rays.per_footprint_m),
+        }
+    }
+}
+
+/// `Wall::sample` (mono) followed by `wall_radiance`, for eight hits along the axis.
+///
+/// # Safety
+/// `frame`'s pointers must come from [`Frame`]'s construction in [`inside_mono`], and the rays
+/// from the same wall.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn wall_radiance(frame: &Frame, ray: &Rays, hit_z: __m256) -> __m256 {
+    let zero = _mm256_setzero_ps();
+    let unit = splat(1.0 / 255.0);
+    let half = splat(0.5);
+    let byte = splat_i(0xFF);
+
+    // Fine grain: a byte of the detail tile, read as the aligned 32-bit word holding it so the
+    // gather never reads past the tile.
+    let detail_row = _mm256_and_si256(
+        _mm256_cvttps_epi32(_mm256_mul_ps(
+            _mm256_max_ps(hit_z, zero),
+            frame.detail_per_m,
+        )),
+        splat_i(DETAIL_SIZE as u32 - 1),
+    );
+    let detail_index = _mm256_and_si256(
+        _mm256_add_epi32(
+            _mm256_mullo_epi32(detail_row, splat_i(DETAIL_SIZE as u32)),
+            ray.detail_column,
+        ),
+        splat_i((DETAIL_SIZE * DETAIL_SIZE - 1) as u32),
+    );
+    // SAFETY: the index is masked into the tile and rounded down to a multiple of 4, so the
+    // four bytes read lie inside it.
+    let word = unsafe {
+        _mm256_i32gather_epi32::<1>(frame.detail, _mm256_andnot_si256(splat_i(3), detail_index))
+    };
+    let shift = _mm256_slli_epi32::<3>(_mm256_and_si256(detail_index, splat_i(3)));
+    let detail = _mm256_and_si256(_mm256_srlv_epi32(word, shift), byte);
+    let grain = _mm256_sub_ps(_mm256_mul_ps(_mm256_cvtepi32_ps(detail), unit), half);
+    let factor = _mm256_mul_ps(
+        splat(ALBEDO_SCALE),
+        _mm256_add_ps(splat(1.0), _mm256_mul_ps(ray.grain, grain)),
+    );
+
+    // Bilinear between the tap's two columns and the two rows around the hit.
+    let v = _mm256_min_ps(
+        _mm256_max_ps(
+            _mm256_sub_ps(_mm256_mul_ps(hit_z, ray.rows_per_m), half),
+            zero,
+        ),
+        ray.last_row_f,
+    );
+    let row0 = _mm256_cvttps_epi32(v);
+    let row1 = _mm256_min_epu32(_mm256_add_epi32(row0, splat_i(1)), ray.last_row);
+    let fv = _mm256_sub_ps(v, _mm256_cvtepi32_ps(row0));
+    let row_part = |row: __m256i| {
+        _mm256_add_epi32(
+            _mm256_mullo_epi32(
+                _mm256_srli_epi32::<{ TILE.trailing_zeros() as i32 }>(row),
+                ray.tile_row_texels,
+            ),
+            _mm256_slli_epi32::<{ TILE.trailing_zeros() as i32 }>(_mm256_and_si256(
+                row,
+                splat_i(TILE as u32 - 1),
+            )),
+        )
+    };
+    let (top, bottom) = (row_part(row0), row_part(row1));
+    // SAFETY: every index is clamped to the last texel, as in the scalar lookup.
+    let texel = |row: __m256i, column: __m256i| unsafe {
+        _mm256_i32gather_epi32::<4>(
+            frame.texels,
+            _mm256_min_epu32(_mm256_add_epi32(row, column), frame.last_texel),
+        )
+    };
+    let (a, b, c, d) = (
+        texel(top, ray.column0),
+        texel(top, ray.column1),
+        texel(bottom, ray.column0),
+        texel(bottom, ray.column1),
+    );
+    let lerp = |[a, b, c, d]: [__m256i; 4]| {
+        let [a, b, c, d] = [a, b, c, d].map(|t| _mm256_cvtepi32_ps(t));
+        let top = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(b, a), ray.fu));
+        let bottom = _mm256_add_ps(c, _mm256_mul_ps(_mm256_sub_ps(d, c), ray.fu));
+        _mm256_add_ps(top, _mm256_mul_ps(_mm256_sub_ps(bottom, top), fv))
+    };
+    // Texel bytes: albedo, wetness, algae, mono albedo.
+    let mono = [a, b, c, d].map(|t| _mm256_srli_epi32::<24>(t));
+    let wetness = [a, b, c, d].map(|t| _mm256_and_si256(_mm256_srli_epi32::<8>(t), byte));
+    let albedo = _mm256_mul_ps(lerp(mono), factor);
+    let wet = _mm256_mul_ps(lerp(wetness), unit);
+
+    // Ambient light, interpolated along the axis.
+    let index = _mm256_min_ps(
+        _mm256_max_ps(_mm256_mul_ps(hit_z, frame.ambient_per_m), zero),
+        frame.last_ambient_f,
+    );
+    let i0 = _mm256_min_epu32(_mm256_cvttps_epi32(index), frame.last_ambient);
+    let i1 = _mm256_min_epu32(_mm256_add_epi32(i0, splat_i(1)), frame.last_ambient);
+    let f = _mm256_sub_ps(index, _mm256_cvtepi32_ps(i0));
+    // SAFETY: both indices are clamped to the table's last entry.
+    let (a0, a1) = unsafe {
+        (
+            _mm256_i32gather_ps::<4>(frame.ambient, i0),
+            _mm256_i32gather_ps::<4>(frame.ambient, i1),
+        )
+    };
+    let ambient = _mm256_add_ps(
+        _mm256_mul_ps(a0, _mm256_sub_ps(splat(1.0), f)),
+        _mm256_mul_ps(a1, f),
+    );
+
+    let irradiance = _mm256_add_ps(ambient, _mm256_mul_ps(frame.led, ray.led));
+    let specular = _mm256_mul_ps(
+        _mm256_mul_ps(_mm256_mul_ps(frame.specular, wet), frame.led),
+        ray.spec,
+    );
+    _mm256_add_ps(
+        _mm256_mul_ps(_mm256_mul_ps(albedo, splat(1.0 / PI)), irradiance),
+        specular,
+    )
+}
+
+/// Mean radiance over the exposure of the pixels from `start` on, eight at a time, with
+/// `most` sub-frame samples at most; returns how many pixels it did (a multiple of eight), the
+/// caller does the rest. Pixels that see out of the far end are left for the caller to redo.
+///
+/// # Safety
+/// The CPU must have AVX2, and `rays` must be the rays of `scene.wall` with `start +
+/// radiance.len()` of them at least.
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn inside_mono(
+    rays: &WallRays,
+    start: usize,
+    scene: &Scene<'_>,
+    exposure: &Exposure<'_>,
+    most: u32,
+    radiance: &mut [f32],
+) -> usize {
+    assert!(start + radiance.len() <= rays.dz_m.len());
+    let wall = scene.wall;
+    let ambient = scene.ambient_w_m2;
+    let last_ambient = ambient.len().saturating_sub(1);
+    let light = &exposure.lighting;
+    let frame = Frame {
+        texels: wall.texels.as_ptr() as *const i32,
+        last_texel: splat_i(wall.texels.len().saturating_sub(1).min(i32::MAX as usize) as u32),
+        detail: wall.detail.as_ptr() as *const i32,
+        detail_per_m: splat(wall.detail_per_m),
+        ambient: ambient.as_ptr(),
+        last_ambient: splat_i(last_ambient as u32),
+        last_ambient_f: splat(last_ambient as f32),
+        ambient_per_m: splat(scene.ambient_samples_per_m),
+        led: splat(light.led_intensity_w_sr),
+        specular: splat(light.specular_strength),
+    };
+    if ambient.is_empty() || wall.texels.is_empty() {
+        return 0;
+    }
+    let (z0, motion) = (exposure.start_z_m, exposure.motion_m);
+    let most = most.clamp(1, MOST_SAMPLES as u32);
+    let done = radiance.len() / LANES * LANES;
+    for (group, out) in radiance[..done].chunks_exact_mut(LANES).enumerate() {
+        // SAFETY: `start + done` rays exist (asserted above).
+        let ray = unsafe { Rays::load(rays, start + group * LANES) };
+        let value = if most == 1 {
+            let hit = _mm256_min_ps(
+                _mm256_add_ps(splat(z0 + 0.5 * motion), ray.dz_m),
+                splat(scene.length_m),
+            );
+            // SAFETY: the frame and rays are this wall's.
+            unsafe { wall_radiance(&frame, &ray, hit) }
+        } else {
+            // As many samples as the motion spans pixel footprints, plus one, up to `most`.
+            let samples = _mm256_min_epu32(
+                _mm256_add_epi32(
+                    _mm256_cvttps_epi32(_mm256_mul_ps(splat(motion), ray.per_footprint_m)),
+                    splat_i(1),
+                ),
+                splat_i(most),
+            );
+            // SAFETY: every count is in 1..=MOST_SAMPLES, inside the table.
+            let inverse = unsafe { _mm256_i32gather_ps::<4>(INVERSE.as_ptr(), samples) };
+            let step = _mm256_mul_ps(splat(motion), inverse);
+            let mut counts = [0u32; LANES];
+            // SAFETY: `counts` holds eight u32.
+            unsafe { _mm256_storeu_si256(counts.as_mut_ptr() as *mut __m256i, samples) };
+            let deepest = counts.iter().copied().max().unwrap_or(1);
+            let mut sum = _mm256_setzero_ps();
+            for sample in 0..deepest {
+                let hit = _mm256_add_ps(
+                    _mm256_add_ps(splat(z0), _mm256_mul_ps(step, splat(sample as f32 + 0.5))),
+                    ray.dz_m,
+                );
+                // SAFETY: the frame and rays are this wall's.
+                let value = unsafe { wall_radiance(&frame, &ray, hit) };
+                let active = _mm256_castsi256_ps(_mm256_cmpgt_epi32(samples, splat_i(sample)));
+                sum = _mm256_blendv_ps(sum, _mm256_add_ps(sum, value), active);
+            }
+            _mm256_mul_ps(sum, inverse)
+        };
+        // SAFETY: `out` is eight f32.
+        unsafe { _mm256_storeu_ps(out.as_mut_ptr(), value) };
+    }
+    done
+}
