@@ -91,8 +91,13 @@ pub fn command(args: CommandArgs) -> Result<()> {
     };
     let timeout = Duration::try_from_secs_f64(args.timeout_s)
         .with_context(|| format!("--timeout-s {} is not a duration", args.timeout_s))?;
-    let reply = query(std::slice::from_ref(&args.connect), &key, &args.payload, timeout)
-        .with_context(|| format!("{key} via {}", args.connect))?;
+    let reply = query(
+        std::slice::from_ref(&args.connect),
+        &key,
+        &args.payload,
+        timeout,
+    )
+    .with_context(|| format!("{key} via {}", args.connect))?;
     println!("{}", serde_json::to_string_pretty(&reply)?);
     Ok(())
 }

@@ -560,21 +560,21 @@ impl Optics {
                     values.copy_from_slice(&mean[..channels]);
                 }
             }
-            sum += digitiser.digitise(start * channels, radiance, out);
+            sum += digitiser.digitise(self.kernel, start * channels, radiance, out);
         }
         sum
     }
 }
 
 /// The sensor's conversion of one frame's radiance into digital numbers.
-struct Digitiser {
-    to_electrons: f32,
-    dark_e: f32,
-    read_variance: f32,
-    full_well_e: f32,
-    dn_per_e: f32,
-    inverse_gamma: f32,
-    noise_seed: u64,
+pub(super) struct Digitiser {
+    pub(super) to_electrons: f32,
+    pub(super) dark_e: f32,
+    pub(super) read_variance: f32,
+    pub(super) full_well_e: f32,
+    pub(super) dn_per_e: f32,
+    pub(super) inverse_gamma: f32,
+    pub(super) noise_seed: u64,
 }
 
 impl Digitiser {
@@ -592,9 +592,18 @@ impl Digitiser {
 
     /// Turns mean radiance (of the values from `first` on, channels interleaved) into output
     /// values; returns their sum.
-    fn digitise(&self, first: usize, radiance: &[f32], out: &mut [u8]) -> u64 {
-        let mut sum = 0u64;
-        for (offset, (&radiance, value)) in radiance.iter().zip(out.iter_mut()).enumerate() {
+    fn digitise(&self, kernel: Kernel, first: usize, radiance: &[f32], out: &mut [u8]) -> u64 {
+        let (done, mut sum) = match kernel {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Kernel::Avx2` is only ever chosen where the CPU has AVX2.
+            Kernel::Avx2 if self.inverse_gamma == 1.0 => unsafe {
+                super::simd::digitise(self, first, radiance, out)
+            },
+            _ => (0, 0),
+        };
+        for (offset, (&radiance, value)) in
+            radiance.iter().zip(out.iter_mut()).enumerate().skip(done)
+        {
             let bits = splitmix64(
                 self.noise_seed ^ ((first + offset) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
             );

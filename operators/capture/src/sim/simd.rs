@@ -1,4 +1,4 @@
-//! The inside-the-pipe mono loop with AVX2: eight pixels per step. It performs the scalar code's
+//! The inside-the-pipe mono loop and the sensor step with AVX2: eight pixels per step. It performs the scalar code's
 //! operations in the scalar code's order (no fused multiply-adds, the same clamps and
 //! conversions), so both kernels render the same frames bit for bit — a test holds them to it.
 //! The loop does not auto-vectorise because every pixel reads the texture at its own place:
@@ -7,7 +7,7 @@
 use std::arch::x86_64::*;
 use std::f32::consts::PI;
 
-use super::optics::{Exposure, Scene, WallRays, INVERSE, MOST_SAMPLES};
+use super::optics::{Digitiser, Exposure, Scene, WallRays, INVERSE, MOST_SAMPLES};
 use super::world::{ALBEDO_SCALE, DETAIL_SIZE, TILE};
 
 const LANES: usize = 8;
@@ -296,4 +296,120 @@ pub(super) unsafe fn inside_mono(
         unsafe { _mm256_storeu_ps(out.as_mut_ptr(), value) };
     }
     done
+}
+
+/// The low 64 bits of `a · b` in each of four lanes (AVX2 has no 64-bit multiply).
+#[inline]
+#[target_feature(enable = "avx2")]
+fn mul_u64(a: __m256i, b: __m256i) -> __m256i {
+    let low = _mm256_mul_epu32(a, b);
+    let cross = _mm256_add_epi64(
+        _mm256_mul_epu32(_mm256_srli_epi64::<32>(a), b),
+        _mm256_mul_epu32(a, _mm256_srli_epi64::<32>(b)),
+    );
+    _mm256_add_epi64(low, _mm256_slli_epi64::<32>(cross))
+}
+
+/// [`super::noise::splitmix64`] in four lanes.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn splitmix64(x: __m256i) -> __m256i {
+    let x = _mm256_add_epi64(x, _mm256_set1_epi64x(0x9E37_79B9_7F4A_7C15u64 as i64));
+    let x = mul_u64(
+        _mm256_xor_si256(x, _mm256_srli_epi64::<30>(x)),
+        _mm256_set1_epi64x(0xBF58_476D_1CE4_E5B9u64 as i64),
+    );
+    let x = mul_u64(
+        _mm256_xor_si256(x, _mm256_srli_epi64::<27>(x)),
+        _mm256_set1_epi64x(0x94D0_49BB_1331_11EBu64 as i64),
+    );
+    _mm256_xor_si256(x, _mm256_srli_epi64::<31>(x))
+}
+
+/// The sum of the four 16-bit fields of each 64-bit lane (what
+/// [`super::noise::standard_normal`] adds up), in the lane's low 32 bits.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn sum_of_fields(bits: __m256i) -> __m256i {
+    let pairs = _mm256_add_epi32(
+        _mm256_and_si256(bits, _mm256_set1_epi32(0xFFFF)),
+        _mm256_srli_epi32::<16>(bits),
+    );
+    _mm256_add_epi32(pairs, _mm256_srli_epi64::<32>(pairs))
+}
+
+/// `Digitiser::digitise` without gamma, eight values per step; returns how many it did (a
+/// multiple of eight; the caller does the rest) and the sum of their output values.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn digitise(
+    sensor: &Digitiser,
+    first: usize,
+    radiance: &[f32],
+    out: &mut [u8],
+) -> (usize, u64) {
+    debug_assert_eq!(sensor.inverse_gamma, 1.0);
+    let count = radiance.len().min(out.len()) / LANES * LANES;
+    let seed = _mm256_set1_epi64x(sensor.noise_seed as i64);
+    let index_step = _mm256_set1_epi64x(0x9E37_79B9_7F4A_7C15u64 as i64);
+    // The low 32 bits of each 64-bit lane, in lane order, in the low half.
+    let low_words = _mm256_setr_epi32(0, 2, 4, 6, 0, 2, 4, 6);
+    let sqrt_3 = splat(3f32.sqrt());
+    let mut sums = _mm256_setzero_si256();
+    for (group, (radiance, out)) in radiance[..count]
+        .chunks_exact(LANES)
+        .zip(out[..count].chunks_exact_mut(LANES))
+        .enumerate()
+    {
+        let index = (first + group * LANES) as i64;
+        let bits = |from: i64| {
+            let indices = _mm256_setr_epi64x(from, from + 1, from + 2, from + 3);
+            sum_of_fields(splitmix64(_mm256_xor_si256(
+                seed,
+                mul_u64(indices, index_step),
+            )))
+        };
+        let (low, high) = (
+            _mm256_permutevar8x32_epi32(bits(index), low_words),
+            _mm256_permutevar8x32_epi32(bits(index + 4), low_words),
+        );
+        let fields = _mm256_permute2x128_si256::<0x20>(low, high);
+        let normal = _mm256_mul_ps(
+            _mm256_sub_ps(
+                _mm256_div_ps(_mm256_cvtepi32_ps(fields), splat(65536.0)),
+                splat(2.0),
+            ),
+            sqrt_3,
+        );
+        // SAFETY: `radiance` is eight f32.
+        let radiance = unsafe { _mm256_loadu_ps(radiance.as_ptr()) };
+        let mean_e = _mm256_add_ps(
+            _mm256_mul_ps(radiance, splat(sensor.to_electrons)),
+            splat(sensor.dark_e),
+        );
+        let sigma_e = _mm256_sqrt_ps(_mm256_add_ps(mean_e, splat(sensor.read_variance)));
+        let electrons = _mm256_min_ps(
+            _mm256_max_ps(
+                _mm256_add_ps(mean_e, _mm256_mul_ps(sigma_e, normal)),
+                _mm256_setzero_ps(),
+            ),
+            splat(sensor.full_well_e),
+        );
+        let dn = _mm256_mul_ps(electrons, splat(sensor.dn_per_e));
+        let values =
+            _mm256_cvttps_epi32(_mm256_min_ps(_mm256_add_ps(dn, splat(0.5)), splat(255.0)));
+        sums = _mm256_add_epi32(sums, values);
+        let mut lanes = [0i32; LANES];
+        // SAFETY: `lanes` holds eight i32.
+        unsafe { _mm256_storeu_si256(lanes.as_mut_ptr() as *mut __m256i, values) };
+        for (value, lane) in out.iter_mut().zip(lanes) {
+            *value = lane as u8;
+        }
+    }
+    let mut lanes = [0i32; LANES];
+    // SAFETY: `lanes` holds eight i32.
+    unsafe { _mm256_storeu_si256(lanes.as_mut_ptr() as *mut __m256i, sums) };
+    (count, lanes.iter().map(|&sum| sum as u64).sum())
 }

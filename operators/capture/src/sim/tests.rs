@@ -393,17 +393,21 @@ fn every_kernel_renders_the_same_frames_bit_for_bit() {
         eprintln!("this CPU runs only the scalar kernel; nothing to compare");
         return;
     }
-    // Sharp and blurred, LED glare on wet walls and darkness, and the far end coming into view
-    // (those pixels leave the fast loop); a width that is no multiple of 8 leaves a tail.
+    // Sharp and blurred, LED glare on wet walls and darkness, the far end coming into view
+    // (those pixels leave the fast loop), RGB and gamma (their sensor step differs); a width
+    // that is no multiple of 8 leaves a tail.
+    let mono = SimPixelFormat::Mono8;
     let cases = [
-        (1, 0.0, 8.0, 0.0),
-        (1, 0.4, 8.0, 1.0),
-        (4, 2.0, 8.0, 0.3),
-        (16, 2.0, 3.0, 1.0),
-        (4, 2.0, 17.0, 0.5),
-        (1, 0.4, 19.5, 0.5),
+        (1, 0.0, 8.0, 0.0, mono, 1.0),
+        (1, 0.4, 8.0, 1.0, mono, 1.0),
+        (4, 2.0, 8.0, 0.3, mono, 1.0),
+        (16, 2.0, 3.0, 1.0, mono, 1.0),
+        (4, 2.0, 17.0, 0.5, mono, 1.0),
+        (1, 0.4, 19.5, 0.5, mono, 1.0),
+        (4, 0.4, 8.0, 0.5, SimPixelFormat::Rgb8, 1.0),
+        (4, 0.4, 8.0, 0.5, mono, 2.2),
     ];
-    for (blur_samples, speed_m_s, position_m, led_power) in cases {
+    for (blur_samples, speed_m_s, position_m, led_power, pixel_format, gamma) in cases {
         let frames = kernels.map(|kernel| {
             let mut sim = Simulator::new(SimConfig {
                 width: 165,
@@ -412,6 +416,8 @@ fn every_kernel_renders_the_same_frames_bit_for_bit() {
                 exposure_us: 30_000.0,
                 led_power,
                 blur_samples,
+                pixel_format,
+                gamma,
                 ..small()
             })
             .expect("valid config");
