@@ -54,6 +54,42 @@ struct Ray {
     ground_x_m: f32,
     ground_dz_m: f32,
     ground_led: f32,
+    /// The LED beam's cos^n where the ray meets the headwall (the headwall is normal to the
+    /// axis, so it is the same at every distance).
+    headwall_beam: f32,
+}
+
+/// Every pixel's [`Ray`], one array per field, like [`WallRays`].
+#[derive(Default)]
+pub(super) struct Rays {
+    pub(super) dir: [Vec<f32>; 3],
+    pub(super) ground_x_m: Vec<f32>,
+    pub(super) ground_dz_m: Vec<f32>,
+    pub(super) ground_led: Vec<f32>,
+    pub(super) headwall_beam: Vec<f32>,
+}
+
+impl Rays {
+    fn push(&mut self, ray: Ray) {
+        for (axis, value) in self.dir.iter_mut().zip(ray.dir) {
+            axis.push(value);
+        }
+        self.ground_x_m.push(ray.ground_x_m);
+        self.ground_dz_m.push(ray.ground_dz_m);
+        self.ground_led.push(ray.ground_led);
+        self.headwall_beam.push(ray.headwall_beam);
+    }
+
+    #[inline(always)]
+    fn get(&self, index: usize) -> Ray {
+        Ray {
+            dir: [self.dir[0][index], self.dir[1][index], self.dir[2][index]],
+            ground_x_m: self.ground_x_m[index],
+            ground_dz_m: self.ground_dz_m[index],
+            ground_led: self.ground_led[index],
+            headwall_beam: self.headwall_beam[index],
+        }
+    }
 }
 
 /// Every pixel's [`WallRay`], one array per field: eight neighbouring pixels load with one
@@ -139,9 +175,9 @@ impl Kernel {
 }
 
 pub struct Optics {
-    geometry: Geometry,
-    wall_rays: WallRays,
-    rays: Vec<Ray>,
+    pub(super) geometry: Geometry,
+    pub(super) wall_rays: WallRays,
+    pub(super) rays: Rays,
     kernel: Kernel,
 }
 
@@ -210,7 +246,7 @@ impl Optics {
             0.0,
         ];
         let r = g.radius_m;
-        let mut rays = Vec::with_capacity(g.width * g.height);
+        let mut rays = Rays::default();
         let mut wall_rays = WallRays::default();
         for row in 0..g.height {
             for column in 0..g.width {
@@ -225,6 +261,7 @@ impl Optics {
                     dir,
                     ground_x_m: f32::NAN,
                     ground_dz_m: f32::NAN,
+                    headwall_beam: dir[2].max(0.0).powf(g.led_beam_exponent),
                     ..Ray::default()
                 };
                 let mut wall_ray = WallRay::default();
@@ -351,8 +388,8 @@ pub struct Exposure<'a> {
 }
 
 const ALGAE_TINT: [f32; 3] = [0.55, 1.0, 0.45];
-const HEADWALL_HALF_WIDTH_M: f32 = 3.0;
-const HEADWALL_TOP_M: f32 = 1.5;
+pub(super) const HEADWALL_HALF_WIDTH_M: f32 = 3.0;
+pub(super) const HEADWALL_TOP_M: f32 = 1.5;
 
 /// Radiance (per channel) of the wall where `ray` meets it, `hit_z` along the axis.
 #[inline(always)]
@@ -391,7 +428,7 @@ impl Optics {
         light: &Lighting,
         rgb: bool,
     ) -> [f32; 3] {
-        let ray = &self.rays[index];
+        let ray = self.rays.get(index);
         let g = &self.geometry;
         let led = light.led_intensity_w_sr;
         let sky = [
@@ -449,8 +486,7 @@ impl Optics {
                 .sample(x + HEADWALL_HALF_WIDTH_M, y + g.radius_m);
             let distance_sq = t_wall * t_wall;
             let cos_incidence = ray.dir[2];
-            let led_irradiance =
-                led * ray.dir[2].powf(g.led_beam_exponent) * cos_incidence / distance_sq;
+            let led_irradiance = led * ray.headwall_beam * cos_incidence / distance_sq;
             let value = albedo / PI * (0.5 * light.daylight_w_m2 + led_irradiance);
             return [value; 3];
         }
@@ -555,7 +591,16 @@ impl Optics {
             if inside && !exposure.rgb {
                 self.inside_mono(start, scene, exposure, radiance);
             } else {
-                for (offset, values) in radiance.chunks_exact_mut(channels).enumerate() {
+                // The pixels the eight-lane kernel did; the loop below does the rest.
+                let done = match self.kernel {
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: `Kernel::Avx2` is only ever chosen where the CPU has AVX2.
+                    Kernel::Avx2 if !exposure.rgb => unsafe {
+                        super::simd::general_mono(self, start, scene, exposure, radiance)
+                    },
+                    _ => 0,
+                };
+                for (offset, values) in radiance.chunks_exact_mut(channels).enumerate().skip(done) {
                     let mean = self.mean_radiance(start + offset, scene, exposure);
                     values.copy_from_slice(&mean[..channels]);
                 }

@@ -1,4 +1,5 @@
-//! The inside-the-pipe mono loop and the sensor step with AVX2: eight pixels per step. It performs the scalar code's
+//! The mono render loops (inside the pipe, and everywhere else) and the sensor step with AVX2:
+//! eight pixels per step. It performs the scalar code's
 //! operations in the scalar code's order (no fused multiply-adds, the same clamps and
 //! conversions), so both kernels render the same frames bit for bit — a test holds them to it.
 //! The loop does not auto-vectorise because every pixel reads the texture at its own place:
@@ -7,8 +8,11 @@
 use std::arch::x86_64::*;
 use std::f32::consts::PI;
 
-use super::optics::{Digitiser, Exposure, Scene, WallRays, INVERSE, MOST_SAMPLES};
-use super::world::{ALBEDO_SCALE, DETAIL_SIZE, TILE};
+use super::optics::{
+    Digitiser, Exposure, Optics, Scene, WallRays, HEADWALL_HALF_WIDTH_M, HEADWALL_TOP_M, INVERSE,
+    MOST_SAMPLES,
+};
+use super::world::{Tile, ALBEDO_SCALE, DETAIL_SIZE, TILE};
 
 const LANES: usize = 8;
 // Rows split into tiles with a shift and a mask.
@@ -26,6 +30,32 @@ struct Frame {
     ambient_per_m: __m256,
     led: __m256,
     specular: __m256,
+}
+
+impl Frame {
+    /// `None` when the scene has no ambient table or no texels (nothing to gather from).
+    #[target_feature(enable = "avx2")]
+    fn new(scene: &Scene<'_>, exposure: &Exposure<'_>) -> Option<Frame> {
+        let wall = scene.wall;
+        let ambient = scene.ambient_w_m2;
+        if ambient.is_empty() || wall.texels.is_empty() {
+            return None;
+        }
+        let last_ambient = ambient.len() - 1;
+        let light = &exposure.lighting;
+        Some(Frame {
+            texels: wall.texels.as_ptr() as *const i32,
+            last_texel: splat_i((wall.texels.len() - 1).min(i32::MAX as usize) as u32),
+            detail: wall.detail.as_ptr() as *const i32,
+            detail_per_m: splat(wall.detail_per_m),
+            ambient: ambient.as_ptr(),
+            last_ambient: splat_i(last_ambient as u32),
+            last_ambient_f: splat(last_ambient as f32),
+            ambient_per_m: splat(scene.ambient_samples_per_m),
+            led: splat(light.led_intensity_w_sr),
+            specular: splat(light.specular_strength),
+        })
+    }
 }
 
 /// Eight neighbouring pixels' rays.
@@ -231,25 +261,9 @@ pub(super) unsafe fn inside_mono(
     radiance: &mut [f32],
 ) -> usize {
     assert!(start + radiance.len() <= rays.dz_m.len());
-    let wall = scene.wall;
-    let ambient = scene.ambient_w_m2;
-    let last_ambient = ambient.len().saturating_sub(1);
-    let light = &exposure.lighting;
-    let frame = Frame {
-        texels: wall.texels.as_ptr() as *const i32,
-        last_texel: splat_i(wall.texels.len().saturating_sub(1).min(i32::MAX as usize) as u32),
-        detail: wall.detail.as_ptr() as *const i32,
-        detail_per_m: splat(wall.detail_per_m),
-        ambient: ambient.as_ptr(),
-        last_ambient: splat_i(last_ambient as u32),
-        last_ambient_f: splat(last_ambient as f32),
-        ambient_per_m: splat(scene.ambient_samples_per_m),
-        led: splat(light.led_intensity_w_sr),
-        specular: splat(light.specular_strength),
-    };
-    if ambient.is_empty() || wall.texels.is_empty() {
+    let Some(frame) = Frame::new(scene, exposure) else {
         return 0;
-    }
+    };
     let (z0, motion) = (exposure.start_z_m, exposure.motion_m);
     let most = most.clamp(1, MOST_SAMPLES as u32);
     let done = radiance.len() / LANES * LANES;
@@ -412,4 +426,179 @@ pub(super) unsafe fn digitise(
     // SAFETY: `lanes` holds eight i32.
     unsafe { _mm256_storeu_si256(lanes.as_mut_ptr() as *mut __m256i, sums) };
     (count, lanes.iter().map(|&sum| sum as u64).sum())
+}
+
+/// `Tile::sample` at eight points of a tile `general_mono` has checked.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn tile_sample(tile: &Tile, x_m: __m256, y_m: __m256) -> __m256 {
+    let texel = splat(tile.texel_m);
+    let mask = splat_i(tile.size as u32 - 1);
+    let cell = |v: __m256| {
+        _mm256_and_si256(
+            _mm256_cvttps_epi32(_mm256_floor_ps(_mm256_div_ps(v, texel))),
+            mask,
+        )
+    };
+    let index = _mm256_add_epi32(
+        _mm256_mullo_epi32(cell(y_m), splat_i(tile.size as u32)),
+        cell(x_m),
+    );
+    // SAFETY: row and column are masked into the tile, so the index is below size², and the
+    // aligned word holding it lies inside the tile (`general_mono` checks size² is a multiple
+    // of 4 and matches the texels).
+    let word = unsafe {
+        _mm256_i32gather_epi32::<1>(
+            tile.albedo.as_ptr() as *const i32,
+            _mm256_andnot_si256(splat_i(3), index),
+        )
+    };
+    let shift = _mm256_slli_epi32::<3>(_mm256_and_si256(index, splat_i(3)));
+    let albedo = _mm256_and_si256(_mm256_srlv_epi32(word, shift), splat_i(0xFF));
+    _mm256_mul_ps(_mm256_cvtepi32_ps(albedo), splat(ALBEDO_SCALE))
+}
+
+/// `Optics::radiance` (mono) with the camera at `z_m`, for eight pixels.
+///
+/// # Safety
+/// As [`wall_radiance`]; `index + 8` rays must exist.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn radiance_at(
+    optics: &Optics,
+    frame: &Frame,
+    wall_ray: &Rays,
+    index: usize,
+    z_m: f32,
+    scene: &Scene<'_>,
+    exposure: &Exposure<'_>,
+) -> __m256 {
+    let rays = &optics.rays;
+    let g = &optics.geometry;
+    let light = &exposure.lighting;
+    // SAFETY: the caller keeps index + 8 within the rays.
+    let load = |values: &[f32]| unsafe { _mm256_loadu_ps(values.as_ptr().add(index)) };
+    let (dir_x, dir_y, dir_z) = (load(&rays.dir[0]), load(&rays.dir[1]), load(&rays.dir[2]));
+    let (ground_x, ground_dz) = (load(&rays.ground_x_m), load(&rays.ground_dz_m));
+    let pi = splat(PI);
+    let daylight = splat(light.daylight_w_m2);
+    let z = splat(z_m);
+    let less = |a: __m256, b: __m256| _mm256_cmp_ps::<_CMP_LT_OQ>(a, b);
+
+    let sky = splat(light.daylight_w_m2 / PI * 1.1);
+    let ground_albedo = tile_sample(scene.ground, ground_x, _mm256_add_ps(z, ground_dz));
+    let ground = |led_factor: __m256| {
+        let value = _mm256_mul_ps(
+            _mm256_div_ps(ground_albedo, pi),
+            _mm256_add_ps(daylight, _mm256_mul_ps(frame.led, led_factor)),
+        );
+        _mm256_mul_ps(value, splat(0.95))
+    };
+    let beyond = _mm256_blendv_ps(sky, ground(_mm256_setzero_ps()), less(dir_y, splat(-1e-6)));
+    let hit = _mm256_add_ps(z, wall_ray.dz_m);
+    let length = splat(scene.length_m);
+    // SAFETY: the caller's frame and rays are this wall's.
+    let wall = || unsafe { wall_radiance(frame, wall_ray, hit) };
+    let up_to_length = _mm256_cmp_ps::<_CMP_LE_OQ>(hit, length);
+
+    if z_m >= 0.0 && z_m <= scene.length_m {
+        return _mm256_blendv_ps(beyond, wall(), up_to_length);
+    }
+    if z_m > scene.length_m {
+        return beyond;
+    }
+    // Outside, before the entrance: the headwall at z = 0 with the pipe's mouth in it.
+    let t_wall = _mm256_div_ps(splat(-z_m), dir_z);
+    let x = _mm256_add_ps(splat(g.camera_xy_m[0]), _mm256_mul_ps(t_wall, dir_x));
+    let y = _mm256_add_ps(splat(g.camera_xy_m[1]), _mm256_mul_ps(t_wall, dir_y));
+    let finite = less(
+        _mm256_andnot_ps(splat(-0.0), ground_dz),
+        splat(f32::INFINITY),
+    );
+    let ground_first = _mm256_and_ps(finite, less(ground_dz, _mm256_mul_ps(t_wall, dir_z)));
+    let mouth = less(
+        _mm256_add_ps(_mm256_mul_ps(x, x), _mm256_mul_ps(y, y)),
+        splat(g.radius_m * g.radius_m),
+    );
+    let into_pipe = _mm256_blendv_ps(
+        beyond,
+        _mm256_blendv_ps(beyond, wall(), up_to_length),
+        _mm256_cmp_ps::<_CMP_GE_OQ>(hit, _mm256_setzero_ps()),
+    );
+    let on_headwall = _mm256_and_ps(
+        less(
+            _mm256_andnot_ps(splat(-0.0), x),
+            splat(HEADWALL_HALF_WIDTH_M),
+        ),
+        less(y, splat(HEADWALL_TOP_M)),
+    );
+    let headwall_albedo = tile_sample(
+        scene.headwall,
+        _mm256_add_ps(x, splat(HEADWALL_HALF_WIDTH_M)),
+        _mm256_add_ps(y, splat(g.radius_m)),
+    );
+    let led_irradiance = _mm256_div_ps(
+        _mm256_mul_ps(_mm256_mul_ps(frame.led, load(&rays.headwall_beam)), dir_z),
+        _mm256_mul_ps(t_wall, t_wall),
+    );
+    let headwall = _mm256_mul_ps(
+        _mm256_div_ps(headwall_albedo, pi),
+        _mm256_add_ps(splat(0.5 * light.daylight_w_m2), led_irradiance),
+    );
+    let mut value = _mm256_blendv_ps(beyond, headwall, on_headwall);
+    value = _mm256_blendv_ps(value, into_pipe, mouth);
+    value = _mm256_blendv_ps(value, ground(load(&rays.ground_led)), ground_first);
+    // A ray that does not go towards the headwall sees what is beyond.
+    _mm256_blendv_ps(
+        beyond,
+        value,
+        _mm256_cmp_ps::<_CMP_GT_OQ>(dir_z, splat(1e-6)),
+    )
+}
+
+/// Mono radiance averaged over the frame's sub-frame samples (`Optics::mean_radiance`) of the
+/// pixels from `start` on, eight at a time, wherever the camera is; returns how many pixels it
+/// did (a multiple of eight), the caller does the rest.
+///
+/// # Safety
+/// The CPU must have AVX2, and `optics` must be the optics of `scene`'s wall with `start +
+/// radiance.len()` rays at least.
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn general_mono(
+    optics: &Optics,
+    start: usize,
+    scene: &Scene<'_>,
+    exposure: &Exposure<'_>,
+    radiance: &mut [f32],
+) -> usize {
+    assert!(start + radiance.len() <= optics.rays.ground_led.len());
+    assert!(start + radiance.len() <= optics.wall_rays.dz_m.len());
+    let readable = |tile: &Tile| {
+        tile.size.is_power_of_two()
+            && tile.albedo.len() == tile.size * tile.size
+            && tile.albedo.len().is_multiple_of(4)
+    };
+    let Some(frame) = Frame::new(scene, exposure) else {
+        return 0;
+    };
+    if !readable(scene.ground) || !readable(scene.headwall) || exposure.z_samples_m.is_empty() {
+        return 0;
+    }
+    let samples = splat(exposure.z_samples_m.len() as f32);
+    let done = radiance.len() / LANES * LANES;
+    for (group, out) in radiance[..done].chunks_exact_mut(LANES).enumerate() {
+        let index = start + group * LANES;
+        // SAFETY: `start + done` rays exist (asserted above).
+        let wall_ray = unsafe { Rays::load(&optics.wall_rays, index) };
+        let mut sum = _mm256_setzero_ps();
+        for &z_m in exposure.z_samples_m {
+            // SAFETY: as above; the frame is this scene's.
+            let value =
+                unsafe { radiance_at(optics, &frame, &wall_ray, index, z_m, scene, exposure) };
+            sum = _mm256_add_ps(sum, value);
+        }
+        // SAFETY: `out` is eight f32.
+        unsafe { _mm256_storeu_ps(out.as_mut_ptr(), _mm256_div_ps(sum, samples)) };
+    }
+    done
 }

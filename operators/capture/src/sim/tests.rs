@@ -394,38 +394,58 @@ fn every_kernel_renders_the_same_frames_bit_for_bit() {
         return;
     }
     // Sharp and blurred, LED glare on wet walls and darkness, the far end coming into view
-    // (those pixels leave the fast loop), RGB and gamma (their sensor step differs); a width
-    // that is no multiple of 8 leaves a tail.
+    // (those pixels leave the fast loop), RGB and gamma (their sensor step differs), outside;
+    // a width that is no multiple of 8 leaves a tail.
     let mono = SimPixelFormat::Mono8;
+    let inside = (30_000.0, 1.0);
+    // (exposure µs, daylight scale): outside frames need short exposures or dimmer daylight
+    // not to saturate, and a saturated pixel would hide a difference.
     let cases = [
-        (1, 0.0, 8.0, 0.0, mono, 1.0),
-        (1, 0.4, 8.0, 1.0, mono, 1.0),
-        (4, 2.0, 8.0, 0.3, mono, 1.0),
-        (16, 2.0, 3.0, 1.0, mono, 1.0),
-        (4, 2.0, 17.0, 0.5, mono, 1.0),
-        (1, 0.4, 19.5, 0.5, mono, 1.0),
-        (4, 0.4, 8.0, 0.5, SimPixelFormat::Rgb8, 1.0),
-        (4, 0.4, 8.0, 0.5, mono, 2.2),
+        (1, 0.0, 8.0, 0.0, mono, 1.0, inside),
+        (1, 0.4, 8.0, 1.0, mono, 1.0, (10_000.0, 1.0)),
+        (4, 2.0, 8.0, 0.3, mono, 1.0, inside),
+        (16, 2.0, 3.0, 1.0, mono, 1.0, (10_000.0, 1.0)),
+        (4, 2.0, 17.0, 0.5, mono, 1.0, (8_000.0, 0.02)),
+        (1, 0.4, 19.5, 0.5, mono, 1.0, (100.0, 1.0)),
+        (4, 0.4, 8.0, 0.5, SimPixelFormat::Rgb8, 1.0, inside),
+        (4, 0.4, 8.0, 0.5, mono, 2.2, inside),
+        // Outside (ground, headwall, the pipe's mouth, sky), across the entrance, past the exit.
+        (1, 0.4, -2.0, 0.5, mono, 1.0, (100.0, 1.0)),
+        (4, 2.0, -4.5, 1.0, mono, 1.0, (3_000.0, 0.02)),
+        (4, 2.0, -0.03, 1.0, mono, 1.0, (8_000.0, 0.02)),
+        (1, 0.4, 21.0, 0.5, mono, 1.0, (50.0, 1.0)),
     ];
-    for (blur_samples, speed_m_s, position_m, led_power, pixel_format, gamma) in cases {
+    for (blur_samples, speed_m_s, position_m, led_power, pixel_format, gamma, light) in cases {
+        let (exposure_us, daylight_scale) = light;
         let frames = kernels.map(|kernel| {
+            let config = small();
             let mut sim = Simulator::new(SimConfig {
                 width: 165,
                 height: 120,
                 speed_m_s,
-                exposure_us: 30_000.0,
+                exposure_us,
+                daylight_w_m2: config.daylight_w_m2 * daylight_scale,
                 led_power,
                 blur_samples,
                 pixel_format,
                 gamma,
-                ..small()
+                // Coarser texels: the world builds four times faster, and the kernels still
+                // sample every mip level.
+                texture_mm: 10.0,
+                ..config
             })
             .expect("valid config");
             assert_eq!(sim.set_kernel(kernel), Some(kernel));
             sim.set_position_m(position_m);
             (0..2).map(|_| render(&mut sim).0).collect::<Vec<_>>()
         });
-        assert!(mean(&frames[0][1]) > 1.0, "a black frame proves nothing");
+        let saturated = frames[0][1].iter().filter(|&&p| p == 255).count();
+        assert!(
+            mean(&frames[0][1]) > 1.0 && saturated < frames[0][1].len() * 9 / 10,
+            "at {position_m} m the frame is black or saturated (mean {}, {saturated} at 255): it would prove nothing",
+            mean(&frames[0][1])
+        );
+
         for (frame, (scalar, fast)) in frames[0].iter().zip(&frames[1]).enumerate() {
             let differing = scalar.iter().zip(fast).filter(|(a, b)| a != b).count();
             assert_eq!(
