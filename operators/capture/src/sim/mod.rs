@@ -670,7 +670,12 @@ impl Simulator {
             own_sum
                 + handles
                     .into_iter()
-                    .map(|h| h.join().unwrap_or(0))
+                    // A render thread that panicked left its rows unwritten: pass the panic on
+                    // (the runtime reports the node) rather than publish a partly dark frame.
+                    .map(|h| {
+                        h.join()
+                            .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+                    })
                     .sum::<u64>()
         });
         let mean_intensity = sum as f32 / (width * height * if rgb { 3 } else { 1 }) as f32;
