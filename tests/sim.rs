@@ -73,11 +73,7 @@ fn sim_command_rejects_a_bad_config_with_its_position() {
 #[test]
 fn a_lockstep_sim_graph_walks_through_the_culvert_and_stops_itself() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let params = SMALL
-        .lines()
-        .map(|l| l.replace(": ", ": "))
-        .collect::<Vec<_>>()
-        .join(", ");
+    let params = SMALL.lines().collect::<Vec<_>>().join(", ");
     let graph = dir.path().join("walk.yaml");
     std::fs::write(
         &graph,

@@ -100,8 +100,7 @@ fn a_frame_below_the_receptive_field_is_a_clear_error() {
     let image = GrayImage::new(8, 8, 8, &pixels).expect("image");
     let error = scorer
         .infer(&image, |maps| maps.m_feat())
-        .err()
-        .expect("rejected");
+        .expect_err("rejected");
     assert!(error.to_string().contains("receptive field"), "{error}");
 }
 

@@ -251,9 +251,9 @@ fn auto_exposure_reaches_half_scale_outside_and_pins_at_the_limit_deep_inside() 
     .expect("valid config");
     sim.set_position_m(-4.0);
     sim.set_paused(true);
-    let converged = (0..30).find_map(|frame| {
+    let converged = (0..30).find(|_| {
         let (_, info) = render(&mut sim);
-        ((info.mean_intensity - 127.5).abs() < 10.0).then_some(frame)
+        (info.mean_intensity - 127.5).abs() < 10.0
     });
     assert!(
         converged.is_some_and(|frame| frame < 20),
