@@ -530,6 +530,37 @@ impl Fastest {
     }
 }
 
+/// The median of `values` and a 95 % bootstrap interval of it (1000 deterministic resamples);
+/// `None` for no values.
+fn median_with_interval(values: &[f64]) -> Option<(f64, f64, f64)> {
+    fn median(values: &mut [f64]) -> f64 {
+        values.sort_by(f64::total_cmp);
+        let n = values.len();
+        if n % 2 == 1 {
+            values[n / 2]
+        } else {
+            (values[n / 2 - 1] + values[n / 2]) / 2.0
+        }
+    }
+    if values.is_empty() {
+        return None;
+    }
+    let centre = median(&mut values.to_vec());
+    let mut sample = vec![0.0; values.len()];
+    let mut medians: Vec<f64> = (0..1000u64)
+        .map(|round| {
+            for (i, value) in sample.iter_mut().enumerate() {
+                let pick = nighthawk_capture::sim::noise::splitmix64(round << 32 | i as u64)
+                    % values.len() as u64;
+                *value = values[pick as usize];
+            }
+            median(&mut sample)
+        })
+        .collect();
+    medians.sort_by(f64::total_cmp);
+    Some((centre, medians[25], medians[974]))
+}
+
 fn parse_size(text: &str) -> Result<(usize, usize), String> {
     text.split_once('x')
         .and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?)))
@@ -579,6 +610,8 @@ fn bench_score(
                 let image = GrayImage::new(width, height, width, pixels)?;
                 let mut rust = Fastest::NONE;
                 let mut python = Fastest::NONE;
+                // Python/Rust wall-clock ratio of each pair of neighbouring calls.
+                let mut pair_ratios = Vec::new();
                 let started = Instant::now();
                 // The first call of each side warms it up and is not counted.
                 for call in 0.. {
@@ -608,6 +641,7 @@ fn bench_score(
                                 }
                                 if call > 0 {
                                     python.add(theirs);
+                                    pair_ratios.push(theirs.wall_ms / ours.wall_ms);
                                 }
                             }
                             Err(error) => {
@@ -618,7 +652,8 @@ fn bench_score(
                         std::thread::sleep(SETTLE);
                     }
                 }
-                rows.push((model, threads, width, height, rust, python));
+                let paired = median_with_interval(&pair_ratios);
+                rows.push((model, threads, width, height, rust, python, paired));
             }
         }
     }
@@ -634,16 +669,16 @@ fn bench_score(
         2.0 * seconds
     );
     println!(
-        "| {:<10} | {:>7} | {:>8} | {:>5} | {:>9} | {:>8} | {:>9} | {:>11} | {:>9} | {:>10} | {:>11} | {:>11} | {:>11} |",
+        "| {:<10} | {:>7} | {:>8} | {:>5} | {:>9} | {:>8} | {:>9} | {:>11} | {:>21} | {:>9} | {:>10} | {:>11} | {:>11} | {:>11} |",
         "model", "threads", "size", "calls", "Rust ms", "Rust fps", "Python ms", "Python/Rust",
-        "Rust CPU", "Python CPU", "CPU Py/Rust", "Rust out µs", "Py out µs"
+        "pairs: median [95 %]", "Rust CPU", "Python CPU", "CPU Py/Rust", "Rust out µs", "Py out µs"
     );
     println!(
-        "|{:-<12}|{:-<9}|{:-<10}|{:-<7}|{:-<11}|{:-<10}|{:-<11}|{:-<13}|{:-<11}|{:-<12}|{:-<13}|{:-<13}|{:-<13}|",
-        "", "", "", "", "", "", "", "", "", "", "", "", ""
+        "|{:-<12}|{:-<9}|{:-<10}|{:-<7}|{:-<11}|{:-<10}|{:-<11}|{:-<13}|{:-<23}|{:-<11}|{:-<12}|{:-<13}|{:-<13}|{:-<13}|",
+        "", "", "", "", "", "", "", "", "", "", "", "", "", ""
     );
     let mut log_ratios = (0.0, 0.0, 0usize);
-    for (model, threads, width, height, rust, python) in &rows {
+    for (model, threads, width, height, rust, python, paired) in &rows {
         let python = (python.calls > 0).then_some(python);
         let number = |value: Option<f64>, digits: usize| {
             value.map_or("-".to_owned(), |v| format!("{v:.digits$}"))
@@ -654,7 +689,7 @@ fn bench_score(
             log_ratios.2 += 1;
         }
         println!(
-            "| {:<10} | {:>7} | {:>8} | {:>5} | {:>9.2} | {:>8.1} | {:>9} | {:>11} | {:>9.2} | {:>10} | {:>11} | {:>11.0} | {:>11} |",
+            "| {:<10} | {:>7} | {:>8} | {:>5} | {:>9.2} | {:>8.1} | {:>9} | {:>11} | {:>21} | {:>9.2} | {:>10} | {:>11} | {:>11.0} | {:>11} |",
             model,
             threads,
             format!("{width}x{height}"),
@@ -663,6 +698,9 @@ fn bench_score(
             1000.0 / rust.wall_ms,
             number(python.map(|p| p.wall_ms), 2),
             number(python.map(|p| p.wall_ms / rust.wall_ms), 3),
+            paired.map_or("-".to_owned(), |(median, low, high)| format!(
+                "{median:.3} [{low:.3}, {high:.3}]"
+            )),
             rust.cpu_ms,
             number(python.map(|p| p.cpu_ms), 2),
             number(python.map(|p| p.cpu_ms / rust.cpu_ms), 3),
@@ -679,6 +717,10 @@ fn bench_score(
             (log_ratios.1 / cells).exp()
         );
     }
+    println!(
+        "(\"pairs\": the Python/Rust ratio of each Rust call and the Python call after it, their median and a \
+         bootstrap interval of the median: a cell whose interval holds 1.0 shows no difference)"
+    );
     println!(
         "(\"out µs\": the least time a call spent outside ONNX Runtime's Run — grey-to-tensor, the binding's \
          own cost around Run, the reduction to M_feat — the only place the two sides' work differs)"
@@ -815,5 +857,27 @@ pub fn run(which: Which) -> Result<()> {
             }
             Ok(())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::median_with_interval;
+
+    #[test]
+    fn the_median_interval_holds_the_median_and_shrinks_to_it_for_equal_values() {
+        assert_eq!(median_with_interval(&[]), None);
+        assert_eq!(
+            median_with_interval(&[1.0, 1.0, 1.0]),
+            Some((1.0, 1.0, 1.0))
+        );
+        let (median, low, high) =
+            median_with_interval(&[0.9, 1.3, 1.0, 1.1, 0.95, 1.05]).expect("values");
+        assert_eq!(median, (1.0 + 1.05) / 2.0);
+        assert!(
+            low <= median && median <= high && low < high,
+            "{low} {median} {high}"
+        );
+        assert!(low >= 0.9 && high <= 1.3);
     }
 }
