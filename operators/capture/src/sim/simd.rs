@@ -1,9 +1,8 @@
 //! The mono render loops (inside the pipe, and everywhere else) and the sensor step with AVX2:
-//! eight pixels per step. It performs the scalar code's
-//! operations in the scalar code's order (no fused multiply-adds, the same clamps and
-//! conversions), so both kernels render the same frames bit for bit — a test holds them to it.
-//! The loop does not auto-vectorise because every pixel reads the texture at its own place:
-//! here those reads are AVX2 gathers.
+//! eight pixels per step. They perform the scalar code's operations in the scalar code's order
+//! (no fused multiply-adds, the same clamps and conversions), so both kernels render the same
+//! frames bit for bit — a test holds them to it. The scalar loops do not auto-vectorise because
+//! every pixel reads the texture at its own place: here those reads are AVX2 gathers.
 
 use std::arch::x86_64::*;
 use std::f32::consts::PI;
@@ -58,8 +57,8 @@ impl Frame {
     }
 }
 
-/// Eight neighbouring pixels' rays.
-struct Rays {
+/// Eight neighbouring pixels' wall rays.
+struct WallLanes {
     column0: __m256i,
     column1: __m256i,
     fu: __m256,
@@ -87,14 +86,14 @@ fn splat_i(value: u32) -> __m256i {
     _mm256_set1_epi32(value as i32)
 }
 
-impl Rays {
+impl WallLanes {
     /// The rays of pixels `index..index + 8`.
     ///
     /// # Safety
     /// `index + 8` must not exceed the number of rays.
     #[inline]
     #[target_feature(enable = "avx2")]
-    unsafe fn load(rays: &WallRays, index: usize) -> Rays {
+    unsafe fn load(rays: &WallRays, index: usize) -> WallLanes {
         debug_assert!(index + LANES <= rays.dz_m.len());
         // SAFETY (all loads): every field has one value per ray and the caller keeps
         // index + 8 within them.
@@ -103,7 +102,7 @@ impl Rays {
             _mm256_loadu_si256(values.as_ptr().add(index) as *const __m256i)
         };
         let last_row = u(&rays.last_row);
-        Rays {
+        WallLanes {
             column0: u(&rays.column0),
             column1: u(&rays.column1),
             fu: f(&rays.fu),
@@ -129,7 +128,7 @@ impl Rays {
 /// from the same wall.
 #[inline]
 #[target_feature(enable = "avx2")]
-unsafe fn wall_radiance(frame: &Frame, ray: &Rays, hit_z: __m256) -> __m256 {
+unsafe fn wall_radiance(frame: &Frame, ray: &WallLanes, hit_z: __m256) -> __m256 {
     let zero = _mm256_setzero_ps();
     let unit = splat(1.0 / 255.0);
     let half = splat(0.5);
@@ -269,7 +268,7 @@ pub(super) unsafe fn inside_mono(
     let done = radiance.len() / LANES * LANES;
     for (group, out) in radiance[..done].chunks_exact_mut(LANES).enumerate() {
         // SAFETY: `start + done` rays exist (asserted above).
-        let ray = unsafe { Rays::load(rays, start + group * LANES) };
+        let ray = unsafe { WallLanes::load(rays, start + group * LANES) };
         let value = if most == 1 {
             let hit = _mm256_min_ps(
                 _mm256_add_ps(splat(z0 + 0.5 * motion), ray.dz_m),
@@ -467,7 +466,7 @@ fn tile_sample(tile: &Tile, x_m: __m256, y_m: __m256) -> __m256 {
 unsafe fn radiance_at(
     optics: &Optics,
     frame: &Frame,
-    wall_ray: &Rays,
+    wall_ray: &WallLanes,
     index: usize,
     z_m: f32,
     scene: &Scene<'_>,
@@ -589,7 +588,7 @@ pub(super) unsafe fn general_mono(
     for (group, out) in radiance[..done].chunks_exact_mut(LANES).enumerate() {
         let index = start + group * LANES;
         // SAFETY: `start + done` rays exist (asserted above).
-        let wall_ray = unsafe { Rays::load(&optics.wall_rays, index) };
+        let wall_ray = unsafe { WallLanes::load(&optics.wall_rays, index) };
         let mut sum = _mm256_setzero_ps();
         for &z_m in exposure.z_samples_m {
             // SAFETY: as above; the frame is this scene's.
