@@ -154,8 +154,8 @@ impl WallRays {
     }
 }
 
-/// How the inside-the-pipe mono loop and the sensor step run: eight pixels at a time where the
-/// CPU has AVX2, one at a time otherwise. Both give the same frames, bit for bit.
+/// How the mono render loops and the sensor step run: eight pixels at a time where the CPU has
+/// AVX2, one at a time otherwise. Both give the same frames, bit for bit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kernel {
     Scalar,
@@ -320,8 +320,8 @@ impl Optics {
     /// Chooses the kernel (for benchmarks and the test that both give the same frames); `None`
     /// when this CPU cannot run it.
     pub fn set_kernel(&mut self, kernel: Kernel) -> Option<Kernel> {
-        #[cfg(target_arch = "x86_64")]
-        if kernel == Kernel::Avx2 && !std::arch::is_x86_feature_detected!("avx2") {
+        // The scalar kernel runs anywhere; the vectorised one only where it is the best.
+        if kernel != Kernel::Scalar && kernel != Kernel::best() {
             return None;
         }
         self.kernel = kernel;
@@ -517,16 +517,14 @@ impl Optics {
             },
         };
         let dz_m = &self.wall_rays.dz_m[start..start + radiance.len()];
+        // One sample sees the wall from the middle of the motion.
+        let sharp_z = z0 + 0.5 * motion;
         // Where the camera sees out of the far end at some point of the exposure: every kernel
         // treats those as if they met the wall (a loop without branches runs fastest) and they
         // are redone here.
-        let beyond_from_z = if most == 1 {
-            z0 + 0.5 * motion
-        } else {
-            z0 + motion
-        };
+        let beyond_from_z = if most == 1 { sharp_z } else { z0 + motion };
         if most == 1 {
-            let z = z0 + 0.5 * motion;
+            let z = sharp_z;
             for (offset, value) in radiance.iter_mut().enumerate().skip(done) {
                 let ray = self.wall_rays.get(start + offset);
                 let hit = (z + ray.dz_m).min(scene.length_m);

@@ -21,7 +21,7 @@ const _: () = assert!(TILE.is_power_of_two());
 struct Frame {
     texels: *const i32,
     last_texel: __m256i,
-    detail: *const i32,
+    detail: *const u8,
     detail_per_m: __m256,
     ambient: *const f32,
     last_ambient: __m256i,
@@ -45,7 +45,7 @@ impl Frame {
         Some(Frame {
             texels: wall.texels.as_ptr() as *const i32,
             last_texel: splat_i((wall.texels.len() - 1).min(i32::MAX as usize) as u32),
-            detail: wall.detail.as_ptr() as *const i32,
+            detail: wall.detail.as_ptr(),
             detail_per_m: splat(wall.detail_per_m),
             ambient: ambient.as_ptr(),
             last_ambient: splat_i(last_ambient as u32),
@@ -84,6 +84,23 @@ fn splat(value: f32) -> __m256 {
 #[target_feature(enable = "avx2")]
 fn splat_i(value: u32) -> __m256i {
     _mm256_set1_epi32(value as i32)
+}
+
+/// The bytes at `index` (one per lane) of the table at `bytes`, each read as the aligned 32-bit
+/// word that holds it, so a gather never reads past the table.
+///
+/// # Safety
+/// Every index must lie inside the table, and the table's length must be a multiple of 4.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn gather_bytes(bytes: *const u8, index: __m256i) -> __m256i {
+    // SAFETY: rounded down to a multiple of 4, each index still lies in the table, and so do
+    // the three bytes after it (the length is a multiple of 4).
+    let word = unsafe {
+        _mm256_i32gather_epi32::<1>(bytes as *const i32, _mm256_andnot_si256(splat_i(3), index))
+    };
+    let shift = _mm256_slli_epi32::<3>(_mm256_and_si256(index, splat_i(3)));
+    _mm256_and_si256(_mm256_srlv_epi32(word, shift), splat_i(0xFF))
 }
 
 impl WallLanes {
@@ -134,8 +151,7 @@ unsafe fn wall_radiance(frame: &Frame, ray: &WallLanes, hit_z: __m256) -> __m256
     let half = splat(0.5);
     let byte = splat_i(0xFF);
 
-    // Fine grain: a byte of the detail tile, read as the aligned 32-bit word holding it so the
-    // gather never reads past the tile.
+    // Fine grain: a byte of the detail tile.
     let detail_row = _mm256_and_si256(
         _mm256_cvttps_epi32(_mm256_mul_ps(
             _mm256_max_ps(hit_z, zero),
@@ -150,13 +166,8 @@ unsafe fn wall_radiance(frame: &Frame, ray: &WallLanes, hit_z: __m256) -> __m256
         ),
         splat_i((DETAIL_SIZE * DETAIL_SIZE - 1) as u32),
     );
-    // SAFETY: the index is masked into the tile and rounded down to a multiple of 4, so the
-    // four bytes read lie inside it.
-    let word = unsafe {
-        _mm256_i32gather_epi32::<1>(frame.detail, _mm256_andnot_si256(splat_i(3), detail_index))
-    };
-    let shift = _mm256_slli_epi32::<3>(_mm256_and_si256(detail_index, splat_i(3)));
-    let detail = _mm256_and_si256(_mm256_srlv_epi32(word, shift), byte);
+    // SAFETY: the index is masked into the tile, whose size is a multiple of 4.
+    let detail = unsafe { gather_bytes(frame.detail, detail_index) };
     let grain = _mm256_sub_ps(_mm256_mul_ps(_mm256_cvtepi32_ps(detail), unit), half);
     let factor = _mm256_mul_ps(
         splat(ALBEDO_SCALE),
@@ -443,17 +454,9 @@ fn tile_sample(tile: &Tile, x_m: __m256, y_m: __m256) -> __m256 {
         _mm256_mullo_epi32(cell(y_m), splat_i(tile.size as u32)),
         cell(x_m),
     );
-    // SAFETY: row and column are masked into the tile, so the index is below size², and the
-    // aligned word holding it lies inside the tile (`general_mono` checks size² is a multiple
-    // of 4 and matches the texels).
-    let word = unsafe {
-        _mm256_i32gather_epi32::<1>(
-            tile.albedo.as_ptr() as *const i32,
-            _mm256_andnot_si256(splat_i(3), index),
-        )
-    };
-    let shift = _mm256_slli_epi32::<3>(_mm256_and_si256(index, splat_i(3)));
-    let albedo = _mm256_and_si256(_mm256_srlv_epi32(word, shift), splat_i(0xFF));
+    // SAFETY: row and column are masked into the tile, so the index is below size², the
+    // number of texels, which `general_mono` checks is a multiple of 4.
+    let albedo = unsafe { gather_bytes(tile.albedo.as_ptr(), index) };
     _mm256_mul_ps(_mm256_cvtepi32_ps(albedo), splat(ALBEDO_SCALE))
 }
 
