@@ -44,9 +44,26 @@ pub enum Which {
         /// Intra-op thread counts to measure (repeatable).
         #[arg(long = "threads", default_values_t = [1usize, 2])]
         threads: Vec<usize>,
-        /// Frame sizes to measure, WIDTHxHEIGHT (repeatable).
-        #[arg(long = "size", value_parser = parse_size, default_values = ["80x60", "160x120", "320x240", "640x480"])]
+        /// Frame sizes to measure, WIDTHxHEIGHT (repeatable; default 80x60 to 640x480, or 80x60 and
+        /// 160x120 with --instructions).
+        #[arg(long = "size", value_parser = parse_size)]
         sizes: Vec<(usize, usize)>,
+        /// Count instructions instead of timing: both sides run single-threaded under valgrind's
+        /// callgrind, which counts the same total whatever else the machine is doing.
+        #[arg(long)]
+        instructions: bool,
+        /// Calls counted per side and cell with --instructions.
+        #[arg(long, default_value_t = 2)]
+        calls: usize,
+    },
+    /// The Rust side of `bench score --instructions`: `tools/bench-score/ort_python.py`'s protocol
+    /// on stdin and stdout, served by the `score/r2d2` scorer.
+    #[command(hide = true)]
+    ScorePeer {
+        #[arg(long)]
+        model: String,
+        #[arg(long)]
+        threads: usize,
     },
     /// The receiving end of the cross-process measurement (started by `bench transport`).
     #[command(hide = true)]
@@ -411,11 +428,69 @@ fn time_per_call(seconds: f64, mut work: impl FnMut() -> Result<()>) -> Result<f
     Ok(started.elapsed().as_secs_f64() * 1000.0 / calls as f64)
 }
 
-/// onnxruntime's Python API on the same model and frames, one M_feat per request
-/// (`tools/bench-score/ort_python.py`).
-struct PythonPeer {
+/// How to start a process that scores frames on request, speaking the protocol of
+/// `tools/bench-score/ort_python.py`: onnxruntime's Python API, or `nighthawk bench score-peer`
+/// (the Rust path); either of them can be started under valgrind.
+struct PeerCommand {
+    program: std::ffi::OsString,
+    args: Vec<std::ffi::OsString>,
+}
+
+impl PeerCommand {
+    fn python(python: &str, model: &std::path::Path, threads: usize) -> Self {
+        Self {
+            program: python.into(),
+            args: vec![
+                "tools/bench-score/ort_python.py".into(),
+                "--model".into(),
+                model.into(),
+                "--threads".into(),
+                threads.to_string().into(),
+            ],
+        }
+    }
+
+    fn rust(model: &std::path::Path, threads: usize) -> Result<Self> {
+        Ok(Self {
+            program: std::env::current_exe()
+                .context("cannot find this nighthawk binary to start its score peer")?
+                .into(),
+            args: vec![
+                "bench".into(),
+                "score-peer".into(),
+                "--model".into(),
+                model.into(),
+                "--threads".into(),
+                threads.to_string().into(),
+            ],
+        })
+    }
+
+    fn command(&self) -> Command {
+        let mut command = Command::new(&self.program);
+        command.args(&self.args);
+        command
+    }
+
+    /// The same peer under callgrind, which writes its instruction total to `log`.
+    fn under_callgrind(&self, log: &std::path::Path) -> Command {
+        let mut command = Command::new("valgrind");
+        command
+            .arg("--tool=callgrind")
+            .arg("--callgrind-out-file=/dev/null")
+            .arg(format!("--log-file={}", log.display()))
+            .arg(&self.program)
+            .args(&self.args)
+            // Python's string hashing is seeded at random otherwise, which moves its count.
+            .env("PYTHONHASHSEED", "0");
+        command
+    }
+}
+
+/// A running score peer, one M_feat per request.
+struct ScorePeer {
     child: std::process::Child,
-    requests: std::process::ChildStdin,
+    requests: Option<std::process::ChildStdin>,
     replies: BufReader<std::process::ChildStdout>,
 }
 
@@ -429,42 +504,34 @@ struct Call {
     m_feat: f64,
 }
 
-impl PythonPeer {
-    fn start(
-        python: &str,
-        model: &std::path::Path,
-        threads: usize,
-        frames: &[(usize, usize, Vec<u8>)],
-    ) -> Result<Self> {
+impl ScorePeer {
+    /// Starts `command` and hands it `frames`; returns once it has loaded its model.
+    fn start(mut command: Command, frames: &[(usize, usize, Vec<u8>)]) -> Result<Self> {
         use std::io::Write as _;
-        let mut child = Command::new(python)
-            .arg("tools/bench-score/ort_python.py")
-            .arg("--model")
-            .arg(model)
-            .arg("--threads")
-            .arg(threads.to_string())
+        let program = command.get_program().to_string_lossy().into_owned();
+        let mut child = command
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .spawn()
-            .with_context(|| format!("cannot start {python}; run tools/setup"))?;
-        let (Some(requests), Some(replies)) = (child.stdin.take(), child.stdout.take()) else {
-            bail!("the python peer has no pipes");
-        };
-        let mut peer = Self {
-            child,
-            requests,
-            replies: BufReader::new(replies),
+            .with_context(|| format!("cannot start {program}; run tools/setup"))?;
+        let (Some(mut requests), Some(replies)) = (child.stdin.take(), child.stdout.take()) else {
+            bail!("the score peer {program} has no pipes");
         };
         for (width, height, pixels) in frames {
-            writeln!(peer.requests, "{width}x{height}")?;
-            peer.requests.write_all(pixels)?;
+            writeln!(requests, "{width}x{height}")?;
+            requests.write_all(pixels)?;
         }
-        writeln!(peer.requests)?;
-        peer.requests.flush()?;
+        writeln!(requests)?;
+        requests.flush()?;
+        let mut peer = Self {
+            child,
+            requests: Some(requests),
+            replies: BufReader::new(replies),
+        };
         let mut ready = String::new();
         peer.replies.read_line(&mut ready)?;
         if ready.trim() != "ready" {
-            bail!("the python peer did not start (said {ready:?}); see its error above");
+            bail!("the score peer {program} did not start (said {ready:?}); see its error above");
         }
         Ok(peer)
     }
@@ -472,17 +539,20 @@ impl PythonPeer {
     /// One M_feat of the `width`×`height` frame it was given.
     fn call(&mut self, width: usize, height: usize) -> Result<Call> {
         use std::io::Write as _;
-        writeln!(self.requests, "{width}x{height}")?;
-        self.requests.flush()?;
+        let Some(requests) = &mut self.requests else {
+            bail!("the score peer was already told to finish");
+        };
+        writeln!(requests, "{width}x{height}")?;
+        requests.flush()?;
         let mut reply = String::new();
         self.replies.read_line(&mut reply)?;
         let fields: Vec<f64> = reply
             .split_whitespace()
             .map(str::parse)
             .collect::<Result<_, _>>()
-            .with_context(|| format!("the python peer answered {reply:?}"))?;
+            .with_context(|| format!("the score peer answered {reply:?}"))?;
         let [wall_ms, cpu_ms, session_run_ms, m_feat] = fields[..] else {
-            bail!("the python peer answered {reply:?}, expected WALL_MS CPU_MS RUN_MS M_FEAT");
+            bail!("the score peer answered {reply:?}, expected WALL_MS CPU_MS RUN_MS M_FEAT");
         };
         Ok(Call {
             wall_ms,
@@ -491,14 +561,93 @@ impl PythonPeer {
             m_feat,
         })
     }
+
+    /// Closes its requests and waits for it to exit on its own (valgrind writes its count then).
+    fn finish(mut self) -> Result<()> {
+        drop(self.requests.take());
+        let status = self.child.wait()?;
+        if !status.success() {
+            bail!("the score peer exited with {status}");
+        }
+        Ok(())
+    }
 }
 
-impl Drop for PythonPeer {
+impl Drop for ScorePeer {
     fn drop(&mut self) {
         // A peer left behind would keep its model and threads.
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        if matches!(self.child.try_wait(), Ok(None)) {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
     }
+}
+
+/// The frames of a score peer's start-up, as `ScorePeer::start` sends them.
+fn read_peer_frames(input: &mut impl BufRead) -> Result<Vec<(usize, usize, Vec<u8>)>> {
+    let mut frames = Vec::new();
+    loop {
+        let mut line = String::new();
+        if input.read_line(&mut line)? == 0 {
+            bail!("stdin closed before the empty line that ends the frames");
+        }
+        let size = line.trim();
+        if size.is_empty() {
+            return Ok(frames);
+        }
+        let (width, height) = parse_size(size).map_err(anyhow::Error::msg)?;
+        let mut pixels = Vec::with_capacity(width * height);
+        std::io::Read::read_to_end(
+            &mut std::io::Read::take(&mut *input, (width * height) as u64),
+            &mut pixels,
+        )?;
+        if pixels.len() != width * height {
+            bail!(
+                "frame {size}: got {} bytes, expected {}",
+                pixels.len(),
+                width * height
+            );
+        }
+        frames.push((width, height, pixels));
+    }
+}
+
+/// `nighthawk bench score-peer`: the Rust path behind `ort_python.py`'s protocol.
+fn serve_score(model: &str, threads: usize) -> Result<()> {
+    use nighthawk_score::baseline::GrayImage;
+    use nighthawk_score::r2d2::{R2d2, R2d2Config};
+    use nighthawk_score::Scorer;
+    use std::io::Write as _;
+    let mut input = std::io::stdin().lock();
+    let frames = read_peer_frames(&mut input)?;
+    let mut scorer = R2d2::new(&R2d2Config {
+        objective: nighthawk_score::r2d2::Objective::Mfeat,
+        model: model.to_owned(),
+        threads,
+        ..R2d2Config::default()
+    })?;
+    let mut output = std::io::stdout().lock();
+    writeln!(output, "ready")?;
+    output.flush()?;
+    for line in input.lines() {
+        let line = line?;
+        let (width, height) = parse_size(line.trim()).map_err(anyhow::Error::msg)?;
+        let Some((_, _, pixels)) = frames.iter().find(|f| (f.0, f.1) == (width, height)) else {
+            bail!("unknown size {width}x{height}: no frame of that size was sent at start-up");
+        };
+        let image = GrayImage::new(width, height, width, pixels)?;
+        let (wall, cpu) = (Instant::now(), process_cpu_s());
+        let m_feat = scorer.score(&image)?.value;
+        writeln!(
+            output,
+            "{} {} {} {m_feat:?}",
+            wall.elapsed().as_secs_f64() * 1000.0,
+            (process_cpu_s() - cpu) * 1000.0,
+            scorer.last_session_run().as_secs_f64() * 1000.0,
+        )?;
+        output.flush()?;
+    }
+    Ok(())
 }
 
 /// The fastest wall-clock and the least CPU time of one side over a cell: other tenants' steal and
@@ -567,6 +716,13 @@ fn parse_size(text: &str) -> Result<(usize, usize), String> {
         .ok_or_else(|| format!("{text:?} is not WIDTHxHEIGHT, e.g. 160x120"))
 }
 
+/// A grey frame of white noise, the same every run.
+fn noise_frame(width: usize, height: usize) -> Vec<u8> {
+    (0..width * height)
+        .map(|i| (nighthawk_capture::sim::noise::splitmix64(i as u64) >> 56) as u8)
+        .collect()
+}
+
 fn bench_score(
     seconds: f64,
     python: &str,
@@ -581,11 +737,7 @@ fn bench_score(
     // Long enough for an ONNX Runtime worker that has just finished to stop spinning, so neither
     // side's call competes with the other's idle threads.
     const SETTLE: Duration = Duration::from_millis(30);
-    let noise = |width: usize, height: usize| -> Vec<u8> {
-        (0..width * height)
-            .map(|i| (nighthawk_capture::sim::noise::splitmix64(i as u64) >> 56) as u8)
-            .collect()
-    };
+    let noise = noise_frame;
     let frames: Vec<(usize, usize, Vec<u8>)> = sizes
         .iter()
         .map(|&(width, height)| (width, height, noise(width, height)))
@@ -601,7 +753,10 @@ fn bench_score(
             })?;
             // The same model file and frames through onnxruntime's Python API, one call of it
             // after each Rust call: both sides see the same machine, whatever the other tenants do.
-            let mut peer = PythonPeer::start(python, scorer.model_path(), threads, &frames);
+            let mut peer = ScorePeer::start(
+                PeerCommand::python(python, scorer.model_path(), threads).command(),
+                &frames,
+            );
             if let Err(error) = &peer {
                 eprintln!("python peer not run: {error:#}");
             }
@@ -787,6 +942,190 @@ fn bench_score(
         "| {:<34} | {ms:>10.3} |",
         "downsample 640x480 mono8 → 160x120"
     );
+    score_latency_in_a_graph(seconds, models)
+}
+
+/// Frame arrival → Score in a running graph (debug/pattern 640x480 at 30 fps → downsample 160x120
+/// → score/r2d2 → report/console), from the console's mission summary: the scorer's latency as
+/// the optimiser sees it, with the runtime's dequeue and publication around the network pass.
+fn score_latency_in_a_graph(seconds: f64, models: &[String]) -> Result<()> {
+    const FPS: f64 = 30.0;
+    let frames = (seconds * 2.0 * FPS).ceil().max(30.0) as u64;
+    println!(
+        "\nframe arrival → Score in a running graph: debug/pattern 640x480 at {FPS} fps for {frames} frames → downsample 160x120 → score/r2d2 (1 thread)"
+    );
+    println!(
+        "| {:<10} | {:>13} | {:>9} | {:>11} | {:>8} |",
+        "model", "frames scored", "mean ms", "median ms", "p99 ms"
+    );
+    println!(
+        "|{:-<12}|{:-<15}|{:-<11}|{:-<13}|{:-<10}|",
+        "", "", "", "", ""
+    );
+    let dir = std::env::temp_dir().join(format!("nighthawk-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let exe = std::env::current_exe().context("cannot find this nighthawk binary")?;
+    let measured = measure_score_latency(&exe, &dir, frames, FPS, models);
+    let _ = std::fs::remove_dir_all(&dir);
+    measured
+}
+
+fn measure_score_latency(
+    exe: &std::path::Path,
+    dir: &std::path::Path,
+    frames: u64,
+    fps: f64,
+    models: &[String],
+) -> Result<()> {
+    for model in models {
+        let summary = dir.join(format!("summary-{model}.json"));
+        let graph = dir.join(format!("latency-{model}.yaml"));
+        std::fs::write(
+            &graph,
+            format!(
+                "name: bench-latency-{pid}
+nodes:
+  - id: camera
+    operator: debug/pattern
+    params: {{ width: 640, height: 480, fps: {fps}, frames: {frames} }}
+    outputs: [frames]
+  - id: small
+    operator: downsample
+    params: {{ width: 160, height: 120 }}
+    inputs: {{ frames: camera/frames }}
+    outputs: [frames]
+  - id: score
+    operator: score/r2d2
+    params: {{ model: {model:?}, objective: mfeat, threads: 1 }}
+    inputs: {{ frames: small/frames }}
+    outputs: [scores]
+  - id: console
+    operator: report/console
+    params: {{ refresh_ms: 0, fps: {fps}, summary_json: {summary:?} }}
+    inputs: {{ scores: score/scores }}
+",
+                pid = std::process::id(),
+            ),
+        )?;
+        let status = Command::new(exe)
+            .arg("run")
+            .arg(&graph)
+            .stderr(Stdio::null())
+            .status()
+            .context("cannot start `nighthawk run`")?;
+        if !status.success() {
+            bail!(
+                "`nighthawk run {}` failed ({status}); run it by hand to see why",
+                graph.display()
+            );
+        }
+        let text = std::fs::read_to_string(&summary)
+            .with_context(|| format!("the graph wrote no summary at {}", summary.display()))?;
+        let value: serde_json::Value = serde_json::from_str(&text)?;
+        let ms = |key: &str| value[key].as_f64().map_or(f64::NAN, |us| us / 1000.0);
+        println!(
+            "| {:<10} | {:>13} | {:>9.2} | {:>11.2} | {:>8.2} |",
+            model,
+            value["frames_scored"].as_u64().unwrap_or(0),
+            ms("mean_score_latency_us"),
+            ms("median_score_latency_us"),
+            ms("p99_score_latency_us"),
+        );
+    }
+    Ok(())
+}
+
+/// `bench score --instructions`: instructions per M_feat call of each side, counted by callgrind.
+/// Each side is started twice per cell, for one call and for `1 + calls`; the difference is
+/// `calls` steady-state calls without start-up, model loading or the first call's planning.
+fn bench_score_instructions(
+    python: &str,
+    models: &[String],
+    sizes: &[(usize, usize)],
+    calls: usize,
+) -> Result<()> {
+    if calls == 0 {
+        bail!("--calls must be at least 1");
+    }
+    let valgrind = Command::new("valgrind")
+        .arg("--version")
+        .output()
+        .context("cannot run valgrind; install it (Debian: apt-get install valgrind)")?;
+    let count = |peer: &PeerCommand, frame: &(usize, usize, Vec<u8>), requests: usize| {
+        let log = std::env::temp_dir().join(format!(
+            "nighthawk-callgrind-{}-{requests}.log",
+            std::process::id()
+        ));
+        let mut served = ScorePeer::start(peer.under_callgrind(&log), std::slice::from_ref(frame))?;
+        let mut m_feat = f64::NAN;
+        for _ in 0..requests {
+            m_feat = served.call(frame.0, frame.1)?.m_feat;
+        }
+        served.finish()?;
+        let text = std::fs::read_to_string(&log)
+            .with_context(|| format!("valgrind wrote no log at {}", log.display()))?;
+        let _ = std::fs::remove_file(&log);
+        let collected = text
+            .lines()
+            .find_map(|line| {
+                line.split_once("Collected :")
+                    .map(|(_, n)| n.trim().to_owned())
+            })
+            .and_then(|n| n.parse::<u64>().ok())
+            .with_context(|| format!("no instruction total in valgrind's log:\n{text}"))?;
+        anyhow::Ok((collected, m_feat))
+    };
+    println!(
+        "instructions per M_feat call, counted by {} (callgrind; 1 intra-op thread; {calls} calls a side \
+         and cell, after one uncounted call; the CPU valgrind presents has AVX2 but not AVX-512, so \
+         ONNX Runtime runs its AVX2 kernels here)",
+        String::from_utf8_lossy(&valgrind.stdout).trim()
+    );
+    println!(
+        "| {:<10} | {:>8} | {:>16} | {:>16} | {:>11} | {:>16} |",
+        "model", "size", "Rust instr/call", "Python instr/call", "Python/Rust", "Python − Rust"
+    );
+    println!(
+        "|{:-<12}|{:-<10}|{:-<18}|{:-<19}|{:-<13}|{:-<18}|",
+        "", "", "", "", "", ""
+    );
+    for model in models {
+        let model_path = nighthawk_score::onnx::resolve_model(model)?;
+        for &(width, height) in sizes {
+            let frame = (width, height, noise_frame(width, height));
+            let mut per_call = [0.0f64; 2];
+            let mut values = [f64::NAN; 2];
+            for (side, peer) in [
+                PeerCommand::rust(&model_path, 1)?,
+                PeerCommand::python(python, &model_path, 1),
+            ]
+            .iter()
+            .enumerate()
+            {
+                let (once, _) = count(peer, &frame, 1)?;
+                let (more, m_feat) = count(peer, &frame, 1 + calls)?;
+                per_call[side] = (more as f64 - once as f64) / calls as f64;
+                values[side] = m_feat;
+            }
+            if (values[1] - values[0]).abs() > 1e-6 * values[0].abs().max(1e-6) {
+                bail!(
+                    "{model} {width}x{height}: Python's M_feat {} differs from Rust's {}; the two sides are not doing the same work",
+                    values[1],
+                    values[0]
+                );
+            }
+            let [rust, python] = per_call;
+            println!(
+                "| {:<10} | {:>8} | {:>16.0} | {:>17.0} | {:>11.4} | {:>16.0} |",
+                model,
+                format!("{width}x{height}"),
+                rust,
+                python,
+                python / rust,
+                python - rust
+            );
+        }
+    }
     Ok(())
 }
 
@@ -798,7 +1137,32 @@ pub fn run(which: Which) -> Result<()> {
             models,
             threads,
             sizes,
-        } => bench_score(seconds, &python, &models, &threads, &sizes),
+            instructions: false,
+            calls: _,
+        } => {
+            let sizes = if sizes.is_empty() {
+                vec![(80, 60), (160, 120), (320, 240), (640, 480)]
+            } else {
+                sizes
+            };
+            bench_score(seconds, &python, &models, &threads, &sizes)
+        }
+        Which::Score {
+            python,
+            models,
+            sizes,
+            instructions: true,
+            calls,
+            ..
+        } => {
+            let sizes = if sizes.is_empty() {
+                vec![(80, 60), (160, 120)]
+            } else {
+                sizes
+            };
+            bench_score_instructions(&python, &models, &sizes, calls)
+        }
+        Which::ScorePeer { model, threads } => serve_score(&model, threads),
         Which::Sim { frames } => bench_sim(frames),
         Which::TransportPeer {
             service,

@@ -311,6 +311,16 @@ fn the_loop_optimises_pauses_the_robot_and_finds_the_grid_optimum() {
     )
     .expect("json");
     let episodes = summary["episodes"].as_array().expect("episodes");
+    // Scoring a 160x120 frame takes milliseconds, never nothing and never seconds.
+    let latency_ms = |key: &str| summary[key].as_f64().expect("latency") / 1000.0;
+    let (median, p99) = (
+        latency_ms("median_score_latency_us"),
+        latency_ms("p99_score_latency_us"),
+    );
+    assert!(
+        0.5 < median && median <= p99 && p99 < 2000.0,
+        "frame→score median {median} ms, p99 {p99} ms: {summary}"
+    );
     assert!(
         episodes.len() >= 2,
         "expected the start-up episode and one on entering: {summary}"

@@ -58,10 +58,21 @@ pub struct MissionSummary {
     pub mean_score: f64,
     pub mean_exposure_us: f64,
     pub mean_led_power: f64,
-    /// From a frame's arrival at the scorer to its Score, microseconds.
+    /// From a frame's arrival at the scorer to its Score, microseconds: mean, median and 99th
+    /// percentile over the mission.
     pub mean_score_latency_us: f64,
+    pub median_score_latency_us: f64,
+    pub p99_score_latency_us: f64,
     pub episodes: Vec<EpisodeSummary>,
     pub frames_optimizing: u64,
+}
+
+/// The `q` quantile of sorted values (nearest rank); 0 for none, like the summary's means.
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    match sorted.len() {
+        0 => 0.0,
+        n => sorted[((n - 1) as f64 * q).round() as usize],
+    }
 }
 
 pub struct Console {
@@ -70,7 +81,8 @@ pub struct Console {
     score_sum: f64,
     exposure_sum: f64,
     led_sum: f64,
-    latency_sum: f64,
+    /// Every score's latency: a mission's few thousand frames, for the percentiles.
+    latencies_us: Vec<f64>,
     last_score: Option<Score>,
     optimizing: Option<OptimizerStatus>,
     episode_start_frame: u64,
@@ -146,7 +158,10 @@ impl Console {
         self.summary.mean_score = self.score_sum / frames;
         self.summary.mean_exposure_us = self.exposure_sum / frames;
         self.summary.mean_led_power = self.led_sum / frames;
-        self.summary.mean_score_latency_us = self.latency_sum / frames;
+        self.summary.mean_score_latency_us = self.latencies_us.iter().sum::<f64>() / frames;
+        self.latencies_us.sort_by(f64::total_cmp);
+        self.summary.median_score_latency_us = percentile(&self.latencies_us, 0.5);
+        self.summary.p99_score_latency_us = percentile(&self.latencies_us, 0.99);
         let mut stderr = std::io::stderr().lock();
         if self.drawn {
             let _ = writeln!(stderr);
@@ -154,12 +169,14 @@ impl Console {
         let s = &self.summary;
         let _ = writeln!(
             stderr,
-            "mission summary: {} frames scored, mean M {:.4}, mean Δt {:.2} ms, mean LED {:.2}, frame→score {:.1} ms, {} episodes ({} frames optimizing)",
+            "mission summary: {} frames scored, mean M {:.4}, mean Δt {:.2} ms, mean LED {:.2}, frame→score {:.1} ms (median {:.1}, p99 {:.1}), {} episodes ({} frames optimizing)",
             s.frames_scored,
             s.mean_score,
             s.mean_exposure_us / 1000.0,
             s.mean_led_power,
             s.mean_score_latency_us / 1000.0,
+            s.median_score_latency_us / 1000.0,
+            s.p99_score_latency_us / 1000.0,
             s.episodes.len(),
             s.frames_optimizing
         );
@@ -235,7 +252,7 @@ impl Operator for Console {
             score_sum: 0.0,
             exposure_sum: 0.0,
             led_sum: 0.0,
-            latency_sum: 0.0,
+            latencies_us: Vec::new(),
             last_score: None,
             optimizing: None,
             episode_start_frame: 0,
@@ -255,7 +272,7 @@ impl Operator for Console {
                 self.score_sum += score.value;
                 self.exposure_sum += score.exposure_us;
                 self.led_sum += score.led_power as f64;
-                self.latency_sum += score.latency_us;
+                self.latencies_us.push(score.latency_us);
                 if self.optimizing.is_some() {
                     self.summary.frames_optimizing += 1;
                 }
@@ -297,5 +314,20 @@ impl Operator for Console {
             _ => {}
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::percentile;
+
+    #[test]
+    fn percentiles_pick_the_nearest_rank_of_sorted_values() {
+        let values: Vec<f64> = (1..=200).map(f64::from).collect();
+        assert_eq!(percentile(&values, 0.5), 101.0);
+        assert_eq!(percentile(&values, 0.99), 198.0);
+        assert_eq!(percentile(&values, 1.0), 200.0);
+        assert_eq!(percentile(&[7.0], 0.99), 7.0);
+        assert_eq!(percentile(&[], 0.5), 0.0);
     }
 }
