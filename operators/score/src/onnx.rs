@@ -94,54 +94,6 @@ pub fn environment() -> Result<&'static Environment, ScoreError> {
     }
 }
 
-/// Appends ONNX Runtime's CPU execution provider to `builder`, as its Python API does for
-/// `providers=["CPUExecutionProvider"]`. Without it, ort 2.0.0-rc.15 leaves a CPU-only session to
-/// the automatic device-selection policy it sets on every builder, and the two APIs no longer run
-/// the same session set-up (the instruction count of `nighthawk bench score --instructions`).
-pub fn append_cpu_provider(
-    builder: &mut ort::session::builder::SessionBuilder,
-) -> Result<(), ScoreError> {
-    use ort::AsPointer as _;
-    type AppendCpu = unsafe extern "C" fn(
-        *mut ort::sys::OrtSessionOptions,
-        std::ffi::c_int,
-    ) -> *mut ort::sys::OrtStatus;
-    let path = runtime_library()
-        .ok_or_else(|| ScoreError::Runtime(format!("ONNX Runtime is not loaded; {SETUP_HINT}")))?;
-    let unavailable = |error: libloading::Error| {
-        ScoreError::Runtime(format!(
-            "cannot register the CPU execution provider of {}: {error}",
-            path.display()
-        ))
-    };
-    // SAFETY: ort has already loaded this library, so this only takes another reference to it;
-    // the symbol is ONNX Runtime's exported C function with exactly this signature
-    // (cpu_provider_factory.h), and `use_arena` 1 keeps the CPU arena the session options enable.
-    let status = unsafe {
-        let library = libloading::Library::new(path).map_err(unavailable)?;
-        let append: libloading::Symbol<AppendCpu> = library
-            .get(b"OrtSessionOptionsAppendExecutionProvider_CPU\0")
-            .map_err(unavailable)?;
-        append(builder.ptr_mut(), 1)
-    };
-    if status.is_null() {
-        return Ok(());
-    }
-    let api = ort::api();
-    // SAFETY: a non-null status is ONNX Runtime's to read once and then release.
-    let message = unsafe {
-        let message = std::ffi::CStr::from_ptr((api.GetErrorMessage)(status))
-            .to_string_lossy()
-            .into_owned();
-        (api.ReleaseStatus)(status);
-        message
-    };
-    Err(ScoreError::Runtime(format!(
-        "cannot register the CPU execution provider of {}: {message}",
-        path.display()
-    )))
-}
-
 /// The ONNX Runtime library in use, once loaded.
 pub fn runtime_library() -> Option<&'static Path> {
     ENVIRONMENT

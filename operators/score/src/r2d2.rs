@@ -262,15 +262,8 @@ impl R2d2 {
             }
         }
         let threads = config.threads.max(1);
-        let cpu_only = providers.is_empty();
-        let mut builder =
-            Session::builder(environment).map_err(|error| session_error(&model_path, error))?;
-        if cpu_only {
-            crate::onnx::append_cpu_provider(&mut builder)?;
-        }
-        let session = builder
-            .with_intra_threads(threads)
-            .map_err(Into::into)
+        let session = Session::builder(environment)
+            .and_then(|builder| builder.with_intra_threads(threads).map_err(Into::into))
             .and_then(|builder| {
                 builder
                     .with_execution_providers(providers)
