@@ -180,7 +180,7 @@ fn receive(service: &str, frames: usize, mode: Mode, spin: bool) -> Result<(Vec<
             let now = monotonic_ns();
             let stamp = sample.user_header().capture_time_ns;
             // Touch the payload, as a real consumer would.
-            std::hint::black_box(sample.payload()[sample.payload().len() / 2]);
+            std::hint::black_box(sample.payload().get(sample.payload().len() / 2));
             drop(sample);
             received += 1;
             if received > WARMUP {
@@ -472,13 +472,16 @@ impl PeerCommand {
         command
     }
 
-    /// The same peer under callgrind, which writes its instruction total to `log`.
-    fn under_callgrind(&self, log: &std::path::Path) -> Command {
+    /// The same peer under callgrind, one profile per thread at `profile`-01, -02, …: only the
+    /// main thread's is deterministic, because idle worker threads (numpy's OpenBLAS pool,
+    /// ONNX Runtime's) run for as long as valgrind's scheduler lets them.
+    fn under_callgrind(&self, profile: &std::path::Path) -> Command {
         let mut command = Command::new("valgrind");
         command
             .arg("--tool=callgrind")
-            .arg("--callgrind-out-file=/dev/null")
-            .arg(format!("--log-file={}", log.display()))
+            .arg("--separate-threads=yes")
+            .arg(format!("--callgrind-out-file={}", profile.display()))
+            .arg("--log-file=/dev/null")
             .arg(&self.program)
             .args(&self.args)
             // Python's string hashing is seeded at random otherwise, which moves its count.
@@ -1051,33 +1054,35 @@ fn bench_score_instructions(
         .arg("--version")
         .output()
         .context("cannot run valgrind; install it (Debian: apt-get install valgrind)")?;
+    let dir = std::env::temp_dir().join(format!("nighthawk-callgrind-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    // Instructions of the main thread (the one that runs `Run` with one intra-op thread) of the
+    // peer answering `requests` calls, and its last M_feat.
     let count = |peer: &PeerCommand, frame: &(usize, usize, Vec<u8>), requests: usize| {
-        let log = std::env::temp_dir().join(format!(
-            "nighthawk-callgrind-{}-{requests}.log",
-            std::process::id()
-        ));
-        let mut served = ScorePeer::start(peer.under_callgrind(&log), std::slice::from_ref(frame))?;
+        let profile = dir.join(format!("requests-{requests}.out"));
+        let mut served =
+            ScorePeer::start(peer.under_callgrind(&profile), std::slice::from_ref(frame))?;
         let mut m_feat = f64::NAN;
         for _ in 0..requests {
             m_feat = served.call(frame.0, frame.1)?.m_feat;
         }
         served.finish()?;
-        let text = std::fs::read_to_string(&log)
-            .with_context(|| format!("valgrind wrote no log at {}", log.display()))?;
-        let _ = std::fs::remove_file(&log);
-        let collected = text
+        let main_thread = dir.join(format!("requests-{requests}.out-01"));
+        let text = std::fs::read_to_string(&main_thread)
+            .with_context(|| format!("callgrind wrote no profile at {}", main_thread.display()))?;
+        let total = text
             .lines()
-            .find_map(|line| {
-                line.split_once("Collected :")
-                    .map(|(_, n)| n.trim().to_owned())
-            })
-            .and_then(|n| n.parse::<u64>().ok())
-            .with_context(|| format!("no instruction total in valgrind's log:\n{text}"))?;
-        anyhow::Ok((collected, m_feat))
+            .find_map(|line| line.strip_prefix("summary:"))
+            .and_then(|n| n.trim().parse::<u64>().ok())
+            .with_context(|| format!("no `summary:` total in {}", main_thread.display()))?;
+        for entry in std::fs::read_dir(&dir)?.flatten() {
+            let _ = std::fs::remove_file(entry.path());
+        }
+        anyhow::Ok((total, m_feat))
     };
     println!(
-        "instructions per M_feat call, counted by {} (callgrind; 1 intra-op thread; {calls} calls a side \
-         and cell, after one uncounted call; the CPU valgrind presents has AVX2 but not AVX-512, so \
+        "instructions per M_feat call, counted by {} (callgrind; 1 intra-op thread; the main thread only; \
+         {calls} calls a side and cell, after one uncounted call; the CPU valgrind presents has AVX2 but not AVX-512, so \
          ONNX Runtime runs its AVX2 kernels here)",
         String::from_utf8_lossy(&valgrind.stdout).trim()
     );
@@ -1126,6 +1131,7 @@ fn bench_score_instructions(
             );
         }
     }
+    let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }
 
@@ -1178,6 +1184,9 @@ pub fn run(which: Which) -> Result<()> {
             Ok(())
         }
         Which::Transport { frames } => {
+            if frames <= WARMUP {
+                bail!("--frames {frames}: the first {WARMUP} only warm up; ask for more");
+            }
             println!("one-hop frame transport, {frames} frames per cell (latency: one frame in flight; frames/s: back to back, lossless)");
             println!(
                 "| {:<15} | {:<26} | {:>11} | {:>9} | {:>9} | {:>15} |",

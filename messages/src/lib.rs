@@ -133,9 +133,14 @@ impl FrameHeader {
         PixelFormat::try_from(self.pixel_format)
     }
 
-    /// Payload length this header describes, or `None` if the format code is invalid.
+    /// Payload length this header describes, or `None` if it describes no image: an invalid
+    /// format code, no pixels, or rows shorter than `width` pixels. The runtime drops every
+    /// received frame whose payload is not this long, so operators never see such a header.
     pub fn payload_len(&self) -> Option<usize> {
-        self.format().ok()?;
+        let row_bytes = (self.width as usize).checked_mul(self.format().ok()?.bytes_per_pixel())?;
+        if row_bytes == 0 || self.height == 0 || (self.stride_bytes as usize) < row_bytes {
+            return None;
+        }
         (self.stride_bytes as usize).checked_mul(self.height as usize)
     }
 }
@@ -508,5 +513,31 @@ mod tests {
             ..header
         };
         assert_eq!(bad.payload_len(), None);
+        // Headers no operator could read: rows shorter than the width, or no pixels at all.
+        for bad in [
+            FrameHeader {
+                pixel_format: PixelFormat::Rgb8.code(),
+                ..header
+            },
+            FrameHeader {
+                stride_bytes: 0,
+                height: 5,
+                width: 1_000_000,
+                ..header
+            },
+            FrameHeader { width: 0, ..header },
+            FrameHeader {
+                height: 0,
+                ..header
+            },
+        ] {
+            assert_eq!(bad.payload_len(), None, "{bad:?}");
+        }
+        let rgb = FrameHeader {
+            pixel_format: PixelFormat::Rgb8.code(),
+            stride_bytes: 30,
+            ..header
+        };
+        assert_eq!(rgb.payload_len(), Some(120));
     }
 }

@@ -195,6 +195,15 @@ impl Camera {
         let float_feature = |name: Option<&'static str>| {
             name.and_then(|name| {
                 let (min, max) = camera.float_bounds(name).ok()?;
+                // `f64::clamp` panics on bounds like these; a camera that reports them has no
+                // usable range for the feature, so it is treated as absent.
+                if !(min.is_finite() && max.is_finite() && min <= max) {
+                    warn!(
+                        feature = name,
+                        min, max, "the camera reports unusable bounds; not controlling it"
+                    );
+                    return None;
+                }
                 Some(FloatFeature { name, min, max })
             })
         };

@@ -88,7 +88,13 @@ pub fn write_pixels(
         Conversion::Copy(format) => {
             let row_bytes = width * format.bytes_per_pixel();
             let need = stride * height.saturating_sub(1) + row_bytes;
-            if stride < row_bytes || src.len() < need || dst.len() < row_bytes * height {
+            // An empty image would pass the length checks below (and panic in chunks_exact).
+            if row_bytes == 0
+                || height == 0
+                || stride < row_bytes
+                || src.len() < need
+                || dst.len() < row_bytes * height
+            {
                 return Err(PixelError::Short {
                     row_bytes,
                     stride,
@@ -210,6 +216,20 @@ mod tests {
             PixelFormat::Rgb8
         );
         assert_eq!(CameraFormat::BayerRg8.genicam_name(), "BayerRG8");
+    }
+
+    #[test]
+    fn a_buffer_without_pixels_is_refused_not_copied() {
+        let conversion = Conversion::new(CameraFormat::Mono8, Demosaic::Mono8);
+        let mut dst = [0u8; 16];
+        for (width, height) in [(0, 4), (4, 0)] {
+            assert!(
+                write_pixels(conversion, &[0u8; 16], width, height, 4, &mut dst).is_err(),
+                "{width}x{height}"
+            );
+        }
+        assert!(write_pixels(conversion, &[7u8; 16], 4, 4, 4, &mut dst).is_ok());
+        assert_eq!(dst, [7u8; 16]);
     }
 
     #[test]

@@ -424,7 +424,7 @@ impl Operator for AravisCamera {
                 warn!(asked, chosen, "the camera chose another frame rate");
             }
         }
-        let frame_period = Duration::from_secs_f64(1.0 / fps);
+        let frame_period = nighthawk_runtime::period_of("fps", fps)?;
         let mut operator = Self {
             conversion: Conversion::new(params.pixel_format, params.debayer.unwrap_or_default()),
             wanted: Settings {

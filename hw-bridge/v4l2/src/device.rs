@@ -360,10 +360,16 @@ impl Device {
             buffer.flags & sys::BUF_FLAG_TIMESTAMP_MASK == sys::BUF_FLAG_TIMESTAMP_MONOTONIC;
         let meta = FrameMeta {
             sequence: buffer.sequence,
-            timestamp_ns: monotonic.then(|| {
-                buffer.timestamp.tv_sec as u64 * 1_000_000_000
-                    + buffer.timestamp.tv_usec as u64 * 1000
-            }),
+            // A driver's stamp outside u64 nanoseconds (negative, or absurdly late) is no stamp.
+            timestamp_ns: monotonic
+                .then(|| {
+                    let seconds = u64::try_from(buffer.timestamp.tv_sec).ok()?;
+                    let micros = u64::try_from(buffer.timestamp.tv_usec).ok()?;
+                    seconds
+                        .checked_mul(1_000_000_000)?
+                        .checked_add(micros.checked_mul(1000)?)
+                })
+                .flatten(),
             stamped_at_start: buffer.flags & BUF_FLAG_TSTAMP_SRC_MASK == BUF_FLAG_TSTAMP_SRC_SOE,
             damaged: buffer.flags & BUF_FLAG_ERROR != 0,
         };

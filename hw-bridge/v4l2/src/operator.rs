@@ -79,6 +79,7 @@ pub struct V4l2Camera {
     /// What the camera last reported for exposure_time_absolute, µs (NaN: it has no such control).
     exposure_us: f64,
     exposure_read: Instant,
+    frame_period: Duration,
     led: Option<LedTimeline>,
     seq: u64,
     damaged: u64,
@@ -161,8 +162,7 @@ impl V4l2Camera {
         for _ in 0..self.params.buffers {
             // Under auto-exposure the camera moves its exposure by itself: read it back about once
             // a frame. Not on every poll: a UVC control read is a USB transfer.
-            let frame_period = Duration::from_secs_f64(1.0 / f64::from(self.params.fps));
-            if self.auto_exposure && self.exposure_read.elapsed() >= frame_period {
+            if self.auto_exposure && self.exposure_read.elapsed() >= self.frame_period {
                 self.read_exposure().map_err(failed)?;
             }
             let header = FrameHeader {
@@ -316,6 +316,7 @@ impl Operator for V4l2Camera {
         let output = ctx.output::<FrameOutput>("frames")?.ok_or_else(|| {
             OperatorError::Config("list `frames` in the node's `outputs:`".to_owned())
         })?;
+        let frame_period = nighthawk_runtime::period_of("fps", f64::from(params.fps))?;
         let led = ctx.is_wired("applied").then(LedTimeline::new);
         let mut camera = Self {
             device,
@@ -326,6 +327,7 @@ impl Operator for V4l2Camera {
             auto_exposure,
             exposure_us: f64::NAN,
             exposure_read: Instant::now(),
+            frame_period,
             led,
             seq: 0,
             damaged: 0,
@@ -341,9 +343,7 @@ impl Operator for V4l2Camera {
         camera.read_exposure().map_err(config)?;
         camera.device.start(camera.params.buffers).map_err(config)?;
         // Polled, not blocked on: a quarter frame keeps the added latency small at little cost.
-        ctx.set_timer(Some(Duration::from_secs_f64(
-            0.25 / f64::from(camera.params.fps),
-        )));
+        ctx.set_timer(Some(camera.frame_period / 4));
         info!(
             device = %camera.params.device.display(),
             card = camera.device.card(),

@@ -42,13 +42,37 @@ impl Default for ActuateParams {
     }
 }
 
+impl ActuateParams {
+    /// The bounds `clamp_setpoint` relies on; NaN fails every one of them (YAML reads `nan`).
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.min_exposure_us > 0.0 && self.min_exposure_us < self.max_exposure_us) {
+            return Err(format!(
+                "exposure bounds [{}, {}] µs are not 0 < min < max",
+                self.min_exposure_us, self.max_exposure_us
+            ));
+        }
+        let [min_gain, max_gain] = self.gain_db;
+        if !(min_gain.is_finite() && max_gain.is_finite() && min_gain <= max_gain) {
+            return Err(format!(
+                "gain_db {:?} is not [min, max] in finite dB",
+                self.gain_db
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.led.max_power) {
+            return Err(format!(
+                "led.max_power {} is not a fraction of the LED's maximum in [0, 1]",
+                self.led.max_power
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// A setpoint brought within the safe bounds; NaN falls to the safe end.
 pub fn clamp_setpoint(params: &ActuateParams, setpoint: &Setpoint) -> Setpoint {
     let finite_or = |value: f64, fallback: f64| if value.is_finite() { value } else { fallback };
     let led_power = if setpoint.led_power.is_finite() {
-        setpoint
-            .led_power
-            .clamp(0.0, params.led.max_power.clamp(0.0, 1.0))
+        setpoint.led_power.clamp(0.0, params.led.max_power)
     } else {
         0.0
     };
@@ -128,18 +152,7 @@ impl Operator for Actuate {
     type Params = ActuateParams;
 
     fn new(params: ActuateParams, ctx: &mut Context) -> Result<Self, OperatorError> {
-        if !(params.min_exposure_us > 0.0 && params.min_exposure_us < params.max_exposure_us) {
-            return Err(OperatorError::Config(format!(
-                "exposure bounds [{}, {}] µs are not 0 < min < max",
-                params.min_exposure_us, params.max_exposure_us
-            )));
-        }
-        if params.gain_db[0] > params.gain_db[1] {
-            return Err(OperatorError::Config(format!(
-                "gain_db {:?} is not [min, max]",
-                params.gain_db
-            )));
-        }
+        params.validate().map_err(OperatorError::Config)?;
         let led = params.led.open(ctx)?;
         Ok(Self {
             led,
@@ -235,6 +248,49 @@ mod tests {
             ..Setpoint::default()
         };
         assert_eq!(clamp_setpoint(&params, &fine), fine);
+    }
+
+    #[test]
+    fn bounds_that_would_break_clamping_are_refused_with_their_name() {
+        let valid = ActuateParams::default();
+        assert_eq!(valid.validate(), Ok(()));
+        let refused = |params: ActuateParams, name: &str| {
+            let error = params.validate().expect_err(name);
+            assert!(error.contains(name), "{error}");
+        };
+        refused(
+            ActuateParams {
+                gain_db: [f32::NAN, 24.0],
+                ..valid.clone()
+            },
+            "gain_db",
+        );
+        refused(
+            ActuateParams {
+                gain_db: [24.0, 0.0],
+                ..valid.clone()
+            },
+            "gain_db",
+        );
+        for max_power in [f32::NAN, 1.5, -0.1] {
+            refused(
+                ActuateParams {
+                    led: LedParams {
+                        max_power,
+                        ..LedParams::default()
+                    },
+                    ..valid.clone()
+                },
+                "led.max_power",
+            );
+        }
+        refused(
+            ActuateParams {
+                min_exposure_us: f64::NAN,
+                ..valid.clone()
+            },
+            "exposure bounds",
+        );
     }
 
     #[test]

@@ -697,7 +697,8 @@ impl Operator for Bridge {
             params: ctx.output::<Output<ParamUpdate>>("params")?,
             robot: ctx.output::<Output<RobotCommand>>("robot")?,
             preview_period: (params.preview_hz > 0.0)
-                .then(|| Duration::from_secs_f64(1.0 / params.preview_hz)),
+                .then(|| nighthawk_runtime::period_of("preview_hz", params.preview_hz))
+                .transpose()?,
             preview_quality: params.preview_quality,
             last_preview: None,
             started: Instant::now(),

@@ -141,7 +141,7 @@ impl Operator for ReplayCamera {
         ctx.set_timer(Some(if lockstep {
             timeout / 4
         } else {
-            Duration::from_secs_f64(1.0 / f64::from(params.fps))
+            nighthawk_runtime::period_of("fps", f64::from(params.fps))?
         }));
         info!(
             path = %params.path.display(),

@@ -189,7 +189,7 @@ impl Operator for SimCamera {
             SimMode::Lockstep => None,
         };
         ctx.set_timer(Some(match (mode, clock_input) {
-            (SimMode::Realtime, _) => Duration::from_secs_f64(1.0 / fps as f64),
+            (SimMode::Realtime, _) => nighthawk_runtime::period_of("fps", fps as f64)?,
             // Nothing to wait for: as fast as the consumers take frames.
             (SimMode::Lockstep, None) => Duration::ZERO,
             (SimMode::Lockstep, Some(_)) => timeout / 4,

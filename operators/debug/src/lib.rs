@@ -123,7 +123,7 @@ impl Operator for PatternSource {
         let period = if params.fps == 0.0 {
             Duration::ZERO
         } else {
-            Duration::from_secs_f64(1.0 / params.fps)
+            nighthawk_runtime::period_of("fps", params.fps)?
         };
         ctx.set_timer(Some(period));
         Ok(Self {

@@ -289,6 +289,14 @@ impl SimConfig {
             self.readout_margin_us,
             "0 ≤ margin < frame period",
         )?;
+        // Exposures are clamped to [exposure_min_us, max_exposure_us()]: an empty range would
+        // leave no exposure the camera could take at this frame rate.
+        check(
+            self.exposure_min_us < self.max_exposure_us(),
+            "readout_margin_us",
+            self.readout_margin_us,
+            "leaves a frame period − margin longer than exposure_min_us",
+        )?;
         check(
             self.full_well_e > 0.0,
             "full_well_e",

@@ -343,6 +343,15 @@ fn invalid_configs_name_the_field_and_the_range() {
     .err()
     .expect("rejected");
     assert!(error.to_string().contains("camera_height_m"), "{error}");
+    // Each bound valid alone, but together they leave no exposure to clamp to (it panicked).
+    let error = Simulator::new(SimConfig {
+        fps: 500.0,
+        readout_margin_us: 1990.0,
+        ..small()
+    })
+    .err()
+    .expect("rejected");
+    assert!(error.to_string().contains("readout_margin_us"), "{error}");
 }
 
 #[test]
