@@ -130,28 +130,3 @@ fn synthetic_cases_match_the_reference() {
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
-
-/// Time per call of each metric at the robot's 160x120; run it in release mode:
-/// `cargo test --release -p nighthawk-score --test baseline_reference -- --ignored --nocapture`.
-#[test]
-#[ignore = "timing, not a check; run in release mode"]
-fn timing_at_160x120() {
-    let path = reference_dir().join("images/gravel_160x120.png");
-    let grey = image::open(&path).unwrap().to_luma8();
-    let image = GrayImage::new(160, 120, 160, grey.as_raw()).unwrap();
-    for (name, metric) in METRICS {
-        // Fastest of 50 batches of 20 calls: the machine running tests is usually shared, and
-        // the minimum is the estimate least inflated by other load.
-        let per_call = (0..50)
-            .map(|_| {
-                let start = std::time::Instant::now();
-                for _ in 0..20 {
-                    std::hint::black_box(metric(std::hint::black_box(&image)).unwrap());
-                }
-                start.elapsed() / 20
-            })
-            .min()
-            .unwrap_or_default();
-        println!("{name}: {per_call:?} per call at 160x120");
-    }
-}
