@@ -884,7 +884,7 @@ fn bench_score(
          own cost around Run, the reduction to M_feat — the only place the two sides' work differs)"
     );
 
-    println!("\nclassic metrics, objective extras and downsampling (one call)");
+    println!("\nclassic metrics, objective extras and downsampling (ms per call; downsampling always to 160x120)");
     println!("| {:<34} | {:>10} |", "step", "ms");
     println!("|{:-<36}|{:-<12}|", "", "");
     let pixels = noise(160, 120);
@@ -933,18 +933,34 @@ fn bench_score(
             format!("guarded's SNR estimate, {w}x{h}")
         );
     }
-    let full = noise(640, 480);
-    let resizer = nighthawk_downsample::resize::Resizer::new(640, 480, 160, 120)?;
-    let mut out = vec![0u8; 160 * 120];
-    let ms = time_per_call(seconds / 3.0, || {
-        resizer
-            .gray(&full, 640, nighthawk_messages::PixelFormat::Mono8, &mut out)
-            .map_err(Into::into)
-    })?;
-    println!(
-        "| {:<34} | {ms:>10.3} |",
-        "downsample 640x480 mono8 → 160x120"
-    );
+    // 640x480 takes the box path (an integer factor), 641x479 the weighted one.
+    for (width, height) in [(640usize, 480usize), (641, 479)] {
+        let resizer = nighthawk_downsample::resize::Resizer::new(width, height, 160, 120)?;
+        for format in [
+            PixelFormat::Mono8,
+            PixelFormat::Mono16,
+            PixelFormat::Rgb8,
+            PixelFormat::Bgr8,
+        ] {
+            let stride = width * format.bytes_per_pixel();
+            let source = noise(stride, height);
+            for (output, channels) in [("mono8", 1), ("rgb8", 3)] {
+                let mut out = vec![0u8; 160 * 120 * channels];
+                let ms = time_per_call(seconds / 12.0, || {
+                    if channels == 1 {
+                        resizer.gray(&source, stride, format, &mut out)?;
+                    } else {
+                        resizer.rgb(&source, stride, format, &mut out)?;
+                    }
+                    Ok(())
+                })?;
+                println!(
+                    "| {:<34} | {ms:>10.3} |",
+                    format!("downsample {width}x{height} {} → {output}", format.name())
+                );
+            }
+        }
+    }
     score_latency_in_a_graph(seconds, models)
 }
 
