@@ -772,10 +772,32 @@ fn bench_score(
                 let mut pair_ratios = Vec::new();
                 let started = Instant::now();
                 // The first call of each side warms it up and is not counted.
+                // One call of the Python peer, then the settling pause; None once it has failed.
+                let python_call = |peer: &mut Result<ScorePeer>| -> Option<Call> {
+                    let live = peer.as_mut().ok()?;
+                    let answer = live.call(width, height);
+                    std::thread::sleep(SETTLE);
+                    match answer {
+                        Ok(theirs) => Some(theirs),
+                        Err(error) => {
+                            eprintln!("python peer failed: {error:#}");
+                            *peer = Err(error);
+                            None
+                        }
+                    }
+                };
                 for call in 0.. {
                     if call > MIN_CALLS && started.elapsed().as_secs_f64() >= 2.0 * seconds {
                         break;
                     }
+                    // The side that goes first swaps every pair, so neither always runs just
+                    // after the other (whose freed memory and caches it would inherit).
+                    let python_first = call % 2 == 1;
+                    let mut theirs = if python_first {
+                        python_call(&mut peer)
+                    } else {
+                        None
+                    };
                     let (wall, cpu) = (Instant::now(), process_cpu_s());
                     let m_feat = scorer.score(&image)?.value;
                     let ours = Call {
@@ -784,30 +806,23 @@ fn bench_score(
                         session_run_ms: scorer.last_session_run().as_secs_f64() * 1000.0,
                         m_feat,
                     };
-                    if call > 0 {
-                        rust.add(ours);
-                    }
                     std::thread::sleep(SETTLE);
-                    if let Ok(live) = &mut peer {
-                        match live.call(width, height) {
-                            Ok(theirs) => {
-                                if (theirs.m_feat - m_feat).abs() > 1e-6 * m_feat.abs().max(1e-6) {
-                                    bail!(
-                                        "{model} {width}x{height}: Python's M_feat {} differs from Rust's {m_feat}; the two sides are not doing the same work",
-                                        theirs.m_feat
-                                    );
-                                }
-                                if call > 0 {
-                                    python.add(theirs);
-                                    pair_ratios.push(theirs.wall_ms / ours.wall_ms);
-                                }
-                            }
-                            Err(error) => {
-                                eprintln!("python peer failed: {error:#}");
-                                peer = Err(error);
-                            }
+                    if !python_first {
+                        theirs = python_call(&mut peer);
+                    }
+                    if call == 0 {
+                        continue;
+                    }
+                    rust.add(ours);
+                    if let Some(theirs) = theirs {
+                        if (theirs.m_feat - m_feat).abs() > 1e-6 * m_feat.abs().max(1e-6) {
+                            bail!(
+                                "{model} {width}x{height}: Python's M_feat {} differs from Rust's {m_feat}; the two sides are not doing the same work",
+                                theirs.m_feat
+                            );
                         }
-                        std::thread::sleep(SETTLE);
+                        python.add(theirs);
+                        pair_ratios.push(theirs.wall_ms / ours.wall_ms);
                     }
                 }
                 let paired = median_with_interval(&pair_ratios);
@@ -821,7 +836,7 @@ fn bench_score(
     );
     println!(
         "(both sides: grey uint8 frame → normalised tensor → session.run → M_feat, same model file, same frame, same value; \
-         Rust and Python calls alternate with {} ms between them for at least {} s and {MIN_CALLS} calls a side; \
+         Rust and Python calls alternate, each pair in the other order, with {} ms between them for at least {} s and {MIN_CALLS} calls a side; \
          fastest wall-clock call and least CPU time (process, all threads; the hypervisor's steal is not counted) of each side)",
         SETTLE.as_millis(),
         2.0 * seconds
