@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{nighthawk, Reaper};
+use common::{csv_columns, nighthawk, start_graph, Reaper};
 use std::net::UdpSocket;
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -63,18 +63,6 @@ fn fake_camera(serial: &str) -> Reaper {
 /// machine-wide).
 fn graph_name(test: &str) -> String {
     format!("aravis-{test}-{}", std::process::id())
-}
-
-fn run(graph: &Path, log: &Path) -> Reaper {
-    Reaper(
-        nighthawk()
-            .arg("run")
-            .arg(graph)
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(log).expect("graph log"))
-            .spawn()
-            .expect("nighthawk run"),
-    )
 }
 
 fn read_log(log: &Path) -> String {
@@ -140,30 +128,13 @@ struct Scored {
 }
 
 fn read_scores(path: &Path) -> Vec<Scored> {
-    let text = std::fs::read_to_string(path).expect("scores.csv written");
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
-    let column = |name: &str| {
-        header
-            .iter()
-            .position(|h| *h == name)
-            .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
-    };
-    let (seq, value, exposure, led) = (
-        column("frame_seq"),
-        column("value"),
-        column("exposure_us"),
-        column("led_power"),
-    );
-    lines
-        .map(|line| {
-            let fields: Vec<&str> = line.split(',').collect();
-            Scored {
-                frame_seq: fields[seq].parse().expect("frame_seq"),
-                value: fields[value].parse().expect("value"),
-                exposure_us: fields[exposure].parse().expect("exposure_us"),
-                led_power: fields[led].parse().expect("led_power"),
-            }
+    csv_columns(path, &["frame_seq", "value", "exposure_us", "led_power"])
+        .into_iter()
+        .map(|row| Scored {
+            frame_seq: row[0].parse().expect("frame_seq"),
+            value: row[1].parse().expect("value"),
+            exposure_us: row[2].parse().expect("exposure_us"),
+            led_power: row[3].parse().expect("led_power"),
         })
         .collect()
 }
@@ -234,7 +205,7 @@ nodes:
     )
     .expect("graph");
     let log = dir.path().join("graph.log");
-    let mut nighthawk = run(&graph, &log);
+    let mut nighthawk = start_graph(&graph, &log);
     let streaming = await_line(
         &mut nighthawk,
         &log,
@@ -334,7 +305,7 @@ nodes:
     )
     .expect("graph");
     let log = dir.path().join("graph.log");
-    let mut nighthawk = run(&graph, &log);
+    let mut nighthawk = start_graph(&graph, &log);
     await_line(
         &mut nighthawk,
         &log,

@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{nighthawk, Reaper};
+use common::{csv_columns, nighthawk, start_graph, Reaper};
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -124,19 +124,12 @@ struct Row {
 }
 
 fn read_trace(path: &Path) -> Vec<Row> {
-    let text = std::fs::read_to_string(path).expect("trace written");
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
-    let column = |name: &str| header.iter().position(|h| *h == name).expect("column");
-    let (seq, position, paused) = (column("seq"), column("position_m"), column("paused"));
-    lines
-        .map(|line| {
-            let fields: Vec<&str> = line.split(',').collect();
-            Row {
-                seq: fields[seq].parse().expect("seq"),
-                position_m: fields[position].parse().expect("position"),
-                paused: fields[paused] == "true",
-            }
+    csv_columns(path, &["seq", "position_m", "paused"])
+        .into_iter()
+        .map(|row| Row {
+            seq: row[0].parse().expect("seq"),
+            position_m: row[1].parse().expect("position"),
+            paused: row[2] == "true",
         })
         .collect()
 }
@@ -215,13 +208,7 @@ fn the_loop_optimises_pauses_the_robot_and_finds_the_grid_optimum() {
             .expect("monitor"),
     );
     let graph_log = dir.path().join("graph.log");
-    let mut graph = nighthawk()
-        .arg("run")
-        .arg(&path)
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&graph_log).expect("graph log"))
-        .spawn()
-        .expect("run");
+    let mut graph = start_graph(&path, &graph_log);
 
     // Once telemetry flows, a malformed command must be refused without disturbing the loop.
     let started = Instant::now();
@@ -231,7 +218,7 @@ fn the_loop_optimises_pauses_the_robot_and_finds_the_grid_optimum() {
             "no telemetry reached the monitor"
         );
         assert!(
-            graph.try_wait().expect("graph").is_none(),
+            graph.0.try_wait().expect("graph").is_none(),
             "graph ended early"
         );
         std::thread::sleep(Duration::from_millis(100));
@@ -268,7 +255,7 @@ fn the_loop_optimises_pauses_the_robot_and_finds_the_grid_optimum() {
     assert_eq!(status["commands_rejected"], 1, "{status}");
     let frame_at_rejection = status["score"]["frame_seq"].as_u64().expect("a score");
 
-    let exit = graph.wait().expect("graph exits");
+    let exit = graph.0.wait().expect("graph exits");
     let stderr = std::fs::read_to_string(&graph_log).unwrap_or_default();
     assert!(exit.success(), "{stderr}");
     assert!(stderr.contains("walked out of the culvert"), "{stderr}");

@@ -7,9 +7,8 @@
 
 mod common;
 
-use common::{nighthawk, Reaper};
+use common::{csv_columns, nighthawk, start_graph};
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 const FRAMES: usize = 12;
@@ -25,13 +24,6 @@ struct Recorded {
     seq: u64,
     exposure_us: f64,
     led_power: f32,
-}
-
-fn column(header: &[&str], name: &str) -> usize {
-    header
-        .iter()
-        .position(|h| *h == name)
-        .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
 }
 
 /// Records FRAMES 160x120 frames with the camera's auto-exposure on, so that the exposure (and
@@ -60,28 +52,21 @@ fn record(dir: &Path) -> Vec<Recorded> {
         "{}",
         String::from_utf8_lossy(&sim.stderr)
     );
-    let text = std::fs::read_to_string(out.join("frames.csv")).expect("frames.csv");
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
-    let (seq, exposure, led) = (
-        column(&header, "seq"),
-        column(&header, "exposure_us"),
-        column(&header, "led_power"),
-    );
-    let rows: Vec<Recorded> = lines
-        .map(|line| {
-            let fields: Vec<&str> = line.split(',').collect();
-            Recorded {
-                seq: fields[seq].parse().expect("seq"),
-                exposure_us: fields[exposure].parse().expect("exposure_us"),
-                led_power: fields[led].parse().expect("led_power"),
-            }
-        })
-        .collect();
-    assert_eq!(rows.len(), FRAMES, "{text}");
+    let rows: Vec<Recorded> = csv_columns(
+        &out.join("frames.csv"),
+        &["seq", "exposure_us", "led_power"],
+    )
+    .into_iter()
+    .map(|row| Recorded {
+        seq: row[0].parse().expect("seq"),
+        exposure_us: row[1].parse().expect("exposure_us"),
+        led_power: row[2].parse().expect("led_power"),
+    })
+    .collect();
+    assert_eq!(rows.len(), FRAMES, "{rows:?}");
     assert!(
         rows.iter().any(|r| r.exposure_us != rows[0].exposure_us),
-        "the recording's exposure does not vary, so it cannot show that each frame's own is replayed: {text}"
+        "the recording's exposure does not vary, so it cannot show that each frame's own is replayed: {rows:?}"
     );
     rows
 }
@@ -150,39 +135,14 @@ struct Scored {
 }
 
 fn read_scores(path: &Path) -> Vec<Scored> {
-    let text = std::fs::read_to_string(path).expect("scores.csv written");
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
-    let (seq, exposure, led) = (
-        column(&header, "frame_seq"),
-        column(&header, "exposure_us"),
-        column(&header, "led_power"),
-    );
-    lines
-        .map(|line| {
-            let fields: Vec<&str> = line.split(',').collect();
-            Scored {
-                frame_seq: fields[seq].parse().expect("frame_seq"),
-                exposure_us: fields[exposure].parse().expect("exposure_us"),
-                led_power: fields[led].parse().expect("led_power"),
-            }
+    csv_columns(path, &["frame_seq", "exposure_us", "led_power"])
+        .into_iter()
+        .map(|row| Scored {
+            frame_seq: row[0].parse().expect("frame_seq"),
+            exposure_us: row[1].parse().expect("exposure_us"),
+            led_power: row[2].parse().expect("led_power"),
         })
         .collect()
-}
-
-/// Starts `nighthawk run` on the graph, its log in `log`.
-fn run(path: &Path, log: &Path) -> Reaper {
-    Reaper(
-        nighthawk()
-            .arg("run")
-            .arg(path)
-            .env("RUST_LOG", "info")
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(log).expect("graph log"))
-            .spawn()
-            .expect("nighthawk run"),
-    )
 }
 
 #[test]
@@ -205,7 +165,7 @@ fn a_recording_replays_once_scored_with_its_settings_and_the_led_ends_safe() {
     .expect("graph");
     let log = dir.path().join("graph.log");
 
-    let status = run(&path, &log).wait_for_exit(Duration::from_secs(60), &log);
+    let status = start_graph(&path, &log).wait_for_exit(Duration::from_secs(60), &log);
     let stderr = std::fs::read_to_string(&log).unwrap_or_default();
     assert!(status.success(), "{stderr}");
     assert!(
@@ -253,7 +213,7 @@ fn a_looping_replay_stopped_by_sigterm_leaves_the_led_safe() {
     )
     .expect("graph");
     let log = dir.path().join("graph.log");
-    let mut graph = run(&path, &log);
+    let mut graph = start_graph(&path, &log);
 
     // Signal only once the recording has wrapped around and the optimiser's setpoints drive the
     // LED above its safe level, so a safe duty afterwards comes from the signal path.

@@ -13,6 +13,43 @@ pub fn nighthawk() -> Command {
     command
 }
 
+/// Starts `nighthawk run` on a graph file in the background, its log (stderr) in `log`.
+pub fn start_graph(graph: &Path, log: &Path) -> Reaper {
+    Reaper(
+        nighthawk()
+            .arg("run")
+            .arg(graph)
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(log).expect("graph log"))
+            .spawn()
+            .expect("nighthawk run"),
+    )
+}
+
+/// The rows of a CSV file with a header line, each as the fields of the named columns in the
+/// order named; fails the test naming a missing column.
+pub fn csv_columns(path: &Path, names: &[&str]) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|error| panic!("{} not readable: {error}", path.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header line").split(',').collect();
+    let columns: Vec<usize> = names
+        .iter()
+        .map(|name| {
+            header
+                .iter()
+                .position(|h| h == name)
+                .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
+        })
+        .collect();
+    lines
+        .map(|line| {
+            let fields: Vec<&str> = line.split(',').collect();
+            columns.iter().map(|&c| fields[c].to_owned()).collect()
+        })
+        .collect()
+}
+
 /// Kills a spawned process when the test ends, however it ends.
 pub struct Reaper(pub Child);
 
