@@ -360,16 +360,7 @@ impl Device {
             buffer.flags & sys::BUF_FLAG_TIMESTAMP_MASK == sys::BUF_FLAG_TIMESTAMP_MONOTONIC;
         let meta = FrameMeta {
             sequence: buffer.sequence,
-            // A driver's stamp outside u64 nanoseconds (negative, or absurdly late) is no stamp.
-            timestamp_ns: monotonic
-                .then(|| {
-                    let seconds = u64::try_from(buffer.timestamp.tv_sec).ok()?;
-                    let micros = u64::try_from(buffer.timestamp.tv_usec).ok()?;
-                    seconds
-                        .checked_mul(1_000_000_000)?
-                        .checked_add(micros.checked_mul(1000)?)
-                })
-                .flatten(),
+            timestamp_ns: monotonic.then(|| timeval_ns(&buffer.timestamp)).flatten(),
             stamped_at_start: buffer.flags & BUF_FLAG_TSTAMP_SRC_MASK == BUF_FLAG_TSTAMP_SRC_SOE,
             damaged: buffer.flags & BUF_FLAG_ERROR != 0,
         };
@@ -389,9 +380,28 @@ impl Drop for Device {
     }
 }
 
+/// A driver's buffer timestamp in nanoseconds; `None` for one outside u64 nanoseconds (negative,
+/// or absurdly late), which is no usable stamp.
+fn timeval_ns(stamp: &libc::timeval) -> Option<u64> {
+    let seconds = u64::try_from(stamp.tv_sec).ok()?;
+    let micros = u64::try_from(stamp.tv_usec).ok()?;
+    seconds
+        .checked_mul(1_000_000_000)?
+        .checked_add(micros.checked_mul(1000)?)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_driver_timestamp_becomes_nanoseconds_unless_it_cannot_be_one() {
+        let stamp = |tv_sec, tv_usec| libc::timeval { tv_sec, tv_usec };
+        assert_eq!(timeval_ns(&stamp(12, 345)), Some(12_000_345_000));
+        assert_eq!(timeval_ns(&stamp(-1, 0)), None);
+        assert_eq!(timeval_ns(&stamp(0, -5)), None);
+        assert_eq!(timeval_ns(&stamp(libc::time_t::MAX, 0)), None);
+    }
 
     #[test]
     fn a_missing_device_is_named_with_how_to_find_the_camera() {
