@@ -132,10 +132,9 @@ struct Measurement {
 
 fn summarize(mut latencies_us: Vec<f64>, elapsed: Duration, frames: usize) -> Measurement {
     latencies_us.sort_by(f64::total_cmp);
-    let at = |q: f64| latencies_us[((latencies_us.len() - 1) as f64 * q).round() as usize];
     Measurement {
-        median_us: at(0.5),
-        p99_us: at(0.99),
+        median_us: nighthawk_report::percentile(&latencies_us, 0.5),
+        p99_us: nighthawk_report::percentile(&latencies_us, 0.99),
         frames_per_s: frames as f64 / elapsed.as_secs_f64(),
     }
 }
@@ -615,20 +614,57 @@ fn read_peer_frames(input: &mut impl BufRead) -> Result<Vec<(usize, usize, Vec<u
     }
 }
 
-/// `nighthawk bench score-peer`: the Rust path behind `ort_python.py`'s protocol.
-fn serve_score(model: &str, threads: usize) -> Result<()> {
-    use nighthawk_score::baseline::GrayImage;
-    use nighthawk_score::r2d2::{R2d2, R2d2Config};
-    use nighthawk_score::Scorer;
-    use std::io::Write as _;
-    let mut input = std::io::stdin().lock();
-    let frames = read_peer_frames(&mut input)?;
-    let mut scorer = R2d2::new(&R2d2Config {
-        objective: nighthawk_score::r2d2::Objective::Mfeat,
+/// The Rust side of every score comparison: `score/r2d2` computing the paper's M_feat.
+fn mfeat_scorer(model: &str, threads: usize) -> Result<nighthawk_score::r2d2::R2d2> {
+    use nighthawk_score::r2d2::{Objective, R2d2, R2d2Config};
+    Ok(R2d2::new(&R2d2Config {
+        objective: Objective::Mfeat,
         model: model.to_owned(),
         threads,
         ..R2d2Config::default()
-    })?;
+    })?)
+}
+
+/// One timed M_feat of the Rust side, measured as `ort_python.py` measures its own.
+fn timed_call(
+    scorer: &mut nighthawk_score::r2d2::R2d2,
+    image: &nighthawk_score::baseline::GrayImage<'_>,
+) -> Result<Call> {
+    use nighthawk_score::Scorer;
+    let (wall, cpu) = (Instant::now(), process_cpu_s());
+    let m_feat = scorer.score(image)?.value;
+    Ok(Call {
+        wall_ms: wall.elapsed().as_secs_f64() * 1000.0,
+        cpu_ms: (process_cpu_s() - cpu) * 1000.0,
+        session_run_ms: scorer.last_session_run().as_secs_f64() * 1000.0,
+        m_feat,
+    })
+}
+
+/// Stops a comparison whose two sides did not compute the same M_feat: they would not be doing
+/// the same work.
+fn check_same_m_feat(
+    model: &str,
+    width: usize,
+    height: usize,
+    rust: f64,
+    python: f64,
+) -> Result<()> {
+    if (python - rust).abs() > 1e-6 * rust.abs().max(1e-6) {
+        bail!(
+            "{model} {width}x{height}: Python's M_feat {python} differs from Rust's {rust}; the two sides are not doing the same work"
+        );
+    }
+    Ok(())
+}
+
+/// `nighthawk bench score-peer`: the Rust path behind `ort_python.py`'s protocol.
+fn serve_score(model: &str, threads: usize) -> Result<()> {
+    use nighthawk_score::baseline::GrayImage;
+    use std::io::Write as _;
+    let mut input = std::io::stdin().lock();
+    let frames = read_peer_frames(&mut input)?;
+    let mut scorer = mfeat_scorer(model, threads)?;
     let mut output = std::io::stdout().lock();
     writeln!(output, "ready")?;
     output.flush()?;
@@ -638,15 +674,11 @@ fn serve_score(model: &str, threads: usize) -> Result<()> {
         let Some((_, _, pixels)) = frames.iter().find(|f| (f.0, f.1) == (width, height)) else {
             bail!("unknown size {width}x{height}: no frame of that size was sent at start-up");
         };
-        let image = GrayImage::new(width, height, width, pixels)?;
-        let (wall, cpu) = (Instant::now(), process_cpu_s());
-        let m_feat = scorer.score(&image)?.value;
+        let call = timed_call(&mut scorer, &GrayImage::new(width, height, width, pixels)?)?;
         writeln!(
             output,
-            "{} {} {} {m_feat:?}",
-            wall.elapsed().as_secs_f64() * 1000.0,
-            (process_cpu_s() - cpu) * 1000.0,
-            scorer.last_session_run().as_secs_f64() * 1000.0,
+            "{} {} {} {:?}",
+            call.wall_ms, call.cpu_ms, call.session_run_ms, call.m_feat
         )?;
         output.flush()?;
     }
@@ -719,6 +751,29 @@ fn parse_size(text: &str) -> Result<(usize, usize), String> {
         .ok_or_else(|| format!("{text:?} is not WIDTHxHEIGHT, e.g. 160x120"))
 }
 
+/// A directory of this process's own under the system's temporary one, removed with everything
+/// in it when dropped, however the benchmark ends.
+struct ScratchDir(std::path::PathBuf);
+
+impl ScratchDir {
+    fn new(purpose: &str) -> Result<Self> {
+        let path = std::env::temp_dir().join(format!("nighthawk-{purpose}-{}", std::process::id()));
+        std::fs::create_dir_all(&path)
+            .with_context(|| format!("cannot create {}", path.display()))?;
+        Ok(Self(path))
+    }
+
+    fn path(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for ScratchDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 /// A grey frame of white noise, the same every run.
 fn noise_frame(width: usize, height: usize) -> Vec<u8> {
     (0..width * height)
@@ -734,28 +789,20 @@ fn bench_score(
     sizes: &[(usize, usize)],
 ) -> Result<()> {
     use nighthawk_score::baseline::GrayImage;
-    use nighthawk_score::r2d2::{R2d2, R2d2Config};
-    use nighthawk_score::Scorer;
     const MIN_CALLS: usize = 8;
     // Long enough for an ONNX Runtime worker that has just finished to stop spinning, so neither
     // side's call competes with the other's idle threads.
     const SETTLE: Duration = Duration::from_millis(30);
-    let noise = noise_frame;
     let frames: Vec<(usize, usize, Vec<u8>)> = sizes
         .iter()
-        .map(|&(width, height)| (width, height, noise(width, height)))
+        .map(|&(width, height)| (width, height, noise_frame(width, height)))
         .collect();
     let mut rows = Vec::new();
     for model in models {
         for &threads in thread_counts {
-            let mut scorer = R2d2::new(&R2d2Config {
-                objective: nighthawk_score::r2d2::Objective::Mfeat,
-                model: model.to_owned(),
-                threads,
-                ..R2d2Config::default()
-            })?;
-            // The same model file and frames through onnxruntime's Python API, one call of it
-            // after each Rust call: both sides see the same machine, whatever the other tenants do.
+            let mut scorer = mfeat_scorer(model, threads)?;
+            // The same model file and frames through onnxruntime's Python API, its calls paired
+            // with the Rust ones: both sides see the same machine, whatever the other tenants do.
             let mut peer = ScorePeer::start(
                 PeerCommand::python(python, scorer.model_path(), threads).command(),
                 &frames,
@@ -771,7 +818,6 @@ fn bench_score(
                 // Python/Rust wall-clock ratio of each pair of neighbouring calls.
                 let mut pair_ratios = Vec::new();
                 let started = Instant::now();
-                // The first call of each side warms it up and is not counted.
                 // One call of the Python peer, then the settling pause; None once it has failed.
                 let python_call = |peer: &mut Result<ScorePeer>| -> Option<Call> {
                     let live = peer.as_mut().ok()?;
@@ -786,6 +832,7 @@ fn bench_score(
                         }
                     }
                 };
+                // The first call of each side warms it up and is not counted.
                 for call in 0.. {
                     if call > MIN_CALLS && started.elapsed().as_secs_f64() >= 2.0 * seconds {
                         break;
@@ -798,14 +845,7 @@ fn bench_score(
                     } else {
                         None
                     };
-                    let (wall, cpu) = (Instant::now(), process_cpu_s());
-                    let m_feat = scorer.score(&image)?.value;
-                    let ours = Call {
-                        wall_ms: wall.elapsed().as_secs_f64() * 1000.0,
-                        cpu_ms: (process_cpu_s() - cpu) * 1000.0,
-                        session_run_ms: scorer.last_session_run().as_secs_f64() * 1000.0,
-                        m_feat,
-                    };
+                    let ours = timed_call(&mut scorer, &image)?;
                     std::thread::sleep(SETTLE);
                     if !python_first {
                         theirs = python_call(&mut peer);
@@ -815,12 +855,7 @@ fn bench_score(
                     }
                     rust.add(ours);
                     if let Some(theirs) = theirs {
-                        if (theirs.m_feat - m_feat).abs() > 1e-6 * m_feat.abs().max(1e-6) {
-                            bail!(
-                                "{model} {width}x{height}: Python's M_feat {} differs from Rust's {m_feat}; the two sides are not doing the same work",
-                                theirs.m_feat
-                            );
-                        }
+                        check_same_m_feat(model, width, height, ours.m_feat, theirs.m_feat)?;
                         python.add(theirs);
                         pair_ratios.push(theirs.wall_ms / ours.wall_ms);
                     }
@@ -902,7 +937,7 @@ fn bench_score(
     println!("\nclassic metrics, objective extras and downsampling (ms per call; downsampling always to 160x120)");
     println!("| {:<34} | {:>10} |", "step", "ms");
     println!("|{:-<36}|{:-<12}|", "", "");
-    let pixels = noise(160, 120);
+    let pixels = noise_frame(160, 120);
     let image = GrayImage::new(160, 120, 160, &pixels)?;
     for (name, metric) in [
         (
@@ -921,7 +956,10 @@ fn bench_score(
     // What each score/r2d2 objective adds to the network pass: the 3x3 NMS over the output maps
     // (keypoints, guarded) and the frame's noise estimate (guarded).
     for (w, h) in [(160usize, 120usize), (320, 200)] {
-        let repeatability: Vec<f32> = noise(w, h).iter().map(|&v| v as f32 / 255.0).collect();
+        let repeatability: Vec<f32> = noise_frame(w, h)
+            .iter()
+            .map(|&v| v as f32 / 255.0)
+            .collect();
         let reliability = vec![0.9f32; w * h];
         let maps = nighthawk_score::r2d2::R2d2Maps {
             width: w,
@@ -937,7 +975,7 @@ fn bench_score(
             "| {:<34} | {ms:>10.3} |",
             format!("keypoints (3x3 NMS), {w}x{h}")
         );
-        let pixels = noise(w, h);
+        let pixels = noise_frame(w, h);
         let image = GrayImage::new(w, h, w, &pixels)?;
         let ms = time_per_call(seconds / 3.0, || {
             std::hint::black_box(image.snr());
@@ -958,7 +996,7 @@ fn bench_score(
             PixelFormat::Bgr8,
         ] {
             let stride = width * format.bytes_per_pixel();
-            let source = noise(stride, height);
+            let source = noise_frame(stride, height);
             for (output, channels) in [("mono8", 1), ("rgb8", 3)] {
                 let mut out = vec![0u8; 160 * 120 * channels];
                 let ms = time_per_call(seconds / 12.0, || {
@@ -996,21 +1034,9 @@ fn score_latency_in_a_graph(seconds: f64, models: &[String]) -> Result<()> {
         "|{:-<12}|{:-<15}|{:-<11}|{:-<13}|{:-<10}|",
         "", "", "", "", ""
     );
-    let dir = std::env::temp_dir().join(format!("nighthawk-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let scratch = ScratchDir::new("latency")?;
+    let dir = scratch.path();
     let exe = std::env::current_exe().context("cannot find this nighthawk binary")?;
-    let measured = measure_score_latency(&exe, &dir, frames, FPS, models);
-    let _ = std::fs::remove_dir_all(&dir);
-    measured
-}
-
-fn measure_score_latency(
-    exe: &std::path::Path,
-    dir: &std::path::Path,
-    frames: u64,
-    fps: f64,
-    models: &[String],
-) -> Result<()> {
     for model in models {
         let summary = dir.join(format!("summary-{model}.json"));
         let graph = dir.join(format!("latency-{model}.yaml"));
@@ -1021,7 +1047,7 @@ fn measure_score_latency(
 nodes:
   - id: camera
     operator: debug/pattern
-    params: {{ width: 640, height: 480, fps: {fps}, frames: {frames} }}
+    params: {{ width: 640, height: 480, fps: {FPS}, frames: {frames} }}
     outputs: [frames]
   - id: small
     operator: downsample
@@ -1035,13 +1061,13 @@ nodes:
     outputs: [scores]
   - id: console
     operator: report/console
-    params: {{ refresh_ms: 0, fps: {fps}, summary_json: {summary:?} }}
+    params: {{ refresh_ms: 0, fps: {FPS}, summary_json: {summary:?} }}
     inputs: {{ scores: score/scores }}
 ",
                 pid = std::process::id(),
             ),
         )?;
-        let status = Command::new(exe)
+        let status = Command::new(&exe)
             .arg("run")
             .arg(&graph)
             .stderr(Stdio::null())
@@ -1085,8 +1111,8 @@ fn bench_score_instructions(
         .arg("--version")
         .output()
         .context("cannot run valgrind; install it (Debian: apt-get install valgrind)")?;
-    let dir = std::env::temp_dir().join(format!("nighthawk-callgrind-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let scratch = ScratchDir::new("callgrind")?;
+    let dir = scratch.path();
     // Instructions of the main thread (the one that runs `Run` with one intra-op thread) of the
     // peer answering `requests` calls, and its last M_feat.
     let count = |peer: &PeerCommand, frame: &(usize, usize, Vec<u8>), requests: usize| {
@@ -1106,7 +1132,7 @@ fn bench_score_instructions(
             .find_map(|line| line.strip_prefix("summary:"))
             .and_then(|n| n.trim().parse::<u64>().ok())
             .with_context(|| format!("no `summary:` total in {}", main_thread.display()))?;
-        for entry in std::fs::read_dir(&dir)?.flatten() {
+        for entry in std::fs::read_dir(dir)?.flatten() {
             let _ = std::fs::remove_file(entry.path());
         }
         anyhow::Ok((total, m_feat))
@@ -1143,13 +1169,7 @@ fn bench_score_instructions(
                 per_call[side] = (more as f64 - once as f64) / calls as f64;
                 values[side] = m_feat;
             }
-            if (values[1] - values[0]).abs() > 1e-6 * values[0].abs().max(1e-6) {
-                bail!(
-                    "{model} {width}x{height}: Python's M_feat {} differs from Rust's {}; the two sides are not doing the same work",
-                    values[1],
-                    values[0]
-                );
-            }
+            check_same_m_feat(model, width, height, values[0], values[1])?;
             let [rust, python] = per_call;
             println!(
                 "| {:<10} | {:>8} | {:>16.0} | {:>17.0} | {:>11.4} | {:>16.0} |",
@@ -1162,7 +1182,6 @@ fn bench_score_instructions(
             );
         }
     }
-    let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }
 

@@ -68,7 +68,7 @@ pub struct MissionSummary {
 }
 
 /// The `q` quantile of sorted values (nearest rank); 0 for none, like the summary's means.
-fn percentile(sorted: &[f64], q: f64) -> f64 {
+pub fn percentile(sorted: &[f64], q: f64) -> f64 {
     match sorted.len() {
         0 => 0.0,
         n => sorted[((n - 1) as f64 * q).round() as usize],
