@@ -5,8 +5,9 @@
 #     │  └───────────────────────── pause / resume ────────────────────────┘                │
 #     └──────────────────────────────────── LED power, exposure ─────────────────────────────┘
 #
-# The bridge publishes telemetry over Zenoh on tcp/0.0.0.0:7447 (`nighthawk monitor` from a laptop)
-# and takes `cmd/optimize` / `cmd/params` (`nighthawk command`) into the trigger and the optimiser.
+# The bridge publishes telemetry over Zenoh on tcp/127.0.0.1:7447, loopback only (`nighthawk monitor`
+# on this machine), and takes `cmd/optimize` / `cmd/params` (`nighthawk command`) into the trigger
+# and the optimiser. To reach it from another machine, use mutual TLS: examples/culvert-secure.yaml.
 #
 # Lockstep: the simulator renders the next frame once actuate has answered the last one, so the
 # same seed gives the same mission, frame for frame. `nighthawk operators` documents every param.
@@ -54,7 +55,7 @@ nodes:
     inputs: { scores: score/scores, status: optimize/status }
   - id: bridge
     operator: bridge/zenoh
-    params: { robot: spot, zenoh: { listen: ["tcp/0.0.0.0:7447"] } }
+    params: { robot: spot, zenoh: { listen: ["tcp/127.0.0.1:7447"] } }
     inputs:
       scores: score/scores
       status: optimize/status

@@ -58,7 +58,8 @@ nodes:
     inputs: { scores: score/scores, status: optimize/status }
   - id: bridge
     operator: bridge/zenoh
-    params: { robot: spot, zenoh: { listen: ["tcp/0.0.0.0:7447"] } }
+    # Mutual TLS with access control, from `nighthawk security init security --robot spot`.
+    params: { robot: spot, zenoh: { config: security/robot.json5 } }
     inputs:
       scores: score/scores
       status: optimize/status

@@ -1,8 +1,9 @@
-# dataflow.yaml with the robot's pause/resume going through the Spot sidecar, as on a real robot:
+# dataflow.yaml with the robot's pause/resume going through the Spot sidecar:
 # optimize → bridge → Zenoh spot/spot/cmd → hw-bridge/spot/sidecar → acknowledgement. Start the
-# sidecar beside it:
+# sidecar beside it, on this machine (the bridge listens on loopback only):
 #   hw-bridge/spot/sidecar --backend sim --connect tcp/127.0.0.1:7447    # simulated robot (this graph)
-#   hw-bridge/spot/sidecar --backend sdk --hostname 192.168.80.3          # a real Spot
+# On a real robot, or with the sidecar on another machine, use examples/culvert-secure.yaml:
+# mutual TLS, and only the sidecar's certificate may acknowledge.
 # With `--backend sim` the sidecar answers on spot/spot/sim, which the bridge forwards to the
 # simulated robot. Without a sidecar the bridge waits `ack_timeout_ms`, logs it, and carries on.
 name: culvert-spot
@@ -39,7 +40,7 @@ nodes:
     outputs: [camera_control, led, applied]
   - id: bridge
     operator: bridge/zenoh
-    params: { robot: spot, zenoh: { listen: ["tcp/0.0.0.0:7447"] }, spot: { enabled: true, ack_timeout_ms: 2000 } }
+    params: { robot: spot, zenoh: { listen: ["tcp/127.0.0.1:7447"] }, spot: { enabled: true, ack_timeout_ms: 2000 } }
     inputs:
       scores: score/scores
       status: optimize/status

@@ -13,6 +13,7 @@ use nighthawk_runtime::{
 mod bench;
 mod experiment_cmd;
 mod remote_cmd;
+mod security_cmd;
 mod score_cmd;
 mod sim_cmd;
 
@@ -74,6 +75,11 @@ enum Command {
     Monitor(remote_cmd::MonitorArgs),
     /// Send a command to a running graph (optimize, params) or ask for its status.
     Command(remote_cmd::CommandArgs),
+    /// Certificates and Zenoh configs for mutual TLS with access control.
+    Security {
+        #[command(subcommand)]
+        command: security_cmd::SecurityCommand,
+    },
     /// Benchmarks that print a table.
     Bench {
         #[command(subcommand)]
@@ -177,6 +183,14 @@ fn print_graph(graph: &Graph, registry: &Registry) {
                 format!("{}/{}", node.id, input.name),
                 declared.kind.name(),
             );
+        }
+    }
+    for node in &graph.nodes {
+        let Some(info) = registry.get(&node.operator) else {
+            continue;
+        };
+        for warning in info.warnings(&node.params) {
+            eprintln!("warning: node `{}` ({}): {warning}", node.id, node.operator);
         }
     }
 }
@@ -294,6 +308,7 @@ fn main() -> ExitCode {
         Command::Experiment(args) => experiment_cmd::run(args, &registry),
         Command::Monitor(args) => remote_cmd::monitor(args),
         Command::Command(args) => remote_cmd::command(args),
+        Command::Security { command } => security_cmd::run(command),
         Command::Bench { which } => bench::run(which),
     };
     match result {

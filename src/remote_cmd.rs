@@ -2,19 +2,43 @@
 
 use std::time::Duration;
 
-use anyhow::{Context as _, Result};
-use nighthawk_bridge::keys::{Command, Keys};
-use nighthawk_bridge::monitor::{query, run_monitor, MonitorOptions};
+use std::path::PathBuf;
 
-fn default_endpoint() -> String {
-    format!("tcp/127.0.0.1:{}", nighthawk_bridge::DEFAULT_PORT)
+use anyhow::{Context as _, Result};
+use nighthawk_bridge::monitor::{query, remote_params, run_monitor, MonitorOptions};
+use nighthawk_zenoh::keys::{Command, Keys};
+
+/// How a laptop reaches the graph: the same two flags for `monitor` and `command`.
+#[derive(clap::Args)]
+pub struct Reach {
+    /// The graph's Zenoh endpoint: tcp/127.0.0.1:7447 by default (the default graph listens on
+    /// loopback), or the one in --zenoh-config.
+    #[arg(long)]
+    connect: Option<String>,
+    /// A Zenoh json5 config, e.g. security/operator.json5 or security/viewer.json5 from
+    /// `nighthawk security init` (mutual TLS).
+    #[arg(long)]
+    zenoh_config: Option<PathBuf>,
+}
+
+impl Reach {
+    fn params(&self) -> nighthawk_zenoh::ZenohParams {
+        remote_params(self.zenoh_config.as_deref(), self.connect.as_deref())
+    }
+
+    fn describe(&self) -> String {
+        match (&self.connect, &self.zenoh_config) {
+            (Some(endpoint), _) => endpoint.clone(),
+            (None, Some(config)) => format!("the endpoints of {}", config.display()),
+            (None, None) => format!("tcp/127.0.0.1:{}", nighthawk_zenoh::DEFAULT_PORT),
+        }
+    }
 }
 
 #[derive(clap::Args)]
 pub struct MonitorArgs {
-    /// The graph's Zenoh endpoint (its bridge listens on tcp/…:7447 by default).
-    #[arg(long, default_value_t = default_endpoint())]
-    connect: String,
+    #[command(flatten)]
+    reach: Reach,
     /// Robot id (the bridge's `robot` param).
     #[arg(long, default_value = "spot")]
     robot: String,
@@ -39,7 +63,7 @@ pub fn monitor(args: MonitorArgs) -> Result<()> {
         .transpose()?;
     let state = run_monitor(
         &MonitorOptions {
-            connect: vec![args.connect.clone()],
+            session: args.reach.params(),
             robot: args.robot,
             json: args.json,
             count: args.count,
@@ -47,11 +71,12 @@ pub fn monitor(args: MonitorArgs) -> Result<()> {
         },
         &mut std::io::stdout().lock(),
     )
-    .with_context(|| format!("monitoring {}", args.connect))?;
+    .with_context(|| format!("monitoring {}", args.reach.describe()))?;
     if state.samples == 0 {
         anyhow::bail!(
-            "no telemetry from {}: is the graph running with a bridge/zenoh node listening there?",
-            args.connect
+            "no telemetry from {}: is the graph running with a bridge/zenoh node listening there, \
+             and does its access control let this certificate subscribe?",
+            args.reach.describe()
         );
     }
     Ok(())
@@ -73,8 +98,8 @@ pub struct CommandArgs {
     /// JSON payload.
     #[arg(default_value = "")]
     payload: String,
-    #[arg(long, default_value_t = default_endpoint())]
-    connect: String,
+    #[command(flatten)]
+    reach: Reach,
     #[arg(long, default_value = "spot")]
     robot: String,
     /// Seconds to wait for the reply.
@@ -92,12 +117,12 @@ pub fn command(args: CommandArgs) -> Result<()> {
     let timeout = Duration::try_from_secs_f64(args.timeout_s)
         .with_context(|| format!("--timeout-s {} is not a duration", args.timeout_s))?;
     let reply = query(
-        std::slice::from_ref(&args.connect),
+        &args.reach.params(),
         &key,
         &args.payload,
         timeout,
     )
-    .with_context(|| format!("{key} via {}", args.connect))?;
+    .with_context(|| format!("{key} via {}", args.reach.describe()))?;
     println!("{}", serde_json::to_string_pretty(&reply)?);
     Ok(())
 }

@@ -55,6 +55,12 @@ pub trait Operator: Sized + 'static {
 
     fn new(params: Self::Params, ctx: &mut Context) -> Result<Self, OperatorError>;
     fn on_event(&mut self, event: Event<'_>, ctx: &mut Context) -> Result<(), OperatorError>;
+
+    /// What `nighthawk check` warns about in valid params: things `new` may still refuse at
+    /// run time, such as a node that takes commands from unauthenticated parties.
+    fn warnings(_params: &Self::Params) -> Vec<String> {
+        Vec::new()
+    }
 }
 
 /// An operator instance behind a vtable, as the runtime drives it.
@@ -69,6 +75,7 @@ impl<T: Operator> DynOperator for T {
 }
 
 type ParamsCheck = fn(&Node) -> Result<(), marked_yaml::FromNodeError>;
+type Warnings = fn(&Node) -> Vec<String>;
 type Constructor = fn(&Node, &mut Context) -> Result<Box<dyn DynOperator>, OperatorError>;
 
 /// What the registry knows of one operator.
@@ -80,6 +87,7 @@ pub struct OperatorInfo {
     pub outputs: &'static [PortDecl],
     pub params_schema: fn() -> schemars::Schema,
     pub(crate) check_params: ParamsCheck,
+    pub(crate) warnings: Warnings,
     pub(crate) construct: Constructor,
 }
 
@@ -91,10 +99,22 @@ impl OperatorInfo {
     pub fn output(&self, name: &str) -> Option<&PortDecl> {
         self.outputs.iter().find(|port| port.name == name)
     }
+
+    /// The operator's warnings about these params (none if they do not parse: validation
+    /// reports that).
+    pub fn warnings(&self, params: &Node) -> Vec<String> {
+        (self.warnings)(params)
+    }
 }
 
 fn check_params<T: Operator>(params: &Node) -> Result<(), marked_yaml::FromNodeError> {
     marked_yaml::from_node::<T::Params>(params).map(drop)
+}
+
+fn warnings<T: Operator>(params: &Node) -> Vec<String> {
+    marked_yaml::from_node::<T::Params>(params)
+        .map(|params| T::warnings(&params))
+        .unwrap_or_default()
 }
 
 fn construct<T: Operator>(
@@ -130,6 +150,7 @@ impl Registry {
                 outputs: T::OUTPUTS,
                 params_schema: schema::<T>,
                 check_params: check_params::<T>,
+                warnings: warnings::<T>,
                 construct: construct::<T>,
             },
         );

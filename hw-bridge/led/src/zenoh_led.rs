@@ -2,9 +2,9 @@
 //! a Zenoh bridge, a microcontroller on the network). The node on the other side is expected to
 //! run a watchdog of its own: this driver's safe-level puts only reach it while the network does.
 
-use nighthawk_bridge::keys::Keys;
+use nighthawk_zenoh::keys::Keys;
 /// The session parameters, the same as `bridge/zenoh`'s `zenoh:`.
-pub use nighthawk_bridge::ZenohParams;
+pub use nighthawk_zenoh::ZenohParams;
 use serde::{Deserialize, Serialize};
 use zenoh::bytes::Encoding;
 use zenoh::Wait;
@@ -35,7 +35,8 @@ pub fn default_key(robot: &str) -> Result<String, LedError> {
 /// of a `bridge/zenoh` node in the same graph) and finds the LED node by multicast scouting.
 pub fn default_session() -> ZenohParams {
     ZenohParams {
-        listen: Vec::new(),
+        listen: Some(Vec::new()),
+        multicast_scouting: Some(true),
         ..ZenohParams::default()
     }
 }
@@ -60,7 +61,8 @@ impl ZenohLed {
             Ok(_) => {}
             Err(e) => return Err(config(format!("key `{key}` is not a Zenoh key expression: {e}"))),
         }
-        session.validate().map_err(|e| config(e.to_string()))?;
+        // Reads the config file too, so a missing or broken one fails at start, not at the first put.
+        session.config().map_err(|e| config(e.to_string()))?;
         Ok(Self { key, session })
     }
 }
@@ -117,8 +119,6 @@ impl Link for ZenohLink {
 mod tests {
     use std::time::{Duration, Instant};
 
-    use nighthawk_bridge::session::Mode;
-
     use super::*;
     use crate::{Guarded, LedDriver, Safety};
 
@@ -131,10 +131,9 @@ mod tests {
 
     fn session(listen: Vec<String>, connect: Vec<String>) -> ZenohParams {
         ZenohParams {
-            mode: Mode::Peer,
-            listen,
-            connect,
-            multicast_scouting: false,
+            listen: Some(listen),
+            connect: Some(connect),
+            ..ZenohParams::default()
         }
     }
 
@@ -212,7 +211,7 @@ mod tests {
             "a/b".into(),
             session(Vec::new(), vec!["udp/1.2.3.4:5".into()])
         ))
-        .contains("only tcp/"));
+        .contains("udp/1.2.3.4:5"));
         assert!(default_key("bad/robot").is_err());
     }
 }

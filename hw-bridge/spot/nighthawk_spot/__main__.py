@@ -41,6 +41,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         help="zenoh endpoint to listen on; repeatable",
     )
     parser.add_argument("--no-scouting", action="store_true", help="turn zenoh's multicast scouting off")
+    parser.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        help="a Zenoh json5 config, e.g. security/sidecar.json5 from `nighthawk security init` (mutual TLS); "
+        "--connect/--listen replace its endpoints when given",
+    )
     parser.add_argument("--hostname", help="robot address (sdk backend)")
     parser.add_argument(
         "--lease",
@@ -94,9 +100,8 @@ def main(argv: list[str] | None = None) -> None:
     # The robot first: a sidecar that says `ready` can serve requests.
     robot = sdk_backend(args) if args.backend == "sdk" else None
     try:
-        session = zenoh.open(
-            zenoh_config(args.connect or [DEFAULT_CONNECT], args.listen, not args.no_scouting)
-        )
+        connect = args.connect or ([] if args.zenoh_config else [DEFAULT_CONNECT])
+        session = zenoh.open(zenoh_config(connect, args.listen, not args.no_scouting, args.zenoh_config))
     except zenoh.ZError as err:
         if robot is not None:
             robot.close()

@@ -36,9 +36,14 @@ class Keys:
         return cls(cmd=f"spot/{robot}/cmd", ack=f"spot/{robot}/ack", sim=f"spot/{robot}/sim")
 
 
-def zenoh_config(connect: list[str], listen: list[str], scouting: bool) -> zenoh.Config:
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
+def zenoh_config(connect: list[str], listen: list[str], scouting: bool, config_file: str | None = None) -> zenoh.Config:
+    """A peer session, or the session a Zenoh json5 file describes (the sidecar's mutual-TLS
+    config from `nighthawk security init`), with the endpoints given here on top."""
+    if config_file is not None:
+        conf = zenoh.Config.from_file(config_file)
+    else:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(connect))
     if listen:

@@ -285,7 +285,7 @@ mod tests {
         );
         assert_eq!(
             zenoh.zenoh.map(|z| z.connect),
-            Some(vec!["tcp/10.0.0.2:7447".to_owned()])
+            Some(Some(vec!["tcp/10.0.0.2:7447".to_owned()]))
         );
         assert!(serde_json::from_str::<LedParams>(r#"{"driver": "serial", "port": "x"}"#).is_err());
         assert!(serde_json::from_str::<LedParams>(r#"{"driver": "pwm"}"#).is_err());

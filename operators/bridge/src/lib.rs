@@ -1,23 +1,16 @@
 //! NightHawk over Zenoh: the `bridge/zenoh` operator (telemetry out, commands in, Spot
 //! pause/resume), the key scheme and JSON payloads both sides share, and the remote monitor.
 
-pub mod keys;
 pub mod monitor;
 mod operator;
-pub mod session;
 pub mod wire;
 
 pub use operator::{encode_jpeg, Bridge, BridgeParams, SpotParams, StatusReply, MAX_PREVIEW_HZ};
-pub use session::{ZenohParams, DEFAULT_PORT};
 
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {
-    #[error(
-        "robot id `{0}` must be 1–64 characters of [A-Za-z0-9_-] (it is a key-expression chunk)"
-    )]
-    RobotId(String),
-    #[error("zenoh endpoint `{endpoint}`: {reason}")]
-    Endpoint { endpoint: String, reason: String },
+    #[error(transparent)]
+    Zenoh(#[from] nighthawk_zenoh::ZenohError),
     #[error("zenoh: {0}")]
     Session(String),
     #[error("rejected: {0}")]

@@ -8,22 +8,32 @@ use nighthawk_messages::{OptimizerState, RobotAction};
 use serde_json::Value;
 use zenoh::Wait;
 
-use crate::keys::{Keys, Telemetry};
-use crate::session::{Mode, ZenohParams};
+use nighthawk_zenoh::keys::{Keys, Telemetry};
+use nighthawk_zenoh::ZenohParams;
+
 use crate::wire::{
     OptimumTelemetry, RobotTelemetry, ScoreTelemetry, SetpointTelemetry, StateTelemetry,
 };
 use crate::BridgeError;
 
-/// A session that reaches a graph at `connect` (or finds one by scouting when none is given).
-pub fn remote_session(connect: &[String]) -> Result<zenoh::Session, BridgeError> {
-    ZenohParams {
-        mode: Mode::Peer,
-        listen: Vec::new(),
-        connect: connect.to_vec(),
-        multicast_scouting: connect.is_empty(),
+/// The session a laptop reaches a graph with: its own Zenoh config (an operator's or viewer's
+/// from `nighthawk security init`), or a peer that listens nowhere and connects to `endpoint`.
+pub fn remote_params(config: Option<&std::path::Path>, endpoint: Option<&str>) -> ZenohParams {
+    let connect = endpoint.map(|e| vec![e.to_owned()]);
+    match config {
+        Some(path) => ZenohParams {
+            config: Some(path.to_path_buf()),
+            connect,
+            ..ZenohParams::default()
+        },
+        None => ZenohParams {
+            listen: Some(Vec::new()),
+            connect: Some(connect.unwrap_or_else(|| {
+                vec![format!("tcp/127.0.0.1:{}", nighthawk_zenoh::DEFAULT_PORT)]
+            })),
+            ..ZenohParams::default()
+        },
     }
-    .open()
 }
 
 /// What the monitor knows of the robot, from the telemetry it has seen.
@@ -129,7 +139,7 @@ impl MonitorState {
 }
 
 pub struct MonitorOptions {
-    pub connect: Vec<String>,
+    pub session: ZenohParams,
     pub robot: String,
     /// One JSON object per sample instead of a live line.
     pub json: bool,
@@ -145,7 +155,7 @@ pub fn run_monitor(
     out: &mut dyn Write,
 ) -> Result<MonitorState, BridgeError> {
     let keys = Keys::new(&options.robot)?;
-    let session = remote_session(&options.connect)?;
+    let session = options.session.open()?;
     let subscriber = session
         .declare_subscriber(keys.all_telemetry())
         .wait()
@@ -190,12 +200,12 @@ pub fn run_monitor(
 /// Sends `payload` to `key` as a query and returns the reply: `Ok` when the bridge accepted it,
 /// `Err(BridgeError::Rejected)` with its reason otherwise.
 pub fn query(
-    connect: &[String],
+    session: &ZenohParams,
     key: &str,
     payload: &str,
     timeout: Duration,
 ) -> Result<Value, BridgeError> {
-    let session = remote_session(connect)?;
+    let session = session.open()?;
     let started = Instant::now();
     // A fresh session needs a moment to learn the bridge's queryables: retry until the timeout.
     let result = loop {

@@ -22,8 +22,10 @@ use zenoh::query::{Query, Queryable};
 use zenoh::sample::Sample;
 use zenoh::Wait;
 
-use crate::keys::{Command, Keys, Telemetry};
-use crate::session::ZenohParams;
+use nighthawk_zenoh::keys::{Command, Keys, Telemetry};
+use nighthawk_zenoh::rate_limit::RateLimit;
+use nighthawk_zenoh::ZenohParams;
+
 use crate::wire::{
     parse_payload, CommandReply, EpisodeTelemetry, OptimizeCommand, OptimumTelemetry,
     ParamsCommand, PreviewInfo, RobotTelemetry, ScoreTelemetry, SetpointTelemetry, SimRobotCommand,
@@ -32,6 +34,9 @@ use crate::wire::{
 
 /// How often telemetry/state is restated when nothing changes.
 const STATE_HEARTBEAT: Duration = Duration::from_secs(1);
+
+/// The longest `reason` a `cmd/optimize` may carry.
+const MAX_REASON_CHARS: usize = 200;
 
 /// The most previews a second: a JPEG per frame would swamp a robot's radio link.
 pub const MAX_PREVIEW_HZ: f64 = 2.0;
@@ -60,8 +65,18 @@ impl Default for SpotParams {
 pub struct BridgeParams {
     /// Robot id: keys live under nighthawk/<robot>/ and spot/<robot>/.
     pub robot: String,
-    /// The Zenoh session: mode, listen/connect endpoints, scouting.
+    /// The Zenoh session: a Zenoh json5 config (TLS, mutual TLS, access_control; see
+    /// `nighthawk security init`) and/or mode, listen/connect endpoints, scouting. The default
+    /// listens on loopback only.
     pub zenoh: ZenohParams,
+    /// Run even though the session takes commands from unauthenticated parties (plain TCP off
+    /// loopback, TLS without mutual TLS, multicast scouting): a lab network you trust.
+    pub insecure: bool,
+    /// Commands accepted per second on each command key, sustained; more are dropped, counted
+    /// in `status` and reported on telemetry/command.
+    pub command_rate_hz: f64,
+    /// Commands accepted at once on each key before the rate applies.
+    pub command_burst: u32,
     /// Preview JPEGs per second on telemetry/preview (at most 2; 0 turns them off).
     pub preview_hz: f64,
     /// JPEG quality of the preview, 1–100.
@@ -76,6 +91,9 @@ impl Default for BridgeParams {
         Self {
             robot: "spot".to_owned(),
             zenoh: ZenohParams::default(),
+            insecure: false,
+            command_rate_hz: 10.0,
+            command_burst: 20,
             preview_hz: MAX_PREVIEW_HZ,
             preview_quality: 75,
             poll_ms: 10,
@@ -104,7 +122,27 @@ impl BridgeParams {
         if self.spot.ack_timeout_ms == 0 {
             return Err("spot.ack_timeout_ms must be ≥ 1".to_owned());
         }
+        if !(self.command_rate_hz.is_finite() && self.command_rate_hz > 0.0) || self.command_burst == 0 {
+            return Err(format!(
+                "command_rate_hz {} must be > 0 and command_burst {} ≥ 1",
+                self.command_rate_hz, self.command_burst
+            ));
+        }
         Ok(())
+    }
+
+    /// Why this bridge would take commands from anyone who can reach it, or nothing.
+    pub fn exposure_warning(&self) -> Result<Option<String>, nighthawk_zenoh::ZenohError> {
+        let exposures = self.zenoh.exposures()?;
+        Ok((!exposures.is_empty()).then(|| {
+            format!(
+                "bridge/zenoh accepts commands (pause/resume, optimise, params) through {}; \
+                 use mutual TLS (`nighthawk security init security --robot {}`, then `zenoh: {{ config: security/robot.json5 }}`), \
+                 listen on loopback only, or say `insecure: true` on a network you trust",
+                exposures.iter().map(ToString::to_string).collect::<Vec<_>>().join(", "),
+                self.robot
+            )
+        }))
     }
 }
 
@@ -121,6 +159,8 @@ pub struct StatusReply {
     pub scores_published: u64,
     pub commands_accepted: u64,
     pub commands_rejected: u64,
+    /// Commands dropped by the rate limit, per key.
+    pub commands_dropped: std::collections::BTreeMap<String, u64>,
 }
 
 struct PendingAck {
@@ -158,12 +198,18 @@ impl Spot {
 pub struct Bridge {
     keys: Keys,
     session: zenoh::Session,
+    /// Per command key; what it drops is counted in `status.commands_dropped`.
+    limit: RateLimit,
+    /// The dropped total last put on telemetry/command.
+    dropped_reported: u64,
     commands: Subscriber<FifoChannelHandler<Sample>>,
     command_queries: Queryable<FifoChannelHandler<Query>>,
     status_queries: Queryable<FifoChannelHandler<Query>>,
     spot: Option<Spot>,
     optimize: Option<Output<TriggerEvent>>,
     params: Option<Output<ParamUpdate>>,
+    /// Params commands accepted in this poll, merged (later fields win).
+    pending_params: Option<ParamsCommand>,
     robot: Option<Output<RobotCommand>>,
     preview_period: Option<Duration>,
     preview_quality: u8,
@@ -407,6 +453,28 @@ impl Bridge {
         Ok(())
     }
 
+    /// Puts what the rate limit dropped since the last report on telemetry/command (at most
+    /// once a heartbeat, so a flood does not become a flood of reports).
+    fn report_dropped(&mut self) {
+        let total = self.limit.dropped_total();
+        if total == self.dropped_reported {
+            return;
+        }
+        let since = total - self.dropped_reported;
+        self.dropped_reported = total;
+        self.status.commands_dropped = self.limit.dropped().clone();
+        warn!(dropped = since, "commands dropped by the rate limit");
+        let reply = CommandReply {
+            command: "rate-limit".to_owned(),
+            ok: false,
+            detail: format!(
+                "dropped {since} command(s) over the per-key rate limit (command_rate_hz); total per key: {}",
+                serde_json::to_string(&self.status.commands_dropped).unwrap_or_default()
+            ),
+        };
+        self.put_json(Telemetry::Command, &reply);
+    }
+
     /// Checks a command and, if it is sound, sends it into the graph.
     fn handle_command(&mut self, key: &str, payload: &[u8]) -> Result<CommandReply, OperatorError> {
         let name = key.rsplit('/').next().unwrap_or(key).to_owned();
@@ -448,6 +516,10 @@ impl Bridge {
 
     fn command_optimize(&mut self, payload: &[u8]) -> Result<String, String> {
         let command: OptimizeCommand = parse_payload(payload)?;
+        // The reason is logged and echoed on telemetry/command: a megabyte of it would be both.
+        if command.reason.as_ref().is_some_and(|r| r.chars().count() > MAX_REASON_CHARS) {
+            return Err(format!("reason is longer than {MAX_REASON_CHARS} characters"));
+        }
         let Some(output) = &self.optimize else {
             return Err(
                 "this graph does not wire the bridge's `optimize` output to a trigger".into(),
@@ -475,27 +547,52 @@ impl Bridge {
 
     fn command_params(&mut self, payload: &[u8]) -> Result<String, String> {
         let command: ParamsCommand = parse_payload(payload)?;
-        let update = command.to_update(self.seq + 1)?;
-        let Some(output) = &self.params else {
+        command.to_update(self.seq + 1)?;
+        if self.params.is_none() {
             return Err("this graph does not wire the bridge's `params` output".into());
-        };
-        self.seq += 1;
-        output
-            .send(update)
-            .map_err(|e| format!("cannot reach the trigger/optimiser: {e}"))?;
+        }
+        let merged = self.pending_params.take().unwrap_or_default();
+        self.pending_params = Some(ParamsCommand {
+            epsilon: command.epsilon.or(merged.epsilon),
+            epsilon_rel: command.epsilon_rel.or(merged.epsilon_rel),
+            consecutive: command.consecutive.or(merged.consecutive),
+            max_evaluations: command.max_evaluations.or(merged.max_evaluations),
+        });
         Ok(format!(
             "params sent: {}",
             serde_json::to_string(&command).unwrap_or_default()
         ))
     }
 
+    /// Sends the params commands of one poll as one update. The params edge is lossless and the
+    /// graph is a cycle: thousands of updates a second would fill a queue, block this node, and
+    /// through its own inputs the loop. Merged, at most one update a poll goes out.
+    fn send_pending_params(&mut self) -> Result<(), OperatorError> {
+        let (Some(command), Some(output)) = (self.pending_params.take(), &self.params) else {
+            return Ok(());
+        };
+        self.seq += 1;
+        let update = command
+            .to_update(self.seq)
+            .map_err(|reason| OperatorError::Failed(format!("merged params: {reason}")))?;
+        output.send(update).map_err(|e| {
+            OperatorError::Failed(format!("cannot reach the trigger/optimiser: {e}"))
+        })
+    }
+
     fn poll_commands(&mut self) -> Result<(), OperatorError> {
         while let Ok(Some(sample)) = self.commands.try_recv() {
             let key = sample.key_expr().as_str().to_owned();
-            self.handle_command(&key, &sample.payload().to_bytes())?;
+            if self.limit.allow(&key, Instant::now()) {
+                self.handle_command(&key, &sample.payload().to_bytes())?;
+            }
         }
         while let Ok(Some(query)) = self.command_queries.try_recv() {
             let key = query.key_expr().as_str().to_owned();
+            // A dropped query is finalised unanswered: the client sees no reply, not a hang.
+            if !self.limit.allow(&key, Instant::now()) {
+                continue;
+            }
             let payload = query
                 .payload()
                 .map(|p| p.to_bytes().into_owned())
@@ -517,6 +614,7 @@ impl Bridge {
                 debug!(key, "command reply not delivered: {error}");
             }
         }
+        self.send_pending_params()?;
         while let Ok(Some(query)) = self.status_queries.try_recv() {
             self.status.uptime_s = self.started.elapsed().as_secs_f64();
             let body = serde_json::to_vec(&self.status).unwrap_or_default();
@@ -622,9 +720,28 @@ impl Operator for Bridge {
     ];
     type Params = BridgeParams;
 
+    fn warnings(params: &BridgeParams) -> Vec<String> {
+        match params.exposure_warning() {
+            // `run` refuses this unless the graph says `insecure: true`.
+            Ok(Some(warning)) if !params.insecure => vec![format!("`run` will refuse: {warning}")],
+            Ok(Some(warning)) => vec![format!("insecure: true: {warning}")],
+            Ok(None) => Vec::new(),
+            Err(error) => vec![error.to_string()],
+        }
+    }
+
     fn new(params: BridgeParams, ctx: &mut Context) -> Result<Self, OperatorError> {
         params.validate().map_err(OperatorError::Config)?;
         let keys = Keys::new(&params.robot).map_err(|e| OperatorError::Config(e.to_string()))?;
+        let config_error = |e: nighthawk_zenoh::ZenohError| OperatorError::Config(e.to_string());
+        if let Some(warning) = params.exposure_warning().map_err(config_error)? {
+            if !params.insecure {
+                return Err(OperatorError::Config(format!("refusing to start: {warning}")));
+            }
+            warn!("insecure: true: {warning}");
+        }
+        let limit = RateLimit::new(params.command_rate_hz, params.command_burst, 16)
+            .ok_or_else(|| OperatorError::Config("command rate limit out of range".to_owned()))?;
         if ctx.is_wired("robot") && !params.spot.enabled {
             return Err(OperatorError::Config(
                 "the `robot` input is wired but spot.enabled is false: set `spot: { enabled: true }` \
@@ -668,6 +785,7 @@ impl Operator for Bridge {
         };
         info!(
             robot = keys.robot(),
+            config = ?params.zenoh.config,
             listen = ?params.zenoh.listen,
             connect = ?params.zenoh.connect,
             "zenoh bridge up: telemetry on {}",
@@ -686,7 +804,10 @@ impl Operator for Bridge {
                 scores_published: 0,
                 commands_accepted: 0,
                 commands_rejected: 0,
+                commands_dropped: Default::default(),
             },
+            limit,
+            dropped_reported: 0,
             keys,
             session,
             commands,
@@ -695,6 +816,7 @@ impl Operator for Bridge {
             spot,
             optimize: ctx.output::<Output<TriggerEvent>>("optimize")?,
             params: ctx.output::<Output<ParamUpdate>>("params")?,
+            pending_params: None,
             robot: ctx.output::<Output<RobotCommand>>("robot")?,
             preview_period: (params.preview_hz > 0.0)
                 .then(|| nighthawk_runtime::period_of("preview_hz", params.preview_hz))
@@ -732,6 +854,7 @@ impl Operator for Bridge {
                 // connects late show it within a second.
                 if self.last_state_put.elapsed() >= STATE_HEARTBEAT {
                     self.last_state_put = Instant::now();
+                    self.report_dropped();
                     if let Some(state) = &self.status.state {
                         self.put_json(Telemetry::State, state);
                     }

@@ -278,6 +278,10 @@ pub struct SimRobotCommand {
 pub fn parse_payload<T: for<'de> Deserialize<'de>>(payload: &[u8]) -> Result<T, String> {
     let text = std::str::from_utf8(payload).map_err(|_| "payload is not UTF-8".to_owned())?;
     let text = if text.trim().is_empty() { "{}" } else { text };
+    // serde also reads a struct from an array (`[0.5]` as {"epsilon": 0.5}); a command is an object.
+    if !text.trim_start().starts_with('{') {
+        return Err("payload must be a JSON object, e.g. {\"epsilon_rel\": 0.2}".to_owned());
+    }
     serde_json::from_str(text).map_err(|e| format!("payload is not valid JSON for this key: {e}"))
 }
 
@@ -310,6 +314,9 @@ mod tests {
             br#"{}"#,
             b"not json",
             b"\xff\xfe",
+            // serde would read these as {"epsilon": 0.5} and {}.
+            b"[0.5]",
+            b"[]",
         ] {
             let parsed = parse_payload::<ParamsCommand>(bad).and_then(|c| c.to_update(1));
             assert!(parsed.is_err(), "{:?}", String::from_utf8_lossy(bad));

@@ -1,7 +1,7 @@
 //! The key-expression scheme: everything about robot `<robot>` lives under `nighthawk/<robot>/`,
 //! and the Spot sidecar's requests under `spot/<robot>/`.
 
-use crate::BridgeError;
+use crate::ZenohError;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Telemetry {
@@ -66,14 +66,14 @@ pub struct Keys {
 
 impl Keys {
     /// `robot` becomes one chunk of every key, so it must not contain `/`, `*`, `$`, `?`, `#`.
-    pub fn new(robot: &str) -> Result<Self, BridgeError> {
+    pub fn new(robot: &str) -> Result<Self, ZenohError> {
         let valid = !robot.is_empty()
             && robot.len() <= 64
             && robot
                 .chars()
                 .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
         if !valid {
-            return Err(BridgeError::RobotId(robot.to_owned()));
+            return Err(ZenohError::RobotId(robot.to_owned()));
         }
         Ok(Self {
             robot: robot.to_owned(),

@@ -1,0 +1,56 @@
+# The simulated culvert mission over mutual TLS with access control: the secure set-up of a real
+# robot, tried on one laptop. First, from the directory this graph runs in:
+#   nighthawk security init security --robot spot
+# which writes security/{ca,robot,operator,viewer,sidecar}.pem, their keys and one Zenoh config per
+# role. The bridge listens on tls/0.0.0.0:7447 only (no plain TCP) and its ACL denies by default:
+#   nighthawk monitor --zenoh-config security/viewer.json5        # telemetry and status, nothing else
+#   nighthawk command optimize --zenoh-config security/operator.json5
+#   hw-bridge/spot/sidecar --backend sim --zenoh-config security/sidecar.json5   # alone may acknowledge
+# Any Zenoh client (Python eclipse-zenoh included) started from this directory can use those configs.
+name: culvert-secure
+nodes:
+  - id: camera
+    operator: capture/sim
+    params: { mode: lockstep, width: 640, height: 480, fps: 30, seed: 7, exposure_us: 2000 }
+    inputs: { led: actuate/led, control: actuate/camera_control, robot: bridge/robot }
+    outputs: [frames]
+  - id: small
+    operator: downsample
+    params: { width: 160, height: 120 }
+    inputs: { frames: camera/frames }
+    outputs: [frames]
+  - id: score
+    operator: score/r2d2
+    params: { model: faster2d2, threads: 1 }
+    inputs: { frames: small/frames }
+    outputs: [scores]
+  - id: trigger
+    operator: trigger
+    params: { epsilon_rel: 0.15, consecutive: 3, cooldown_frames: 15 }
+    inputs: { scores: score/scores, optimum: optimize/optimum, command: bridge/optimize, params: bridge/params }
+    outputs: [events, scores]
+  - id: optimize
+    operator: optimize
+    params: { max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: 30, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000 }
+    inputs: { events: trigger/events, scores: trigger/scores, params: bridge/params }
+    outputs: [setpoints, optimum, status, robot]
+  - id: actuate
+    operator: actuate
+    params: { led: { driver: sim } }
+    inputs: { setpoints: optimize/setpoints }
+    outputs: [camera_control, led, applied]
+  - id: bridge
+    operator: bridge/zenoh
+    params: { robot: spot, zenoh: { config: security/robot.json5 }, spot: { enabled: true, ack_timeout_ms: 2000 } }
+    inputs:
+      scores: score/scores
+      status: optimize/status
+      optimum: optimize/optimum
+      applied: actuate/applied
+      preview: small/frames
+      robot: optimize/robot
+    outputs: [optimize, params, robot]
+  - id: console
+    operator: report/console
+    params: { fps: 30 }
+    inputs: { scores: score/scores, status: optimize/status }
