@@ -192,3 +192,19 @@ def test_only_the_sidecar_s_certificate_acknowledges_pause_and_resume(graph):
     assert not [r for r in impostor if r.get("acknowledged") is True], impostor
     genuine = pause_acknowledged(graph, "sidecar")
     assert [r for r in genuine if r.get("acknowledged") is True and r.get("action") == "pause"], genuine
+
+
+def test_nighthawk_monitor_and_command_use_the_role_configs(graph):
+    def nighthawk(*args, timeout=60):
+        return subprocess.run([str(NIGHTHAWK), *args], cwd=graph.work, capture_output=True, text=True,
+                              timeout=timeout)
+    monitor = nighthawk("monitor", "--zenoh-config", "security/viewer.json5", "--json", "--count", "3")
+    assert monitor.returncode == 0 and len(monitor.stdout.splitlines()) == 3, monitor.stderr
+    status = nighthawk("command", "status", "--zenoh-config", "security/viewer.json5", "--timeout-s", "10")
+    assert status.returncode == 0 and json.loads(status.stdout)["robot"] == "spot", status.stderr
+    refused = nighthawk("command", "params", '{"epsilon_rel": 0.3}', "--zenoh-config", "security/viewer.json5",
+                        "--timeout-s", "3")
+    assert refused.returncode != 0 and "no reply" in refused.stderr, refused.stderr
+    applied = nighthawk("command", "params", '{"epsilon_rel": 0.3}', "--zenoh-config", "security/operator.json5",
+                        "--timeout-s", "10")
+    assert applied.returncode == 0 and json.loads(applied.stdout)["ok"] is True, applied.stderr
