@@ -5,33 +5,21 @@ valid command and an error where it is not; then a flood of puts must be rate-li
 drops published. Afterwards the graph answers, nothing panicked, and its memory is flat."""
 
 import json
-import os
 import random
-import signal
-import socket
-import subprocess
 import time
 from pathlib import Path
 
 import pytest
 import zenoh
 
-from test_secure_graph import wait_for_graph
+from secure_graph import SECURE_EXAMPLE, free_port, running_graph, security_init, wait_for_graph
 
-ROOT = Path(__file__).resolve().parents[2]
-NIGHTHAWK = ROOT / "target" / "debug" / "nighthawk"
 MAX_COUNT = 1000  # ParamUpdate::MAX_COUNT
 PAYLOADS = 10_000
 RATE_HZ, BURST = 3000, 3000
 # Queries in flight at once, and batches paced to half RATE_HZ, so the rate limit drops none.
 BATCH = 20
 BATCH_S = 2 * BATCH / RATE_HZ
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def rss_kib(pid: int) -> int:
@@ -43,33 +31,17 @@ def rss_kib(pid: int) -> int:
 
 @pytest.fixture(scope="module")
 def operator(tmp_path_factory):
-    if not NIGHTHAWK.is_file():
-        pytest.fail(f"{NIGHTHAWK} is missing: build it with `cargo build` (tools/test-all does)")
     work = tmp_path_factory.mktemp("fuzz")
-    port = free_port()
-    subprocess.run([str(NIGHTHAWK), "security", "init", "security", "--robot", "spot", "--port", str(port)],
-                   cwd=work, check=True, capture_output=True)
-    graph = (ROOT / "examples" / "culvert-secure.yaml").read_text()
+    security_init(work, free_port())
+    graph = SECURE_EXAMPLE.read_text()
     secure_bridge = "zenoh: { config: security/robot.json5 },"
     assert secure_bridge in graph
     graph = graph.replace(secure_bridge, f"{secure_bridge} command_rate_hz: {RATE_HZ}, command_burst: {BURST},")
     (work / "graph.yaml").write_text(graph)
-    log = work / "graph.log"
-    process = subprocess.Popen([str(NIGHTHAWK), "run", "graph.yaml"], cwd=work, stdout=subprocess.DEVNULL,
-                               stderr=open(log, "w"), start_new_session=True)
-    previous = os.getcwd()
-    os.chdir(work)
-    try:
+    with running_graph(work, work / "graph.yaml") as (process, log):
         session = wait_for_graph(lambda: zenoh.open(zenoh.Config.from_file("security/operator.json5")), process, log)
         yield session, process, log
         session.close()
-    finally:
-        os.chdir(previous)
-        os.killpg(process.pid, signal.SIGTERM)
-        try:
-            process.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
 
 
 def valid_params(rng: random.Random) -> dict:

@@ -9,9 +9,7 @@ the robot's pause/resume is acknowledged by the sidecar's certificate and by no 
 import json
 import os
 import queue
-import re
 import signal
-import socket
 import subprocess
 import time
 from pathlib import Path
@@ -19,16 +17,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
-ROOT = Path(__file__).resolve().parents[2]
-NIGHTHAWK = ROOT / "target" / "debug" / "nighthawk"
+from secure_graph import NIGHTHAWK, ROOT, SECURE_EXAMPLE, free_port, running_graph, security_init, wait_for_graph
+
 SIDECAR = ROOT / "hw-bridge" / "spot" / "sidecar"
-TIMEOUT_S = 30.0
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 class Secure:
@@ -50,44 +41,13 @@ class Secure:
 
 @pytest.fixture(scope="module")
 def graph(tmp_path_factory):
-    if not NIGHTHAWK.is_file():
-        pytest.fail(f"{NIGHTHAWK} is missing: build it with `cargo build` (tools/test-all does)")
     work = tmp_path_factory.mktemp("secure")
     port = free_port()
-    subprocess.run([str(NIGHTHAWK), "security", "init", "security", "--robot", "spot", "--port", str(port)],
-                   cwd=work, check=True, capture_output=True)
-    process = subprocess.Popen([str(NIGHTHAWK), "run", str(ROOT / "examples" / "culvert-secure.yaml")], cwd=work,
-                               stdout=subprocess.DEVNULL, stderr=open(work / "graph.log", "w"),
-                               start_new_session=True)
+    security_init(work, port)
     secure = Secure(work, port)
-    previous = os.getcwd()
-    try:
-        viewer = wait_for_graph(lambda: secure.open("viewer"), process, work / "graph.log")
-        viewer.close()
+    with running_graph(work, SECURE_EXAMPLE) as (process, log):
+        wait_for_graph(lambda: secure.open("viewer"), process, log).close()
         yield secure
-    finally:
-        os.chdir(previous)
-        os.killpg(process.pid, signal.SIGTERM)
-        try:
-            process.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-
-
-def wait_for_graph(open_session, process, log: Path):
-    """The session once the graph (which loads models, then listens) answers status."""
-    deadline = time.monotonic() + TIMEOUT_S
-    while True:
-        assert process.poll() is None, log.read_text()[-3000:]
-        assert time.monotonic() < deadline, f"the graph never answered status: {log.read_text()[-3000:]}"
-        try:
-            session = open_session()
-        except zenoh.ZError:
-            time.sleep(0.5)
-            continue
-        if list(session.get("nighthawk/spot/status", timeout=1.0)):
-            return session
-        session.close()
 
 
 def status(session) -> dict:
@@ -117,8 +77,7 @@ def test_a_plain_tcp_client_is_refused(graph):
 
 
 def test_a_certificate_from_another_ca_is_refused(graph, tmp_path):
-    subprocess.run([str(NIGHTHAWK), "security", "init", "security", "--robot", "spot", "--port", str(graph.port)],
-                   cwd=tmp_path, check=True, capture_output=True)
+    security_init(tmp_path, graph.port)
     os.chdir(tmp_path)
     with pytest.raises(zenoh.ZError):
         zenoh.open(zenoh.Config.from_file(str(tmp_path / "security" / "operator.json5")))
