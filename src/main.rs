@@ -13,8 +13,8 @@ use nighthawk_runtime::{
 mod bench;
 mod experiment_cmd;
 mod remote_cmd;
-mod security_cmd;
 mod score_cmd;
+mod security_cmd;
 mod sim_cmd;
 
 #[derive(Parser)]

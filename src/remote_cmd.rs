@@ -116,13 +116,8 @@ pub fn command(args: CommandArgs) -> Result<()> {
     };
     let timeout = Duration::try_from_secs_f64(args.timeout_s)
         .with_context(|| format!("--timeout-s {} is not a duration", args.timeout_s))?;
-    let reply = query(
-        &args.reach.params(),
-        &key,
-        &args.payload,
-        timeout,
-    )
-    .with_context(|| format!("{key} via {}", args.reach.describe()))?;
+    let reply = query(&args.reach.params(), &key, &args.payload, timeout)
+        .with_context(|| format!("{key} via {}", args.reach.describe()))?;
     println!("{}", serde_json::to_string_pretty(&reply)?);
     Ok(())
 }

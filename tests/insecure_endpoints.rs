@@ -32,7 +32,11 @@ fn plain_tcp_off_loopback_is_a_warning_for_check_and_a_refusal_for_run() {
         dir.path(),
         &format!("zenoh: {{ listen: [\"tcp/0.0.0.0:{port}\"] }}"),
     );
-    let check = nighthawk().arg("check").arg(&graph).output().expect("check");
+    let check = nighthawk()
+        .arg("check")
+        .arg(&graph)
+        .output()
+        .expect("check");
     let warning = String::from_utf8_lossy(&check.stderr);
     assert!(check.status.success(), "check only warns: {warning}");
     assert!(
@@ -44,7 +48,10 @@ fn plain_tcp_off_loopback_is_a_warning_for_check_and_a_refusal_for_run() {
     let run = nighthawk().arg("run").arg(&graph).output().expect("run");
     let refusal = String::from_utf8_lossy(&run.stderr);
     assert!(!run.status.success(), "run refused: {refusal}");
-    assert!(refusal.contains("refusing to start") && refusal.contains("insecure: true"), "{refusal}");
+    assert!(
+        refusal.contains("refusing to start") && refusal.contains("insecure: true"),
+        "{refusal}"
+    );
 
     let insecure = bridge_graph(
         dir.path(),
@@ -59,13 +66,19 @@ fn plain_tcp_off_loopback_is_a_warning_for_check_and_a_refusal_for_run() {
         std::fs::read_to_string(&log).unwrap_or_default()
     );
     running.terminate();
-    assert!(running.wait_for_exit(Duration::from_secs(20), &log).success());
+    assert!(running
+        .wait_for_exit(Duration::from_secs(20), &log)
+        .success());
 }
 
 #[test]
 fn the_default_graph_and_the_secure_example_raise_no_warning() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    for graph in ["dataflow.yaml", "examples/culvert-secure.yaml", "examples/blackfly-aravis.yaml"] {
+    for graph in [
+        "dataflow.yaml",
+        "examples/culvert-secure.yaml",
+        "examples/blackfly-aravis.yaml",
+    ] {
         let dir = tempfile::tempdir().expect("dir");
         // The secure graphs read security/robot.json5 from the directory they run in.
         let init = nighthawk()
@@ -73,7 +86,11 @@ fn the_default_graph_and_the_secure_example_raise_no_warning() {
             .current_dir(dir.path())
             .output()
             .expect("security init");
-        assert!(init.status.success(), "{}", String::from_utf8_lossy(&init.stderr));
+        assert!(
+            init.status.success(),
+            "{}",
+            String::from_utf8_lossy(&init.stderr)
+        );
         let check = nighthawk()
             .arg("check")
             .arg(root.join(graph))
@@ -81,6 +98,9 @@ fn the_default_graph_and_the_secure_example_raise_no_warning() {
             .output()
             .expect("check");
         let stderr = String::from_utf8_lossy(&check.stderr);
-        assert!(check.status.success() && !stderr.contains("warning"), "{graph}: {stderr}");
+        assert!(
+            check.status.success() && !stderr.contains("warning"),
+            "{graph}: {stderr}"
+        );
     }
 }

@@ -78,7 +78,10 @@ mod tests {
         let passed = (0..20).filter(|_| limit.allow("cmd/params", start)).count();
         assert_eq!(passed, 5);
         assert_eq!(limit.dropped()["cmd/params"], 15);
-        assert!(limit.allow("cmd/optimize", start), "another key has its own bucket");
+        assert!(
+            limit.allow("cmd/optimize", start),
+            "another key has its own bucket"
+        );
         // One second later, ten more tokens, never more than the burst.
         let later = start + Duration::from_secs(1);
         let passed = (0..20).filter(|_| limit.allow("cmd/params", later)).count();

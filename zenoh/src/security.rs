@@ -95,18 +95,44 @@ pub fn access_control(keys: &Keys) -> Value {
     let spot_cmd = vec![keys.spot_cmd()];
     let spot_in = vec![keys.spot_ack(), keys.spot_sim()];
     let rules = vec![
-        rule("telemetry-subscribe", &["declare_subscriber"], &["ingress"], &telemetry),
+        rule(
+            "telemetry-subscribe",
+            &["declare_subscriber"],
+            &["ingress"],
+            &telemetry,
+        ),
         rule("telemetry-deliver", &["put"], &["egress"], &telemetry),
         rule("status-query", &["query"], &["ingress"], &status),
-        rule("status-answer", &["declare_queryable", "reply"], &["egress"], &status),
+        rule(
+            "status-answer",
+            &["declare_queryable", "reply"],
+            &["egress"],
+            &status,
+        ),
         rule("command-send", &["put", "query"], &["ingress"], &commands),
-        rule("command-answer", &["declare_subscriber", "declare_queryable", "reply"], &["egress"], &commands),
-        rule("spot-cmd-subscribe", &["declare_subscriber"], &["ingress"], &spot_cmd),
+        rule(
+            "command-answer",
+            &["declare_subscriber", "declare_queryable", "reply"],
+            &["egress"],
+            &commands,
+        ),
+        rule(
+            "spot-cmd-subscribe",
+            &["declare_subscriber"],
+            &["ingress"],
+            &spot_cmd,
+        ),
         rule("spot-cmd-deliver", &["put"], &["egress"], &spot_cmd),
         rule("spot-ack-send", &["put"], &["ingress"], &spot_in),
-        rule("spot-ack-listen", &["declare_subscriber"], &["egress"], &spot_in),
+        rule(
+            "spot-ack-listen",
+            &["declare_subscriber"],
+            &["egress"],
+            &spot_in,
+        ),
     ];
-    let subject = |role: Role| json!({ "id": role.name(), "cert_common_names": [role.common_name(keys)] });
+    let subject =
+        |role: Role| json!({ "id": role.name(), "cert_common_names": [role.common_name(keys)] });
     json!({
         "enabled": true,
         "default_permission": "deny",
@@ -125,7 +151,14 @@ pub fn access_control(keys: &Keys) -> Value {
 }
 
 /// The Zenoh configuration of one role, in Zenoh's own format.
-pub fn role_config(role: Role, keys: &Keys, ca: &Path, certificate: &Path, key: &Path, options: &InitOptions) -> Value {
+pub fn role_config(
+    role: Role,
+    keys: &Keys,
+    ca: &Path,
+    certificate: &Path,
+    key: &Path,
+    options: &InitOptions,
+) -> Value {
     let tls = |listen: bool| {
         let mut tls = json!({
             "root_ca_certificate": path_text(ca),
@@ -170,7 +203,9 @@ fn write_file(path: &Path, text: &str, private: bool, force: bool) -> Result<(),
     } else {
         open.create_new(true);
     }
-    let wrote = open.open(path).and_then(|mut file| file.write_all(text.as_bytes()));
+    let wrote = open
+        .open(path)
+        .and_then(|mut file| file.write_all(text.as_bytes()));
     wrote.map_err(|source| match source.kind() {
         std::io::ErrorKind::AlreadyExists => ZenohError::Security(format!(
             "{} already exists; pass --force to replace every certificate (the CA's too: every role must then get the new files)",
@@ -202,15 +237,18 @@ pub fn init(options: &InitOptions) -> Result<Written, ZenohError> {
     })?;
     let dir = &options.dir;
     let mut files = Vec::new();
-    let mut ca_params = CertificateParams::new(Vec::<String>::new()).map_err(|e| security_error("CA", e))?;
-    ca_params
-        .distinguished_name
-        .push(DnType::CommonName, format!("NightHawk CA for {}", keys.robot()));
+    let mut ca_params =
+        CertificateParams::new(Vec::<String>::new()).map_err(|e| security_error("CA", e))?;
+    ca_params.distinguished_name.push(
+        DnType::CommonName,
+        format!("NightHawk CA for {}", keys.robot()),
+    );
     ca_params.is_ca = IsCa::Ca(BasicConstraints::Constrained(0));
     ca_params.key_usages = vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign];
     validity(&mut ca_params, options.valid_days);
     let ca_key = KeyPair::generate().map_err(|e| security_error("CA key", e))?;
-    let ca = CertifiedIssuer::self_signed(ca_params, ca_key).map_err(|e| security_error("CA certificate", e))?;
+    let ca = CertifiedIssuer::self_signed(ca_params, ca_key)
+        .map_err(|e| security_error("CA certificate", e))?;
     let ca_path = dir.join("ca.pem");
     write_file(&ca_path, &ca.pem(), false, options.force)?;
     files.push(ca_path.clone());
@@ -220,27 +258,40 @@ pub fn init(options: &InitOptions) -> Result<Written, ZenohError> {
     for role in Role::ALL {
         let mut names = vec![role.common_name(&keys)];
         if role == Role::Robot {
-            names.extend(["localhost".to_owned(), "127.0.0.1".to_owned(), "::1".to_owned()]);
+            names.extend([
+                "localhost".to_owned(),
+                "127.0.0.1".to_owned(),
+                "::1".to_owned(),
+            ]);
             names.push(format!("{}.local", keys.robot()));
             names.extend(options.robot_hosts.iter().cloned());
             names.dedup();
         }
-        let mut params = CertificateParams::new(Vec::<String>::new()).map_err(|e| security_error(role.name(), e))?;
+        let mut params = CertificateParams::new(Vec::<String>::new())
+            .map_err(|e| security_error(role.name(), e))?;
         for name in &names {
-            params.subject_alt_names.push(match name.parse::<std::net::IpAddr>() {
-                Ok(ip) => SanType::IpAddress(ip),
-                Err(_) => SanType::DnsName(
-                    name.clone()
-                        .try_into()
-                        .map_err(|e| security_error(&format!("host name `{name}`"), e))?,
-                ),
-            });
+            params
+                .subject_alt_names
+                .push(match name.parse::<std::net::IpAddr>() {
+                    Ok(ip) => SanType::IpAddress(ip),
+                    Err(_) => SanType::DnsName(
+                        name.clone()
+                            .try_into()
+                            .map_err(|e| security_error(&format!("host name `{name}`"), e))?,
+                    ),
+                });
         }
         params
             .distinguished_name
             .push(DnType::CommonName, role.common_name(&keys));
-        params.key_usages = vec![KeyUsagePurpose::DigitalSignature, KeyUsagePurpose::KeyEncipherment];
-        params.extended_key_usages = vec![ExtendedKeyUsagePurpose::ServerAuth, ExtendedKeyUsagePurpose::ClientAuth];
+        params.key_usages = vec![
+            KeyUsagePurpose::DigitalSignature,
+            KeyUsagePurpose::KeyEncipherment,
+        ];
+        params.extended_key_usages = vec![
+            ExtendedKeyUsagePurpose::ServerAuth,
+            ExtendedKeyUsagePurpose::ClientAuth,
+        ];
         params.use_authority_key_identifier_extension = true;
         validity(&mut params, options.valid_days);
         let key = KeyPair::generate().map_err(|e| security_error(role.name(), e))?;
@@ -255,7 +306,8 @@ pub fn init(options: &InitOptions) -> Result<Written, ZenohError> {
         write_file(&key_path, &key.serialize_pem(), true, options.force)?;
         let config_path = dir.join(format!("{}.json5", role.name()));
         let config = role_config(role, &keys, &ca_path, &cert_path, &key_path, options);
-        let text = serde_json::to_string_pretty(&config).map_err(|e| security_error("config", e))?;
+        let text =
+            serde_json::to_string_pretty(&config).map_err(|e| security_error("config", e))?;
         write_file(
             &config_path,
             &format!(
@@ -303,12 +355,18 @@ mod tests {
                 config: Some(path.clone()),
                 ..ZenohParams::default()
             };
-            assert_eq!(params.exposures().expect("zenoh reads it"), Vec::new(), "{role:?}");
+            assert_eq!(
+                params.exposures().expect("zenoh reads it"),
+                Vec::new(),
+                "{role:?}"
+            );
         }
         let key = std::fs::metadata(dir.path().join("robot-key.pem")).expect("key");
         use std::os::unix::fs::PermissionsExt as _;
         assert_eq!(key.permissions().mode() & 0o777, 0o600);
-        let error = init(&options(dir.path())).expect_err("no silent overwrite").to_string();
+        let error = init(&options(dir.path()))
+            .expect_err("no silent overwrite")
+            .to_string();
         assert!(error.contains("--force"), "{error}");
         init(&InitOptions {
             force: true,
@@ -325,21 +383,37 @@ mod tests {
         let policy = |id: &str| -> Vec<String> {
             let policies = acl["policies"].as_array().expect("policies");
             let policy = policies.iter().find(|p| p["id"] == id).expect(id);
-            policy["rules"].as_array().expect("rules").iter().map(|r| r.as_str().expect("id").to_owned()).collect()
+            policy["rules"]
+                .as_array()
+                .expect("rules")
+                .iter()
+                .map(|r| r.as_str().expect("id").to_owned())
+                .collect()
         };
         assert!(policy("operator").contains(&"command-send".to_owned()));
         assert!(!policy("viewer").iter().any(|r| r.starts_with("command")));
         for role in ["operator", "viewer"] {
-            assert!(!policy(role).iter().any(|r| r.starts_with("spot")), "{role}");
+            assert!(
+                !policy(role).iter().any(|r| r.starts_with("spot")),
+                "{role}"
+            );
         }
         assert!(policy("sidecar").contains(&"spot-ack-send".to_owned()));
         let rules = acl["rules"].as_array().expect("rules");
-        let spot_ack = rules.iter().find(|r| r["id"] == "spot-ack-send").expect("rule");
-        assert_eq!(spot_ack["key_exprs"], json!(["spot/spot/ack", "spot/spot/sim"]));
-        // Nobody may put spot/<robot>/cmd into the robot: only the robot sends it.
-        assert!(!rules
+        let spot_ack = rules
             .iter()
-            .any(|r| r["flows"] == json!(["ingress"]) && r["messages"].as_array().expect("m").contains(&json!("put"))
-                && r["key_exprs"].as_array().expect("k").contains(&json!("spot/spot/cmd"))));
+            .find(|r| r["id"] == "spot-ack-send")
+            .expect("rule");
+        assert_eq!(
+            spot_ack["key_exprs"],
+            json!(["spot/spot/ack", "spot/spot/sim"])
+        );
+        // Nobody may put spot/<robot>/cmd into the robot: only the robot sends it.
+        assert!(!rules.iter().any(|r| r["flows"] == json!(["ingress"])
+            && r["messages"].as_array().expect("m").contains(&json!("put"))
+            && r["key_exprs"]
+                .as_array()
+                .expect("k")
+                .contains(&json!("spot/spot/cmd"))));
     }
 }

@@ -109,7 +109,8 @@ impl ZenohParams {
             if !PROTOCOLS.contains(&protocol) || endpoint_host(endpoint).is_none() {
                 return Err(ZenohError::Endpoint {
                     endpoint: endpoint.clone(),
-                    reason: "only tcp/HOST:PORT and tls/HOST:PORT endpoints are built in".to_owned(),
+                    reason: "only tcp/HOST:PORT and tls/HOST:PORT endpoints are built in"
+                        .to_owned(),
                 });
             }
         }
@@ -190,7 +191,12 @@ impl ZenohParams {
         let mtls = read(&config, "transport/link/tls/enable_mtls") == serde_json::Value::Bool(true);
         let mut exposures = Vec::new();
         let listen = for_mode(read(&config, "listen/endpoints"), &mode);
-        for endpoint in listen.as_array().into_iter().flatten().filter_map(|e| e.as_str()) {
+        for endpoint in listen
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|e| e.as_str())
+        {
             if is_loopback(endpoint) {
                 continue;
             }
@@ -314,23 +320,38 @@ mod tests {
             listen: Some(vec!["udp/0.0.0.0:7447".into()]),
             ..ZenohParams::default()
         };
-        assert!(udp.config().expect_err("udp").to_string().contains("udp/0.0.0.0:7447"));
+        assert!(udp
+            .config()
+            .expect_err("udp")
+            .to_string()
+            .contains("udp/0.0.0.0:7447"));
         let missing = ZenohParams {
             config: Some("/nonexistent/zenoh.json5".into()),
             ..ZenohParams::default()
         };
         let error = missing.config().expect_err("missing").to_string();
-        assert!(error.contains("/nonexistent/zenoh.json5") && error.contains("security init"), "{error}");
+        assert!(
+            error.contains("/nonexistent/zenoh.json5") && error.contains("security init"),
+            "{error}"
+        );
         let dir = tempfile::tempdir().expect("dir");
         let broken = ZenohParams {
             config: Some(write(&dir, "{ mode: ")),
             ..ZenohParams::default()
         };
-        assert!(broken.config().expect_err("broken").to_string().contains("zenoh.json5"));
+        assert!(broken
+            .config()
+            .expect_err("broken")
+            .to_string()
+            .contains("zenoh.json5"));
         let client = ZenohParams {
             mode: Some(Mode::Client),
             ..ZenohParams::default()
         };
-        assert!(client.config().expect_err("client").to_string().contains("connect"));
+        assert!(client
+            .config()
+            .expect_err("client")
+            .to_string()
+            .contains("connect"));
     }
 }

@@ -122,7 +122,9 @@ impl BridgeParams {
         if self.spot.ack_timeout_ms == 0 {
             return Err("spot.ack_timeout_ms must be ≥ 1".to_owned());
         }
-        if !(self.command_rate_hz.is_finite() && self.command_rate_hz > 0.0) || self.command_burst == 0 {
+        if !(self.command_rate_hz.is_finite() && self.command_rate_hz > 0.0)
+            || self.command_burst == 0
+        {
             return Err(format!(
                 "command_rate_hz {} must be > 0 and command_burst {} ≥ 1",
                 self.command_rate_hz, self.command_burst
@@ -517,8 +519,14 @@ impl Bridge {
     fn command_optimize(&mut self, payload: &[u8]) -> Result<String, String> {
         let command: OptimizeCommand = parse_payload(payload)?;
         // The reason is logged and echoed on telemetry/command: a megabyte of it would be both.
-        if command.reason.as_ref().is_some_and(|r| r.chars().count() > MAX_REASON_CHARS) {
-            return Err(format!("reason is longer than {MAX_REASON_CHARS} characters"));
+        if command
+            .reason
+            .as_ref()
+            .is_some_and(|r| r.chars().count() > MAX_REASON_CHARS)
+        {
+            return Err(format!(
+                "reason is longer than {MAX_REASON_CHARS} characters"
+            ));
         }
         let Some(output) = &self.optimize else {
             return Err(
@@ -575,9 +583,9 @@ impl Bridge {
         let update = command
             .to_update(self.seq)
             .map_err(|reason| OperatorError::Failed(format!("merged params: {reason}")))?;
-        output.send(update).map_err(|e| {
-            OperatorError::Failed(format!("cannot reach the trigger/optimiser: {e}"))
-        })
+        output
+            .send(update)
+            .map_err(|e| OperatorError::Failed(format!("cannot reach the trigger/optimiser: {e}")))
     }
 
     fn poll_commands(&mut self) -> Result<(), OperatorError> {
@@ -617,6 +625,7 @@ impl Bridge {
         self.send_pending_params()?;
         while let Ok(Some(query)) = self.status_queries.try_recv() {
             self.status.uptime_s = self.started.elapsed().as_secs_f64();
+            self.status.commands_dropped = self.limit.dropped().clone();
             let body = serde_json::to_vec(&self.status).unwrap_or_default();
             if let Err(error) = query
                 .reply(query.key_expr().clone(), body)
@@ -736,7 +745,9 @@ impl Operator for Bridge {
         let config_error = |e: nighthawk_zenoh::ZenohError| OperatorError::Config(e.to_string());
         if let Some(warning) = params.exposure_warning().map_err(config_error)? {
             if !params.insecure {
-                return Err(OperatorError::Config(format!("refusing to start: {warning}")));
+                return Err(OperatorError::Config(format!(
+                    "refusing to start: {warning}"
+                )));
             }
             warn!("insecure: true: {warning}");
         }
