@@ -869,6 +869,13 @@ fn bench_score(
         "M_feat of a grey frame (ort 2.0.0-rc.15), ONNX Runtime at {}",
         nighthawk_score::onnx::runtime_library().map_or("?".into(), |p| p.display().to_string())
     );
+    // An INT8 model's speed and accuracy depend on which int8 kernels the CPU gets.
+    println!(
+        "CPU: {} ({}); ONNX Runtime's int8 (U8S8) kernels here: {} (inferred from CPUID as MLAS dispatches)",
+        nighthawk_score::int8_check::cpu_name(),
+        nighthawk_score::int8_check::int8_features(),
+        nighthawk_score::int8_check::int8_kernel().unwrap_or("not x86: NEON/dot-product kernels")
+    );
     println!(
         "(both sides: grey uint8 frame → normalised tensor → session.run → M_feat, same model file, same frame, same value; \
          Rust and Python calls alternate, each pair in the other order, with {} ms between them for at least {} s and {MIN_CALLS} calls a side; \

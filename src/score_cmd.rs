@@ -27,7 +27,7 @@ pub struct ScoreArgs {
     /// Metrics to compute (repeat or comma-separate); default: all.
     #[arg(long, value_enum, value_delimiter = ',')]
     metric: Vec<Metric>,
-    /// R2D2 model: r2d2, faster2d2, or a path to an .onnx file.
+    /// R2D2 model: r2d2, faster2d2, faster2d2-int8 (checked against fp32 on this CPU at load), or a path to an .onnx file.
     #[arg(long, default_value = "r2d2")]
     model: String,
     /// Score at this size (area-average resize), e.g. 160x120; default: the image's own size.

@@ -2,6 +2,7 @@
 //! metrics, all behind one [`Scorer`] trait and published by the `score/*` operators.
 
 pub mod baseline;
+pub mod int8_check;
 pub mod onnx;
 mod operator;
 pub mod r2d2;
@@ -49,6 +50,22 @@ pub enum ScoreError {
     ModelMissing { looked_at: Vec<PathBuf> },
     #[error("model {path} cannot be used: {reason}; re-export it with `.venv/bin/python tools/export-r2d2/export.py`")]
     ModelInvalid { path: PathBuf, reason: String },
+    #[error(
+        "INT8 model {path} is not accurate on this CPU ({cpu}; {features}; ONNX Runtime's int8 kernel here: {kernel}): {}; \
+         use the fp32 model (`model: faster2d2`), or re-quantise on this machine with `.venv/bin/python tools/quantize-r2d2/quantize.py --keep`",
+        .misses.iter().map(|miss| format!(
+            "check frame {} scores M_feat {:.4} against {:.4} in fp32 ({:.1} % off, {:.1} % allowed)",
+            miss.frame, miss.m_feat, miss.fp32_m_feat, 100.0 * miss.relative_error(), 100.0 * .tolerance
+        )).collect::<Vec<_>>().join("; ")
+    )]
+    Int8Inaccurate {
+        path: PathBuf,
+        misses: Vec<int8_check::Miss>,
+        tolerance: f64,
+        cpu: String,
+        features: String,
+        kernel: &'static str,
+    },
     #[error("inference failed: {0}")]
     Inference(String),
     #[error("a {width}x{height} frame is smaller than the network's {min}x{min} receptive field; downsample less")]

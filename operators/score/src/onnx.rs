@@ -110,7 +110,7 @@ pub fn resolve_model(name: &str) -> Result<PathBuf, ScoreError> {
         "faster2d2" => "faster2d2_WASF_N16.onnx",
         "r2d2-desc" => "r2d2_WASF_N16_desc.onnx",
         "faster2d2-desc" => "faster2d2_WASF_N16_desc.onnx",
-        // INT8 trunk (tools/quantize-r2d2): 1.9x faster on this CPU, Spearman 0.98 with fp32.
+        // INT8 trunk (tools/quantize-r2d2, models/README.md): 2.1x faster here, checked against fp32 at load.
         "faster2d2-int8" => "faster2d2_WASF_N16_int8.onnx",
         path => {
             let path = PathBuf::from(path);

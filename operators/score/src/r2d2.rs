@@ -9,6 +9,7 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::baseline::GrayImage;
+use crate::int8_check::{self, Int8Check, CHECK_KEY};
 use crate::onnx::{environment, resolve_model};
 use crate::{ScoreError, Scorer, Utility};
 
@@ -286,7 +287,7 @@ impl R2d2 {
         let lookup = std::array::from_fn(|channel| {
             std::array::from_fn(|grey| (grey as f32 / 255.0 - MEAN[channel]) / STD[channel])
         });
-        Ok(R2d2 {
+        let mut scorer = R2d2 {
             session,
             config: config.clone(),
             name: format!("r2d2 ({})", model_path.display()),
@@ -294,6 +295,51 @@ impl R2d2 {
             input: Vec::new(),
             lookup,
             last_session_run: std::time::Duration::ZERO,
+        };
+        scorer.check_int8()?;
+        Ok(scorer)
+    }
+
+    /// Refuses an INT8 model that does not score the built-in check frames like fp32 on this
+    /// CPU's kernels (see [`crate::int8_check`]). Models without the quantiser's metadata are
+    /// not checked, except the project's own `faster2d2-int8`, which must carry it.
+    fn check_int8(&mut self) -> Result<(), ScoreError> {
+        let recorded = self
+            .session
+            .metadata()
+            .ok()
+            .and_then(|metadata| metadata.custom(CHECK_KEY));
+        let Some(text) = recorded else {
+            return if self.config.model == "faster2d2-int8" {
+                Err(session_error(
+                    &self.model_path,
+                    format!(
+                        "the INT8 model carries no `{CHECK_KEY}` metadata to check it against fp32; \
+                         re-quantise with `.venv/bin/python tools/quantize-r2d2/quantize.py --keep`"
+                    ),
+                ))
+            } else {
+                Ok(())
+            };
+        };
+        let check = Int8Check::parse(&self.model_path, &text)?;
+        let misses = check.misses(|image| self.infer(image, |maps| maps.m_feat().value))?;
+        if misses.is_empty() {
+            tracing::debug!(
+                model = %self.model_path.display(),
+                format = %check.format,
+                kernel = int8_check::int8_kernel().unwrap_or("not x86"),
+                "INT8 model scores the check frames like fp32"
+            );
+            return Ok(());
+        }
+        Err(ScoreError::Int8Inaccurate {
+            path: self.model_path.clone(),
+            misses,
+            tolerance: check.max_relative_error,
+            cpu: int8_check::cpu_name(),
+            features: int8_check::int8_features(),
+            kernel: int8_check::int8_kernel().unwrap_or("not x86"),
         })
     }
 

@@ -152,8 +152,11 @@ fn the_int8_model_ranks_the_reference_images_like_fp32() {
     let n = a.len() as f64;
     let d2: f64 = a.iter().zip(&b).map(|(x, y)| (x - y).powi(2)).sum();
     let rho = 1.0 - 6.0 * d2 / (n * (n * n - 1.0));
+    // This CPU's own int8 kernels; the AVX2-without-VNNI ones are tested under valgrind by
+    // tools/quantize-r2d2/test_int8.py.
     assert!(
-        rho >= 0.9,
-        "Spearman {rho} between int8 and fp32 on {n} reference images"
+        rho >= 0.98,
+        "Spearman {rho} between int8 and fp32 on {n} reference images with int8 kernel {}",
+        nighthawk_score::int8_check::int8_kernel().unwrap_or("not x86")
     );
 }
