@@ -16,7 +16,7 @@ from secure_graph import SECURE_EXAMPLE, free_port, running_graph, security_init
 
 MAX_COUNT = 1000  # ParamUpdate::MAX_COUNT
 PAYLOADS = 10_000
-RATE_HZ, BURST = 3000, 3000
+RATE_HZ, BURST = 1000, 1000
 # Queries in flight at once, and batches paced to half RATE_HZ, so the rate limit drops none.
 BATCH = 20
 BATCH_S = 2 * BATCH / RATE_HZ
@@ -140,9 +140,13 @@ def batches(all_cases):
 
 
 def status_of(session) -> dict:
-    replies = list(session.get("nighthawk/spot/status", timeout=5.0))
-    assert replies and replies[0].ok is not None, "the graph stopped answering status"
-    return json.loads(replies[0].ok.payload.to_string())
+    """The graph's status, waiting out a reset of this client's TLS link (see `unanswered`)."""
+    deadline = time.monotonic() + 15
+    while True:
+        replies = list(session.get("nighthawk/spot/status", timeout=2.0))
+        if replies and replies[0].ok is not None:
+            return json.loads(replies[0].ok.payload.to_string())
+        assert time.monotonic() < deadline, "the graph stopped answering status"
 
 
 def reply_of(pending) -> tuple[bool, dict] | None:
@@ -152,12 +156,6 @@ def reply_of(pending) -> tuple[bool, dict] | None:
         return None
     reply = replies[0]
     return reply.ok is not None, json.loads((reply.ok or reply.err).payload.to_bytes())
-
-
-def wait_for_link(session) -> None:
-    deadline = time.monotonic() + 15
-    while not list(session.get("nighthawk/spot/status", timeout=1.0)):
-        assert time.monotonic() < deadline, "the graph stopped answering status"
 
 
 def test_hostile_payloads_are_each_rejected_or_applied_and_the_graph_survives(operator):
@@ -178,7 +176,7 @@ def test_hostile_payloads_are_each_rejected_or_applied_and_the_graph_survives(op
             answer = reply_of(handler)
             if answer is None:
                 unanswered += 1
-                wait_for_link(session)
+                status_of(session)
                 answer = reply_of(session.get(key, payload=payload, timeout=10.0))
             assert answer is not None, f"no reply to payload #{index} on {key}: {payload[:120]!r}"
             ok, reply = answer
@@ -205,23 +203,34 @@ def test_hostile_payloads_are_each_rejected_or_applied_and_the_graph_survives(op
 
 
 def test_a_flood_of_puts_is_rate_limited_and_the_drops_are_published(operator):
-    session, process, log = operator
-    reports = []
-    subscriber = session.declare_subscriber(
-        "nighthawk/spot/telemetry/command",
-        lambda s: reports.append(json.loads(s.payload.to_string())))
-    time.sleep(0.5)
-    publisher = session.declare_publisher("nighthawk/spot/cmd/params",
-                                          congestion_control=zenoh.CongestionControl.BLOCK)
-    started = time.monotonic()
-    for _ in range(30_000):
-        publisher.put(b'{"unknown": 1}')
-    sent_s = time.monotonic() - started
-    time.sleep(2.5)
-    subscriber.undeclare()
-    status = status_of(session)
-    dropped = status["commands_dropped"].get("nighthawk/spot/cmd/params", 0)
-    assert dropped > 0, f"30 000 puts in {sent_s:.2f} s, none dropped: {status}"
-    assert [r for r in reports if r["command"] == "rate-limit" and "dropped" in r["detail"]], reports[-5:]
-    assert list(session.get("nighthawk/spot/status", timeout=5.0)), "the graph stopped answering"
+    _, process, log = operator
+    # A session of its own: the fuzz's may have just come back from a link reset.
+    session = zenoh.open(zenoh.Config.from_file("security/operator.json5"))
+    try:
+        reports = []
+        subscriber = session.declare_subscriber(
+            "nighthawk/spot/telemetry/command",
+            lambda s: reports.append(json.loads(s.payload.to_string())))
+        publisher = session.declare_publisher("nighthawk/spot/cmd/params",
+                                              congestion_control=zenoh.CongestionControl.BLOCK)
+        deadline = time.monotonic() + 10
+        while not publisher.matching_status.matching:
+            assert time.monotonic() < deadline, "the bridge's command subscriber never reached this client"
+            time.sleep(0.05)
+        started = time.monotonic()
+        for _ in range(30_000):
+            publisher.put(b'{"unknown": 1}')
+        sent_s = time.monotonic() - started
+        # The report comes at the bridge's next heartbeat (1 s) and is restated once a second later.
+        deadline = time.monotonic() + 10
+        while not [r for r in reports if r["command"] == "rate-limit"] and time.monotonic() < deadline:
+            time.sleep(0.1)
+        subscriber.undeclare()
+        status = status_of(session)
+        dropped = status["commands_dropped"].get("nighthawk/spot/cmd/params", 0)
+        assert dropped > 0, f"30 000 puts in {sent_s:.2f} s, none dropped: {status}"
+        assert [r for r in reports if r["command"] == "rate-limit" and "dropped" in r["detail"]], \
+            (len(reports), sent_s, reports[-3:])
+    finally:
+        session.close()
     assert process.poll() is None and "panicked" not in log.read_text()

@@ -204,6 +204,8 @@ pub struct Bridge {
     limit: RateLimit,
     /// The dropped total last put on telemetry/command.
     dropped_reported: u64,
+    drop_report_to_restate: Option<CommandReply>,
+    last_drop_report: Instant,
     commands: Subscriber<FifoChannelHandler<Sample>>,
     command_queries: Queryable<FifoChannelHandler<Query>>,
     status_queries: Queryable<FifoChannelHandler<Query>>,
@@ -455,11 +457,16 @@ impl Bridge {
         Ok(())
     }
 
-    /// Puts what the rate limit dropped since the last report on telemetry/command (at most
-    /// once a heartbeat, so a flood does not become a flood of reports).
+    /// Puts what the rate limit dropped since the last report on telemetry/command (once a
+    /// second at most, so a flood does not become a flood of reports).
     fn report_dropped(&mut self) {
         let total = self.limit.dropped_total();
         if total == self.dropped_reported {
+            // A flood congests the very links this report travels on, and telemetry puts are
+            // dropped under congestion: the last report is restated once, a heartbeat later.
+            if let Some(reply) = self.drop_report_to_restate.take() {
+                self.put_json(Telemetry::Command, &reply);
+            }
             return;
         }
         let since = total - self.dropped_reported;
@@ -475,6 +482,7 @@ impl Bridge {
             ),
         };
         self.put_json(Telemetry::Command, &reply);
+        self.drop_report_to_restate = Some(reply);
     }
 
     /// Checks a command and, if it is sound, sends it into the graph.
@@ -819,6 +827,8 @@ impl Operator for Bridge {
             },
             limit,
             dropped_reported: 0,
+            drop_report_to_restate: None,
+            last_drop_report: Instant::now(),
             keys,
             session,
             commands,
@@ -863,9 +873,13 @@ impl Operator for Bridge {
                 self.poll_spot()?;
                 // Between episodes the state changes rarely; restating it lets a monitor that
                 // connects late show it within a second.
+                // Its own clock: state puts during an episode keep the heartbeat from coming.
+                if self.last_drop_report.elapsed() >= STATE_HEARTBEAT {
+                    self.last_drop_report = Instant::now();
+                    self.report_dropped();
+                }
                 if self.last_state_put.elapsed() >= STATE_HEARTBEAT {
                     self.last_state_put = Instant::now();
-                    self.report_dropped();
                     if let Some(state) = &self.status.state {
                         self.put_json(Telemetry::State, state);
                     }
