@@ -15,28 +15,14 @@ import cv2
 import numpy as np
 import onnx
 import pytest
-from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+from onnxruntime.quantization import QuantFormat, QuantType, quantize_static
 
-from quantize import to_input
+from quantize import CHECK_KEY, Frames, emulated_cpu_lacks_vnni
 
 ROOT = Path(__file__).resolve().parents[2]
 REFERENCE = ROOT.parent / "shared" / "reference"
 NIGHTHAWK = ROOT / "target" / "debug" / "nighthawk"
 INT8 = ROOT / "models" / "faster2d2_WASF_N16_int8.onnx"
-CHECK_KEY = "nighthawk.int8_check"
-CPUID_PROBE = r"""#include <cpuid.h>
-#include <stdio.h>
-int main(void) {
-    unsigned a, b, c, d;
-    __cpuid_count(7, 0, a, b, c, d);
-    int vnni = ((b >> 16) & 1) | ((c >> 11) & 1);
-    __cpuid_count(7, 1, a, b, c, d);
-    printf("%d\n", vnni | ((a >> 4) & 1));
-    return 0;
-}
-"""
-
-
 def reference_cases():
     cases = json.loads((REFERENCE / "r2d2_expected.json").read_text())["cases"]
     return [case for case in cases if case["width"] == 160]
@@ -60,11 +46,7 @@ def avx2_without_vnni(tmp_path_factory):
     for tool in ("valgrind", "gcc"):
         if shutil.which(tool) is None:
             pytest.skip(f"{tool} is not installed: the AVX2-without-VNNI kernel path was NOT run")
-    work = tmp_path_factory.mktemp("cpuid")
-    (work / "cpuid.c").write_text(CPUID_PROBE)
-    subprocess.run(["gcc", "-O1", str(work / "cpuid.c"), "-o", str(work / "cpuid")], check=True)
-    answer = subprocess.run(["valgrind", "-q", str(work / "cpuid")], capture_output=True, text=True, check=True)
-    if answer.stdout.strip() != "0":
+    if not emulated_cpu_lacks_vnni(tmp_path_factory.mktemp("cpuid")):
         pytest.skip("valgrind's virtual CPU reports AVX-512 or VNNI here: the AVX2-without-VNNI path was NOT run")
     return ["valgrind", "-q", "--error-limit=no", "--log-file=/dev/null"]
 
@@ -141,18 +123,10 @@ def test_a_saturating_u8s8_model_is_refused_on_avx2_without_vnni(nighthawk, avx2
     saturate it, and accepted on VNNI/AMX kernels, which do not (where this CPU has them)."""
 
     frames = [cv2.imread(str(REFERENCE / c["image"]), cv2.IMREAD_GRAYSCALE) for c in reference_cases()]
-
-    class Frames(CalibrationDataReader):
-        def __init__(self):
-            self.inputs = iter([{"image": to_input(f)} for f in frames])
-
-        def get_next(self):
-            return next(self.inputs, None)
-
     fp32 = ROOT / "models" / "faster2d2_WASF_N16.onnx"
     u8s8 = tmp_path / "u8s8.onnx"
     trunk = [n.name for n in onnx.load(str(fp32)).graph.node if n.op_type == "Conv" and n.name != "heads"]
-    quantize_static(str(fp32), str(u8s8), Frames(), quant_format=QuantFormat.QDQ, activation_type=QuantType.QUInt8,
+    quantize_static(str(fp32), str(u8s8), Frames(frames), quant_format=QuantFormat.QDQ, activation_type=QuantType.QUInt8,
                     weight_type=QuantType.QInt8, per_channel=True, op_types_to_quantize=["Conv"],
                     nodes_to_quantize=trunk)
     onnx.save(with_check_of_the_shipped_model(onnx.load(str(u8s8))), str(u8s8))
