@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{csv_columns, nighthawk, start_graph, Reaper};
+use common::{csv_columns, free_port, nighthawk, start_graph, Reaper};
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -21,13 +21,6 @@ use nighthawk_score::Scorer;
 
 const CAMERA: &str = "mode: lockstep, width: 320, height: 240, fps: 30, seed: 11, exposure_us: 2000, \
                       pipe_length_m: 6, speed_m_s: 1.0, start_before_m: 1.5, end_after_m: 0.5, texture_mm: 5";
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|listener| listener.local_addr())
-        .map(|addr| addr.port())
-        .expect("a free port")
-}
 
 /// The Spot sidecar with its simulated-robot backend, listening on `port`, once it is ready.
 fn start_sidecar(port: u16, log: &Path) -> Reaper {

@@ -6,14 +6,7 @@ mod common;
 use std::path::Path;
 use std::time::Duration;
 
-use common::{nighthawk, start_graph};
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|listener| listener.local_addr())
-        .expect("a free port")
-        .port()
-}
+use common::{free_port, nighthawk, start_graph};
 
 fn bridge_graph(dir: &Path, bridge_params: &str) -> std::path::PathBuf {
     let path = dir.join("graph.yaml");

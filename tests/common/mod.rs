@@ -13,6 +13,14 @@ pub fn nighthawk() -> Command {
     command
 }
 
+/// A TCP port nothing on loopback listens on right now.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|listener| listener.local_addr())
+        .map(|addr| addr.port())
+        .expect("a free port")
+}
+
 /// Starts `nighthawk run` on a graph file in the background, its log (stderr) in `log`.
 pub fn start_graph(graph: &Path, log: &Path) -> Reaper {
     Reaper(
