@@ -67,7 +67,6 @@ pub struct InitOptions {
 pub struct Written {
     pub ca_certificate: PathBuf,
     pub configs: Vec<(Role, PathBuf)>,
-    pub files: Vec<PathBuf>,
 }
 
 fn security_error(what: &str, error: impl std::fmt::Display) -> ZenohError {
@@ -236,7 +235,6 @@ pub fn init(options: &InitOptions) -> Result<Written, ZenohError> {
         source,
     })?;
     let dir = &options.dir;
-    let mut files = Vec::new();
     let mut ca_params =
         CertificateParams::new(Vec::<String>::new()).map_err(|e| security_error("CA", e))?;
     ca_params.distinguished_name.push(
@@ -251,7 +249,6 @@ pub fn init(options: &InitOptions) -> Result<Written, ZenohError> {
         .map_err(|e| security_error("CA certificate", e))?;
     let ca_path = dir.join("ca.pem");
     write_file(&ca_path, &ca.pem(), false, options.force)?;
-    files.push(ca_path.clone());
     // The CA's key is not kept: rotating means running init again (see the README), so a
     // stolen robot disk holds nothing that can mint certificates.
     let mut configs = Vec::new();
@@ -318,13 +315,11 @@ pub fn init(options: &InitOptions) -> Result<Written, ZenohError> {
             false,
             options.force,
         )?;
-        files.extend([cert_path, key_path, config_path.clone()]);
         configs.push((role, config_path));
     }
     Ok(Written {
         ca_certificate: ca_path,
         configs,
-        files,
     })
 }
 

@@ -95,14 +95,6 @@ fn for_mode(value: serde_json::Value, mode: &str) -> serde_json::Value {
 }
 
 impl ZenohParams {
-    /// A peer on loopback only at `port`.
-    pub fn loopback_peer(port: u16) -> Self {
-        Self {
-            listen: Some(vec![format!("tcp/127.0.0.1:{port}")]),
-            ..Self::default()
-        }
-    }
-
     pub fn validate(&self) -> Result<(), ZenohError> {
         for endpoint in self.listen.iter().chain(&self.connect).flatten() {
             let protocol = endpoint.split('/').next().unwrap_or_default();
@@ -165,10 +157,7 @@ impl ZenohParams {
             None if !file_given => set("scouting/multicast/enabled", false.into())?,
             None => {}
         }
-        let mode = read(&config, "mode")
-            .as_str()
-            .unwrap_or(Mode::Peer.name())
-            .to_owned();
+        let mode = mode_of(&config);
         let connect = for_mode(read(&config, "connect/endpoints"), &mode);
         if mode == Mode::Client.name() && connect.as_array().is_none_or(|c| c.is_empty()) {
             return Err(ZenohError::Endpoint {
@@ -184,10 +173,7 @@ impl ZenohParams {
     /// peer on the LAN) without it.
     pub fn exposures(&self) -> Result<Vec<Exposure>, ZenohError> {
         let config = self.config()?;
-        let mode = read(&config, "mode")
-            .as_str()
-            .unwrap_or(Mode::Peer.name())
-            .to_owned();
+        let mode = mode_of(&config);
         let mtls = read(&config, "transport/link/tls/enable_mtls") == serde_json::Value::Bool(true);
         let mut exposures = Vec::new();
         let listen = for_mode(read(&config, "listen/endpoints"), &mode);
@@ -235,6 +221,14 @@ impl ZenohParams {
             ))
         })
     }
+}
+
+/// The session's mode as configured (Zenoh's default, peer, when the file does not say).
+fn mode_of(config: &zenoh::Config) -> String {
+    read(config, "mode")
+        .as_str()
+        .unwrap_or(Mode::Peer.name())
+        .to_owned()
 }
 
 fn read(config: &zenoh::Config, key: &str) -> serde_json::Value {
