@@ -31,8 +31,9 @@ pub struct SimArgs {
     /// Let the camera's auto-exposure drive the exposure.
     #[arg(long)]
     auto_exposure: bool,
-    /// Instead of a sequence, render the reference views (outside, entrance, deep inside at
-    /// P = 0, 0.5, 1, and auto-exposure with P = 1) into one contact sheet.
+    /// Instead of a sequence, render reference views with the walking camera (outside, the
+    /// entrance, 10 m in, deep inside under auto-exposure and fixed settings, short against
+    /// long exposures at the same light) into one contact sheet.
     #[arg(long)]
     contact_sheet: bool,
     /// Instead of a sequence, record the image-utility landscape at --start-m: Fast-R2D2 M_feat
@@ -186,10 +187,16 @@ fn contact_sheet(args: &SimArgs, config: SimConfig) -> Result<()> {
             exposure_us: None,
         },
         View {
-            label: "deep inside, P = 0, 10 ms",
+            label: "10 m in, AE, LED off",
+            position_m: 10.0,
+            led_power: 0.0,
+            exposure_us: None,
+        },
+        View {
+            label: "deep inside, AE, LED off",
             position_m: deep,
             led_power: 0.0,
-            exposure_us: Some(10_000.0),
+            exposure_us: None,
         },
         View {
             label: "deep inside, P = 0.5, 10 ms",
@@ -198,16 +205,28 @@ fn contact_sheet(args: &SimArgs, config: SimConfig) -> Result<()> {
             exposure_us: Some(10_000.0),
         },
         View {
-            label: "deep inside, P = 1, 10 ms",
-            position_m: deep,
-            led_power: 1.0,
-            exposure_us: Some(10_000.0),
-        },
-        View {
             label: "deep inside, P = 1, AE",
             position_m: deep,
             led_power: 1.0,
             exposure_us: None,
+        },
+        View {
+            label: "deep inside, P = 1, 2 ms (sharp)",
+            position_m: deep,
+            led_power: 1.0,
+            exposure_us: Some(2_000.0),
+        },
+        View {
+            label: "deep inside, P = 0.125, 16 ms (the same light, blurred by the gait)",
+            position_m: deep,
+            led_power: 0.125,
+            exposure_us: Some(16_000.0),
+        },
+        View {
+            label: "deep inside, P = 1, 30 ms",
+            position_m: deep,
+            led_power: 1.0,
+            exposure_us: Some(30_000.0),
         },
     ];
     let (width, height) = (config.width as usize, config.height as usize);
@@ -219,13 +238,16 @@ fn contact_sheet(args: &SimArgs, config: SimConfig) -> Result<()> {
     let columns = 3;
     let gap = 4;
     let sheet_width = columns * width + (columns - 1) * gap;
-    let sheet_height = 2 * height + gap;
+    let rows = views.len().div_ceil(columns);
+    let sheet_height = rows * height + (rows - 1) * gap;
     let mut sheet = vec![255u8; sheet_width * sheet_height * channels];
     let mut sim = Simulator::new(config)?;
     let mut pixels = vec![0u8; sim.frame_bytes()];
+    // The robot walks through each view: it starts where the settling frames end at the view.
+    const SETTLE_FRAMES: u32 = 40;
+    let settle_m = SETTLE_FRAMES as f64 / sim.config().fps as f64 * sim.config().speed_m_s as f64;
     for (index, view) in views.iter().enumerate() {
-        sim.set_position_m(view.position_m);
-        sim.set_paused(true);
+        sim.set_position_m(view.position_m - settle_m);
         sim.set_led(view.led_power, sim.next_frame_time_s());
         match view.exposure_us {
             Some(exposure) => {
@@ -235,7 +257,7 @@ fn contact_sheet(args: &SimArgs, config: SimConfig) -> Result<()> {
         }
         // Let the LED settle and auto-exposure converge.
         let mut info = sim.render(&mut pixels);
-        for _ in 0..40 {
+        for _ in 0..SETTLE_FRAMES {
             info = sim.render(&mut pixels);
         }
         println!(

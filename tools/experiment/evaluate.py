@@ -36,7 +36,7 @@ RUN_KEYS = {
     "sim": dict,
 }
 FRAME_COLUMNS = ("seq", "time_s", "position_m", "led_power", "exposure_us", "gain_db", "mean_intensity",
-                 "ambient_w_m2", "paused", "auto_exposure", "file")
+                 "ambient_lx", "paused", "auto_exposure", "file")
 SCORE_COLUMNS = ("frame_seq", "value", "mean_repeatability", "mean_reliability", "state", "episode")
 STUDY_COLUMNS = ("position_m", "led_power", "exposure_us", "pair", "file")
 STATES = ("NORMAL", "OPTIMIZING", "ABORTED")

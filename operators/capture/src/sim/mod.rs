@@ -2,363 +2,26 @@
 //! and a dimmable LED. Deterministic from a seed; usable without the runtime (the `nighthawk sim`
 //! command and the experiments drive it directly).
 
+mod config;
 pub mod noise;
 mod optics;
+pub mod physics;
+pub mod pose;
 #[cfg(target_arch = "x86_64")]
 mod simd;
 mod world;
 
 use std::collections::VecDeque;
 
-use nighthawk_messages::{FrameHeader, PixelFormat};
-use schemars::JsonSchema;
-use serde::{Deserialize, Serialize};
+use nighthawk_messages::FrameHeader;
+use serde::Serialize;
 
+pub use config::{SimConfig, SimError, SimMode, SimPixelFormat};
 pub use optics::Kernel;
-use optics::{Exposure, Geometry, Lighting, Optics, Scene, Sensor};
+use optics::{Exposure, Geometry, Lighting, Optics, RayPose, Scene, Sensor, WetLobe};
+use physics::ScaledSensor;
+pub use pose::{Gait, GaitConfig, Pose};
 use world::{Tile, Wall, WallSpec};
-
-#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq)]
-#[serde(rename_all = "lowercase")]
-pub enum SimPixelFormat {
-    Mono8,
-    Rgb8,
-}
-
-/// How simulated time advances.
-#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq)]
-#[serde(rename_all = "lowercase")]
-pub enum SimMode {
-    /// Frames at `fps` on the wall clock, whether or not anyone keeps up.
-    Realtime,
-    /// One frame at a time, when the graph has dealt with the previous one (reproducible).
-    Lockstep,
-}
-
-/// Everything the simulated world, camera and LED are made of, and how `capture/sim` runs it.
-/// Units are in the names.
-#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
-#[serde(deny_unknown_fields, default)]
-pub struct SimConfig {
-    /// realtime, or lockstep: the next frame is rendered once the input `advance` (or, if only
-    /// it is wired, `control`) reports the previous frame's seq.
-    pub mode: SimMode,
-    /// Ask the graph to stop when the robot has walked out of the far end.
-    pub stop_at_end: bool,
-    /// Lockstep only: render anyway after waiting this long for the graph, milliseconds.
-    pub lockstep_timeout_ms: u64,
-    /// Lockstep only: sim time between a frame's start and the moment a command sent in answer
-    /// to it reaches the LED, milliseconds.
-    pub control_delay_ms: f32,
-    /// World seed: same seed, same culvert, same noise, bit for bit.
-    pub seed: u64,
-    /// Pipe length, metres.
-    pub pipe_length_m: f32,
-    /// Pipe inner diameter, metres.
-    pub pipe_diameter_m: f32,
-    /// Where the robot starts, metres before the entrance.
-    pub start_before_m: f32,
-    /// How far past the exit the mission ends, metres.
-    pub end_after_m: f32,
-    /// Walking speed along the axis, m/s.
-    pub speed_m_s: f32,
-    /// Camera height above the pipe's invert (its lowest line), metres.
-    pub camera_height_m: f32,
-    /// Horizontal field of view, degrees.
-    pub hfov_deg: f32,
-    /// Downward tilt of the camera, degrees.
-    pub pitch_down_deg: f32,
-    pub width: u32,
-    pub height: u32,
-    /// mono8, or rgb8 (algae tint green).
-    pub pixel_format: SimPixelFormat,
-    /// Frames per second; the exposure can never exceed the frame period minus the readout margin.
-    pub fps: f32,
-    /// Texture resolution of the wall, millimetres per texel (fine grain is added at a quarter of it).
-    pub texture_mm: f32,
-    /// Joints between pipe segments every so many metres.
-    pub joint_spacing_m: f32,
-    /// Standing water depth at the invert, metres.
-    pub water_depth_m: f32,
-    /// Fraction of the wall above the water that is wet (specular glare).
-    pub wet_fraction: f32,
-    /// Daylight irradiance outside, W/m².
-    pub daylight_w_m2: f32,
-    /// Ambient irradiance deep inside, as a fraction of daylight (the floor of the decay).
-    pub deep_ambient_ratio: f32,
-    /// LED electrical power at P = 1, watts.
-    pub led_max_w: f32,
-    /// Fraction of the LED's electrical power emitted as light.
-    pub led_efficiency: f32,
-    /// Beam shape cos^n: larger is narrower.
-    pub led_beam_exponent: f32,
-    /// LED position relative to the camera (x right, y up), metres.
-    pub led_offset_m: [f32; 2],
-    /// Time for the LED to reach a new power, milliseconds (linear ramp).
-    pub led_response_ms: f32,
-    /// Strength of the specular lobe of wet concrete.
-    pub specular_strength: f32,
-    /// Exposure at start, microseconds.
-    pub exposure_us: f64,
-    /// Shortest exposure the camera accepts, microseconds.
-    pub exposure_min_us: f64,
-    /// Longest exposure the camera accepts, microseconds (the frame rate may bound it lower).
-    pub exposure_max_us: f64,
-    /// Readout time kept free in every frame period, microseconds.
-    pub readout_margin_us: f64,
-    /// Fixed analogue gain, dB.
-    pub gain_db: f32,
-    /// Photo-electrons per unit radiance (W/m²/sr) per second: QE × pixel area × aperture.
-    pub electrons_per_radiance_s: f32,
-    pub full_well_e: f32,
-    pub read_noise_e: f32,
-    pub dark_current_e_s: f32,
-    /// Output gamma; 1 is linear.
-    pub gamma: f32,
-    /// Frames between an exposure request and the first frame exposed with it (≥ 1).
-    pub pipeline_latency_frames: u32,
-    /// Sub-frame samples for motion blur (1: none); fewer are used when the motion is tiny.
-    pub blur_samples: u32,
-    /// Start with the camera's own auto-exposure on.
-    pub auto_exposure: bool,
-    /// Auto-exposure target mean, fraction of full scale.
-    pub ae_target: f32,
-    /// LED power at start, fraction of maximum.
-    pub led_power: f32,
-    /// Render threads.
-    pub threads: u32,
-    /// Write every frame's metadata (position, P, Δt, mean, paused …) as CSV to this file.
-    pub trace: Option<std::path::PathBuf>,
-    /// Also save every frame as a PNG in this directory (named by seq, listed in the trace's
-    /// `file` column): a recording for offline evaluation.
-    pub record_frames: Option<std::path::PathBuf>,
-}
-
-impl Default for SimConfig {
-    fn default() -> Self {
-        Self {
-            mode: SimMode::Realtime,
-            stop_at_end: true,
-            lockstep_timeout_ms: 2000,
-            control_delay_ms: 10.0,
-            seed: 7,
-            pipe_length_m: 66.0,
-            pipe_diameter_m: 1.0,
-            start_before_m: 5.0,
-            end_after_m: 5.0,
-            speed_m_s: 0.4,
-            camera_height_m: 0.35,
-            hfov_deg: 80.0,
-            pitch_down_deg: 8.0,
-            width: 640,
-            height: 480,
-            pixel_format: SimPixelFormat::Mono8,
-            fps: 30.0,
-            texture_mm: 5.0,
-            joint_spacing_m: 1.2,
-            water_depth_m: 0.05,
-            wet_fraction: 0.25,
-            daylight_w_m2: 300.0,
-            deep_ambient_ratio: 1e-6,
-            led_max_w: 50.0,
-            led_efficiency: 0.3,
-            led_beam_exponent: 4.0,
-            led_offset_m: [0.08, 0.0],
-            led_response_ms: 5.0,
-            specular_strength: 0.25,
-            exposure_us: 2000.0,
-            exposure_min_us: 20.0,
-            exposure_max_us: 30_000.0,
-            readout_margin_us: 1000.0,
-            gain_db: 0.0,
-            electrons_per_radiance_s: 2.0e6,
-            full_well_e: 10_000.0,
-            read_noise_e: 3.0,
-            dark_current_e_s: 20.0,
-            gamma: 1.0,
-            pipeline_latency_frames: 1,
-            blur_samples: 4,
-            auto_exposure: false,
-            ae_target: 0.5,
-            led_power: 0.0,
-            threads: 2,
-            trace: None,
-            record_frames: None,
-        }
-    }
-}
-
-#[derive(Debug, thiserror::Error, PartialEq)]
-pub enum SimError {
-    #[error("{field} = {value} is out of range: {allowed}")]
-    OutOfRange {
-        field: &'static str,
-        value: String,
-        allowed: &'static str,
-    },
-}
-
-fn check(
-    ok: bool,
-    field: &'static str,
-    value: impl ToString,
-    allowed: &'static str,
-) -> Result<(), SimError> {
-    if ok {
-        Ok(())
-    } else {
-        Err(SimError::OutOfRange {
-            field,
-            value: value.to_string(),
-            allowed,
-        })
-    }
-}
-
-impl SimConfig {
-    pub fn validate(&self) -> Result<(), SimError> {
-        check(
-            self.width >= 8 && self.width <= 1920,
-            "width",
-            self.width,
-            "8..=1920",
-        )?;
-        check(
-            self.height >= 8 && self.height <= 1200,
-            "height",
-            self.height,
-            "8..=1200",
-        )?;
-        check(
-            self.fps > 0.0 && self.fps <= 500.0,
-            "fps",
-            self.fps,
-            "0 < fps ≤ 500",
-        )?;
-        check(
-            self.pipe_length_m >= 1.0,
-            "pipe_length_m",
-            self.pipe_length_m,
-            "≥ 1",
-        )?;
-        check(
-            self.pipe_diameter_m >= 0.3 && self.pipe_diameter_m <= 5.0,
-            "pipe_diameter_m",
-            self.pipe_diameter_m,
-            "0.3..=5",
-        )?;
-        check(
-            self.camera_height_m > 0.0 && self.camera_height_m < self.pipe_diameter_m,
-            "camera_height_m",
-            self.camera_height_m,
-            "inside the pipe: 0 < h < diameter",
-        )?;
-        check(
-            self.hfov_deg >= 10.0 && self.hfov_deg <= 150.0,
-            "hfov_deg",
-            self.hfov_deg,
-            "10..=150",
-        )?;
-        check(
-            self.texture_mm >= 0.5 && self.texture_mm <= 50.0,
-            "texture_mm",
-            self.texture_mm,
-            "0.5..=50",
-        )?;
-        check(
-            self.speed_m_s >= 0.0 && self.speed_m_s <= 5.0,
-            "speed_m_s",
-            self.speed_m_s,
-            "0..=5",
-        )?;
-        check(
-            (0.0..=1.0).contains(&self.led_power),
-            "led_power",
-            self.led_power,
-            "0..=1",
-        )?;
-        check(
-            self.exposure_min_us > 0.0 && self.exposure_min_us < self.exposure_max_us,
-            "exposure_min_us",
-            self.exposure_min_us,
-            "0 < min < exposure_max_us",
-        )?;
-        check(
-            self.readout_margin_us >= 0.0 && self.readout_margin_us < 1e6 / self.fps as f64,
-            "readout_margin_us",
-            self.readout_margin_us,
-            "0 ≤ margin < frame period",
-        )?;
-        // Exposures are clamped to [exposure_min_us, max_exposure_us()]: an empty range would
-        // leave no exposure the camera could take at this frame rate.
-        check(
-            self.exposure_min_us < self.max_exposure_us(),
-            "readout_margin_us",
-            self.readout_margin_us,
-            "leaves a frame period − margin longer than exposure_min_us",
-        )?;
-        check(
-            self.full_well_e > 0.0,
-            "full_well_e",
-            self.full_well_e,
-            "> 0",
-        )?;
-        check(self.gamma > 0.0, "gamma", self.gamma, "> 0")?;
-        check(
-            self.pipeline_latency_frames >= 1,
-            "pipeline_latency_frames",
-            self.pipeline_latency_frames,
-            "≥ 1",
-        )?;
-        check(
-            (1..=16).contains(&self.blur_samples),
-            "blur_samples",
-            self.blur_samples,
-            "1..=16",
-        )?;
-        check(
-            self.ae_target > 0.0 && self.ae_target < 1.0,
-            "ae_target",
-            self.ae_target,
-            "0 < target < 1",
-        )?;
-        check(
-            (1..=16).contains(&self.threads),
-            "threads",
-            self.threads,
-            "1..=16",
-        )?;
-        Ok(())
-    }
-
-    /// The longest exposure the frame rate allows.
-    pub fn max_exposure_us(&self) -> f64 {
-        self.exposure_max_us
-            .min(1e6 / self.fps as f64 - self.readout_margin_us)
-    }
-
-    pub fn pixel_format(&self) -> PixelFormat {
-        match self.pixel_format {
-            SimPixelFormat::Mono8 => PixelFormat::Mono8,
-            SimPixelFormat::Rgb8 => PixelFormat::Rgb8,
-        }
-    }
-
-    /// Ambient irradiance at `distance_m` from the nearest opening (negative: outside).
-    pub fn ambient_w_m2(&self, distance_m: f32) -> f32 {
-        if distance_m <= 0.0 {
-            return self.daylight_w_m2;
-        }
-        // Light falling in through the mouth dies off quickly, the little that scatters from
-        // wall to wall much more slowly, down to a floor of near darkness.
-        let d = distance_m;
-        self.daylight_w_m2
-            * (0.25 * (-d / 0.7).exp()
-                + 0.01 * (-d / 4.0).exp()
-                + 2e-5 * (-d / 20.0).exp()
-                + self.deep_ambient_ratio)
-    }
-}
 
 /// A ramp of the LED's power from one value to another.
 #[derive(Debug, Clone, Copy)]
@@ -381,7 +44,7 @@ impl LedRamp {
         }
     }
 
-    /// Mean power over [t0, t1], exactly (the ramp is piecewise linear).
+    /// Mean power over [t0, t1] (midpoint rule on the piecewise linear ramp).
     fn mean(&self, t0: f64, t1: f64) -> f32 {
         if t1 <= t0 {
             return self.at(t0);
@@ -403,7 +66,12 @@ pub struct FrameInfo {
     pub time_s: f64,
     /// Camera position along the pipe at mid-exposure, metres (0 = entrance, negative outside).
     pub position_m: f32,
-    pub ambient_w_m2: f32,
+    /// The camera's pose at mid-exposure (ground truth).
+    pub pose: Pose,
+    /// Its angular velocity then, in the camera's frame (what a gyro on it reads), rad/s.
+    pub angular_rate_rad_s: [f64; 3],
+    /// Daylight's illuminance on the wall beside the camera (outside: on the ground), lx.
+    pub ambient_lx: f32,
     /// Mean output value, 0..255.
     pub mean_intensity: f32,
     pub paused: bool,
@@ -417,10 +85,11 @@ pub struct Simulator {
     headwall: Tile,
     ambient: Vec<f32>,
     optics: Optics,
+    gait: Gait,
+    sensor: ScaledSensor,
+    /// The LED's axial intensity at P = 1, cd.
+    led_cd: f32,
     frame: u64,
-    /// Camera position at the start of the next exposure.
-    z_m: f64,
-    paused: bool,
     exposure_us: f64,
     gain_db: f32,
     auto_exposure: bool,
@@ -430,6 +99,16 @@ pub struct Simulator {
 }
 
 const AMBIENT_STEP_M: f32 = 0.05;
+
+/// Daylight's illuminance on the wall `z_m` into a pipe of `config`, from both openings: each
+/// shows the sky above the horizon and the ground (albedo `ground_albedo`) below it.
+fn ambient_lx(config: &SimConfig, ground_albedo: f64, z_m: f64) -> f64 {
+    let sky_nit = config.outdoor_lx as f64 / std::f64::consts::PI;
+    let opening_nit = sky_nit * (1.0 + ground_albedo) / 2.0;
+    let radius = config.pipe_diameter_m as f64 / 2.0;
+    physics::wall_lux_from_opening(opening_nit, radius, z_m)
+        + physics::wall_lux_from_opening(opening_nit, radius, config.pipe_length_m as f64 - z_m)
+}
 
 impl Simulator {
     pub fn new(config: SimConfig) -> Result<Simulator, SimError> {
@@ -450,33 +129,56 @@ impl Simulator {
         );
         let ground = Tile::generate(config.seed ^ 0x6E0, 0.005, 1024, true);
         let headwall = Tile::generate(config.seed ^ 0x4EAD, 0.005, 1024, false);
+        let ground_albedo = ground.mean_albedo() as f64;
         let steps = (config.pipe_length_m / AMBIENT_STEP_M).ceil() as usize + 1;
         let ambient = (0..steps)
-            .map(|i| {
-                let z = i as f32 * AMBIENT_STEP_M;
-                config.ambient_w_m2(z.min(config.pipe_length_m - z))
-            })
+            .map(|i| ambient_lx(&config, ground_albedo, (i as f32 * AMBIENT_STEP_M) as f64) as f32)
             .collect();
-        let optics = Optics::new(
-            Geometry {
-                width: config.width as usize,
-                height: config.height as usize,
-                hfov_rad: config.hfov_deg.to_radians(),
-                pitch_down_rad: config.pitch_down_deg.to_radians(),
-                radius_m: radius,
-                camera_xy_m: [0.0, -radius + config.camera_height_m],
-                led_offset_m: config.led_offset_m,
-                led_beam_exponent: config.led_beam_exponent,
-                specular_exponent: 40.0,
-            },
-            &wall,
+        let f0 = physics::water_f0(config.water_refractive_index as f64);
+        let alpha = config.wet_roughness as f64;
+        let wet_albedo = wall.mean_dry_albedo() as f64 * (1.0 - physics::WET_DARKENING as f64);
+        let amplitude = physics::calibrate_wet_amplitude(
+            config.wet_s1 as f64,
+            wet_albedo,
+            alpha,
+            f0,
+        )
+        .ok_or(SimError::OutOfRange {
+            field: "wet_s1",
+            value: format!(
+                "{} with wet_roughness {}",
+                config.wet_s1, config.wet_roughness
+            ),
+            allowed:
+                "an S1 the wet lobe can reach at this roughness (lower S1 or change the roughness)",
+        })?;
+        let rest_xy_m = [0.0, (-radius + config.camera_height_m) as f64];
+        let gait = Gait::new(
+            config.gait.clone(),
+            rest_xy_m,
+            (config.pitch_down_deg as f64).to_radians(),
+            config.speed_m_s as f64,
+            -(config.start_before_m as f64),
+            config.seed,
         );
+        let geometry = Geometry {
+            width: config.width as usize,
+            height: config.height as usize,
+            hfov_rad: config.hfov_deg.to_radians(),
+            radius_m: radius,
+            led_cos_power: config.led_cos_power,
+            wet: WetLobe {
+                alpha2: (alpha * alpha) as f32,
+                f0: f0 as f32,
+                amplitude: amplitude as f32,
+            },
+        };
+        let rest = ray_pose(&gait.pose(0.0), config.led_offset_m);
+        let optics = Optics::new(geometry, &wall, &rest, !config.gait.enabled);
         let exposure_us = config
             .exposure_us
             .clamp(config.exposure_min_us, config.max_exposure_us());
         Ok(Simulator {
-            z_m: -(config.start_before_m as f64),
-            paused: false,
             exposure_us,
             gain_db: config.gain_db,
             auto_exposure: config.auto_exposure,
@@ -488,17 +190,29 @@ impl Simulator {
                 duration_s: 0.0,
             },
             frame: 0,
+            sensor: config.sensor(),
+            led_cd: physics::led_axial_cd(
+                config.led_flux_lm as f64,
+                config.led_optic_efficiency as f64,
+                config.led_cos_power,
+            ) as f32,
             wall,
             ground,
             headwall,
             ambient,
             optics,
+            gait,
             config,
         })
     }
 
     pub fn config(&self) -> &SimConfig {
         &self.config
+    }
+
+    /// The sensor as this frame size sees it.
+    pub fn sensor(&self) -> &ScaledSensor {
+        &self.sensor
     }
 
     pub fn frame_bytes(&self) -> usize {
@@ -521,16 +235,16 @@ impl Simulator {
         self.frame
     }
 
+    /// Camera position along the axis at the start of the next exposure.
     pub fn position_m(&self) -> f64 {
-        self.z_m
+        self.gait.z_m(self.next_frame_time_s())
     }
 
     /// The mission is over once the robot is `end_after_m` past the exit.
     pub fn mission_over(&self) -> bool {
-        self.z_m > (self.config.pipe_length_m + self.config.end_after_m) as f64
+        self.position_m() > (self.config.pipe_length_m + self.config.end_after_m) as f64
     }
 
-    /// Moves the robot (for sweeps at chosen positions along the pipe).
     /// How the inside-the-pipe loop runs (the fastest this CPU has, unless changed).
     pub fn kernel(&self) -> Kernel {
         self.optics.kernel()
@@ -541,22 +255,25 @@ impl Simulator {
         self.optics.set_kernel(kernel)
     }
 
+    /// Moves the robot (for sweeps at chosen positions along the pipe).
     pub fn set_position_m(&mut self, z_m: f64) {
-        self.z_m = z_m;
+        self.gait.place(z_m, self.next_frame_time_s());
     }
 
+    /// Tells the robot to stand (it settles over the gait's `settle_ms`) or walk on.
     pub fn set_paused(&mut self, paused: bool) {
-        self.paused = paused;
+        self.gait.command(!paused, self.next_frame_time_s());
     }
 
     pub fn is_paused(&self) -> bool {
-        self.paused
+        !self.gait.walking()
     }
 
     /// Requests an exposure (clamped to what the camera and frame rate allow); it takes effect
     /// `pipeline_latency_frames` frames from now. Turns auto-exposure off. Returns the clamped value.
     pub fn set_exposure(&mut self, exposure_us: f64, gain_db: f32) -> f64 {
         let clamped = exposure_us.clamp(self.config.exposure_min_us, self.config.max_exposure_us());
+        let gain_db = gain_db.clamp(0.0, physics::BFS_U3_16S2M.gain_max_db as f32);
         let first = self.frame + self.config.pipeline_latency_frames as u64 - 1;
         self.pending_exposure.push_back((first, clamped, gain_db));
         self.auto_exposure = false;
@@ -580,6 +297,34 @@ impl Simulator {
         };
     }
 
+    /// The camera's pose at sim time `t_s` (ground truth).
+    pub fn pose_at(&self, t_s: f64) -> Pose {
+        self.gait.pose(t_s)
+    }
+
+    /// Sub-frame samples for an exposure from `t0_s` lasting `exposure_s`: one per pixel the
+    /// image moves, up to `blur_samples`.
+    fn blur_samples(&self, t0_s: f64, exposure_s: f64) -> u32 {
+        let config = &self.config;
+        let focal_px =
+            config.width as f64 / 2.0 / (config.hfov_deg as f64 / 2.0).to_radians().tan();
+        let (start, end) = (self.gait.pose(t0_s), self.gait.pose(t0_s + exposure_s));
+        if !config.gait.enabled {
+            // One sample per fine-grain texel of motion: more would blur nothing further.
+            let texel_m = config.texture_mm as f64 / 1000.0;
+            let motion_m = end.position_m[2] - start.position_m[2];
+            return ((motion_m / (0.25 * texel_m)).ceil() as u32).clamp(1, config.blur_samples);
+        }
+        let turned_rad = pose::angle_between(&start, &end);
+        let moved_m = (0..3)
+            .map(|k| (end.position_m[k] - start.position_m[k]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        // The nearest surface in view is the floor, about the camera's height away.
+        let shift_px = turned_rad * focal_px + moved_m / config.camera_height_m as f64 * focal_px;
+        (shift_px.ceil() as u32).clamp(1, config.blur_samples)
+    }
+
     /// Renders the next frame into `pixels` (`frame_bytes()` long) and advances the world.
     pub fn render(&mut self, pixels: &mut [u8]) -> FrameInfo {
         while let Some(&(first, exposure_us, gain_db)) = self.pending_exposure.front() {
@@ -590,43 +335,39 @@ impl Simulator {
             self.gain_db = gain_db;
             self.pending_exposure.pop_front();
         }
-        let config = &self.config;
         let exposure_s = self.exposure_us / 1e6;
         let t0 = self.frame_time_s(self.frame);
-        let speed = if self.paused {
-            0.0
-        } else {
-            config.speed_m_s as f64
-        };
-        let motion_m = speed * exposure_s;
-        let texel_m = config.texture_mm as f64 / 1000.0;
-        // One sample per fine-grain texel of motion: more would blur nothing further.
-        let samples = ((motion_m / (0.25 * texel_m)).ceil() as u32).clamp(1, config.blur_samples);
-        let z_samples: Vec<f32> = (0..samples)
-            .map(|s| (self.z_m + motion_m * (s as f64 + 0.5) / samples as f64) as f32)
+        let samples = self.blur_samples(t0, exposure_s);
+        let config = &self.config;
+        let poses: Vec<RayPose> = (0..samples)
+            .map(|s| {
+                let t = t0 + exposure_s * (s as f64 + 0.5) / samples as f64;
+                ray_pose(&self.gait.pose(t), config.led_offset_m)
+            })
             .collect();
+        let z_samples: Vec<f32> = poses.iter().map(|pose| pose.z_m).collect();
+        let start_z_m = self.gait.z_m(t0);
+        let motion_m = self.gait.z_m(t0 + exposure_s) - start_z_m;
         let led_power = self.led.mean(t0, t0 + exposure_s);
         let lighting = Lighting {
-            daylight_w_m2: config.daylight_w_m2,
-            led_intensity_w_sr: led_power
-                * config.led_max_w
-                * config.led_efficiency
-                * (config.led_beam_exponent + 1.0)
-                / std::f32::consts::TAU,
-            specular_strength: config.specular_strength,
+            outdoor_lx: config.outdoor_lx,
+            led_cd: led_power * self.led_cd,
         };
         let sensor = Sensor {
-            electrons_per_radiance_s: config.electrons_per_radiance_s,
-            full_well_e: config.full_well_e,
-            read_noise_e: config.read_noise_e,
-            dark_current_e_s: config.dark_current_e_s,
+            electrons_per_nit_s: self.sensor.electrons_per_nit_s as f32,
+            full_well_e: self.sensor.full_well_e as f32,
+            read_noise_e: self.sensor.read_noise_e as f32,
+            dark_current_e_s: self.sensor.dark_current_e_s as f32,
+            electrons_per_dn: self.sensor.electrons_per_dn as f32,
+            adc_bits: physics::BFS_U3_16S2M.adc_bits,
             gain_db: self.gain_db,
             gamma: config.gamma,
         };
         let rgb = config.pixel_format == SimPixelFormat::Rgb8;
         let exposure = Exposure {
+            poses: &poses,
             z_samples_m: &z_samples,
-            start_z_m: self.z_m as f32,
+            start_z_m: start_z_m as f32,
             motion_m: motion_m as f32,
             exposure_s: exposure_s as f32,
             lighting,
@@ -640,7 +381,7 @@ impl Simulator {
             ground: &self.ground,
             headwall: &self.headwall,
             length_m: config.pipe_length_m,
-            ambient_w_m2: &self.ambient,
+            ambient_lx: &self.ambient,
             ambient_samples_per_m: 1.0 / AMBIENT_STEP_M,
         };
         let width = config.width as usize;
@@ -688,8 +429,14 @@ impl Simulator {
         });
         let mean_intensity = sum as f32 / (width * height * if rgb { 3 } else { 1 }) as f32;
 
-        let mid_z = self.z_m + motion_m / 2.0;
-        let distance_in = (mid_z as f32).min(config.pipe_length_m - mid_z as f32);
+        let mid_t = t0 + exposure_s / 2.0;
+        let pose = self.gait.pose(mid_t);
+        let mid_z = pose.position_m[2];
+        let ambient_lx = if mid_z < 0.0 || mid_z > config.pipe_length_m as f64 {
+            config.outdoor_lx
+        } else {
+            ambient_lx(config, self.ground.mean_albedo() as f64, mid_z) as f32
+        };
         let info = FrameInfo {
             header: FrameHeader {
                 seq: self.frame,
@@ -704,27 +451,72 @@ impl Simulator {
             },
             time_s: t0,
             position_m: mid_z as f32,
-            ambient_w_m2: config.ambient_w_m2(distance_in),
+            pose,
+            angular_rate_rad_s: self.gait.angular_rate_rad_s(mid_t),
+            ambient_lx,
             mean_intensity,
-            paused: self.paused,
+            paused: !self.gait.walking(),
             auto_exposure: self.auto_exposure,
         };
 
         if self.auto_exposure {
-            self.exposure_us = self.auto_exposure_step(mean_intensity);
+            let metered = self.metered_mean(pixels);
+            let next = self.auto_exposure_step(metered);
+            let first = self.frame + self.config.pipeline_latency_frames as u64;
+            self.pending_exposure.push_back((first, next, self.gain_db));
         }
-        self.z_m += speed / config.fps as f64;
         self.frame += 1;
         info
     }
 
+    /// Mean output value over the auto-exposure metering region.
+    fn metered_mean(&self, pixels: &[u8]) -> f32 {
+        let config = &self.config;
+        let channels = config.pixel_format().bytes_per_pixel();
+        let (width, height) = (config.width as usize, config.height as usize);
+        let [left, top, right, bottom] = config.ae_roi;
+        let span = |from: f32, to: f32, size: usize| {
+            let first = ((from * size as f32) as usize).min(size - 1);
+            let last = ((to * size as f32).ceil() as usize).clamp(first + 1, size);
+            first..last
+        };
+        let (columns, rows) = (span(left, right, width), span(top, bottom, height));
+        let mut sum = 0u64;
+        for row in rows.clone() {
+            let line = &pixels
+                [(row * width + columns.start) * channels..(row * width + columns.end) * channels];
+            sum += line.iter().map(|&v| v as u64).sum::<u64>();
+        }
+        sum as f32 / (rows.len() * columns.len() * channels) as f32
+    }
+
     /// A machine-vision camera's auto-exposure: a damped multiplicative step toward the target
-    /// mean, bounded by the camera and the frame rate.
-    fn auto_exposure_step(&self, mean_intensity: f32) -> f64 {
-        let target = self.config.ae_target * 255.0;
-        let ratio = (target / mean_intensity.max(0.5)).clamp(0.25, 4.0) as f64;
-        (self.exposure_us * ratio.powf(0.8))
-            .clamp(self.config.exposure_min_us, self.config.max_exposure_us())
+    /// mean (the sensor is linear), at most `ae_max_step` per frame, bounded by the camera and
+    /// the frame rate.
+    fn auto_exposure_step(&self, metered_mean: f32) -> f64 {
+        let config = &self.config;
+        let target = config.ae_target * 255.0;
+        let ratio = (target / metered_mean.max(0.5)) as f64;
+        let step = ratio.powf(1.0 - config.ae_damping as f64);
+        let limit = config.ae_max_step as f64;
+        (self.exposure_us * step.clamp(1.0 / limit, limit))
+            .clamp(config.exposure_min_us, config.max_exposure_us())
+    }
+}
+
+/// The renderer's view of a pose: f32, the LED placed by its offset in the camera's frame.
+fn ray_pose(pose: &Pose, led_offset_m: [f32; 2]) -> RayPose {
+    let [right, up, _] = pose.axes;
+    let offset = |k: usize| right[k] * led_offset_m[0] as f64 + up[k] * led_offset_m[1] as f64;
+    RayPose {
+        z_m: pose.position_m[2] as f32,
+        origin_m: [pose.position_m[0] as f32, pose.position_m[1] as f32],
+        axes: pose.axes.map(|axis| axis.map(|v| v as f32)),
+        led_m: [
+            (pose.position_m[0] + offset(0)) as f32,
+            (pose.position_m[1] + offset(1)) as f32,
+            offset(2) as f32,
+        ],
     }
 }
 
@@ -746,7 +538,7 @@ pub struct TraceWriter<W: std::io::Write> {
 
 impl<W: std::io::Write> TraceWriter<W> {
     pub const HEADER: &'static str =
-        "seq,time_s,position_m,led_power,exposure_us,gain_db,mean_intensity,ambient_w_m2,paused,auto_exposure,file";
+        "seq,time_s,position_m,x_m,y_m,qw,qx,qy,qz,wx_rad_s,wy_rad_s,wz_rad_s,led_power,exposure_us,gain_db,mean_intensity,ambient_lx,paused,auto_exposure,file";
 
     pub fn new(mut out: W) -> std::io::Result<Self> {
         writeln!(out, "{}", Self::HEADER)?;
@@ -755,17 +547,21 @@ impl<W: std::io::Write> TraceWriter<W> {
 
     /// One frame; `file` names the image saved for it, if any.
     pub fn row(&mut self, info: &FrameInfo, file: &str) -> std::io::Result<()> {
+        let [qw, qx, qy, qz] = info.pose.quaternion();
+        let [wx, wy, wz] = info.angular_rate_rad_s;
         writeln!(
             self.out,
-            "{},{:.4},{:.4},{:.4},{:.1},{:.1},{:.2},{:.6},{},{},{file}",
+            "{},{:.4},{:.5},{:.5},{:.5},{qw:.7},{qx:.7},{qy:.7},{qz:.7},{wx:.5},{wy:.5},{wz:.5},{:.4},{:.1},{:.1},{:.2},{:.6},{},{},{file}",
             info.header.seq,
             info.time_s,
             info.position_m,
+            info.pose.position_m[0],
+            info.pose.position_m[1],
             info.header.led_power,
             info.header.exposure_us,
             info.header.gain_db,
             info.mean_intensity,
-            info.ambient_w_m2,
+            info.ambient_lx,
             info.paused,
             info.auto_exposure
         )

@@ -1,62 +1,89 @@
-//! Image formation: rays from a pinhole camera into the culvert, surface radiance under daylight,
-//! ambient light and the LED, and the sensor that turns radiance into digital numbers.
+//! Image formation: rays from a pinhole camera into the culvert, surface luminance under
+//! daylight and the LED, and the sensor that turns it into digital numbers.
 //!
-//! The camera only translates along the pipe axis, so every ray's hit on the wall (angle, offset
-//! along the axis, distance, LED beam and incidence angles) is the same in the camera's frame for
-//! the whole mission: it is computed once, and a frame costs a texture lookup and some arithmetic
-//! per pixel.
+//! A ray's hit on the pipe (angle around it, offset along it, distance, LED beam and incidence
+//! angles) depends on the camera's pose relative to the axis, not on how far along the axis the
+//! camera is. A camera that only slides along the axis keeps every ray for the whole mission:
+//! they are cast once and a frame costs a texture lookup per pixel. A walking camera turns and
+//! bobs, so its rays are cast again for every sub-frame pose ([`Optics::cast`]).
+//!
+//! Everything the vectorised kernel in [`super::simd`] also computes is written here with
+//! plain arithmetic (no libm calls, no fused multiply-adds) in the order it uses, so both
+//! render the same frames bit for bit.
 
-use std::f32::consts::PI;
+use std::f32::consts::{PI, TAU};
 
 use super::noise::{splitmix64, standard_normal};
+use super::physics::MIN_LIGHT_HALF;
 use super::world::{Tile, Wall, WallTap, DETAIL_PER_TEXEL};
 
 /// Sub-frame sample counts go up to this (the config's limit).
 pub(super) const MOST_SAMPLES: usize = 16;
 
-/// What the rays need to know of the scene's geometry (metres, the pipe axis is the z axis).
+/// The wet surface's specular lobe (see [`super::physics::wet_brdf`]).
+#[derive(Debug, Clone, Copy)]
+pub struct WetLobe {
+    /// GGX roughness squared.
+    pub alpha2: f32,
+    /// Water's reflectance at normal incidence.
+    pub f0: f32,
+    /// Scale that gives a soaked texel the configured CIE specular factor S1.
+    pub amplitude: f32,
+}
+
+/// What the rays need to know of the camera and the pipe (metres; the pipe axis is z).
 #[derive(Debug, Clone, Copy)]
 pub struct Geometry {
     pub width: usize,
     pub height: usize,
     pub hfov_rad: f32,
-    pub pitch_down_rad: f32,
     pub radius_m: f32,
-    /// Camera centre relative to the axis (x right, y up).
-    pub camera_xy_m: [f32; 2],
-    /// LED position relative to the camera.
-    pub led_offset_m: [f32; 2],
-    pub led_beam_exponent: f32,
-    pub specular_exponent: f32,
+    /// The LED's beam falls off as cos^n of the angle to its axis.
+    pub led_cos_power: u32,
+    pub wet: WetLobe,
 }
 
-/// Where a pixel's ray meets the pipe wall, in the camera's frame: all a frame inside the pipe
+/// The camera for one sub-frame sample, as the rays need it: the pose relative to the pipe,
+/// with the camera's distance along the axis kept apart (a hit's offset along the axis is
+/// relative to it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RayPose {
+    /// Distance along the axis, metres.
+    pub z_m: f32,
+    /// Camera centre relative to the axis (x right, y up).
+    pub origin_m: [f32; 2],
+    /// The camera's right, up and forward axes in the pipe's frame; forward is also the LED's.
+    pub axes: [[f32; 3]; 3],
+    /// The LED: x and y relative to the axis, z relative to the camera.
+    pub led_m: [f32; 3],
+}
+
+/// Where a pixel's ray meets the pipe wall, relative to the camera: all a frame inside the pipe
 /// needs, kept apart from [`Ray`] so that loop streams through as few bytes as possible.
 #[derive(Debug, Clone, Copy, Default)]
-struct WallRay {
+pub(super) struct WallRay {
     /// Where in the texture (the mip level matches the pixel's footprint).
-    tap: WallTap,
+    pub(super) tap: WallTap,
     /// Offset of the hit along the axis (infinite for a ray parallel to it).
-    dz_m: f32,
-    /// LED diffuse factor (cos^n α · cos β / d²) and specular factor.
-    led: f32,
-    spec: f32,
+    pub(super) dz_m: f32,
+    /// LED diffuse factor (cos^n α · cos β / d²) and the same times the wet lobe's BRDF.
+    pub(super) led: f32,
+    pub(super) spec: f32,
     /// Inverse of the pixel's size on the wall, 1/m: motion blur shorter than a pixel needs no
     /// sub-frame samples.
-    per_footprint_m: f32,
+    pub(super) per_footprint_m: f32,
 }
 
 /// The rest of a pixel's ray, for frames outside or near the ends of the pipe.
 #[derive(Debug, Clone, Copy, Default)]
-struct Ray {
-    dir: [f32; 3],
+pub(super) struct Ray {
+    pub(super) dir: [f32; 3],
     /// Ground hit (outside the pipe, `NaN` when the ray does not go down).
-    ground_x_m: f32,
-    ground_dz_m: f32,
-    ground_led: f32,
-    /// The LED beam's cos^n where the ray meets the headwall (the headwall is normal to the
-    /// axis, so it is the same at every distance).
-    headwall_beam: f32,
+    pub(super) ground_x_m: f32,
+    pub(super) ground_dz_m: f32,
+    pub(super) ground_led: f32,
+    /// The LED beam's cos^n along the ray (the LED sits at the camera, for the headwall).
+    pub(super) headwall_beam: f32,
 }
 
 /// Every pixel's [`Ray`], one array per field, like [`WallRays`].
@@ -174,14 +201,37 @@ impl Kernel {
     }
 }
 
+/// Rays cast once for a camera that only slides along the axis.
+pub(super) struct FixedRays {
+    pub(super) wall: WallRays,
+    pub(super) rays: Rays,
+}
+
 pub struct Optics {
     pub(super) geometry: Geometry,
-    pub(super) wall_rays: WallRays,
-    pub(super) rays: Rays,
+    /// Per-frame constants of the ray cast (see [`Optics::cast`]).
+    pub(super) cast: CastConstants,
+    /// Every pixel's viewing direction in the camera's frame (unit length).
+    pub(super) camera_dirs: [Vec<f32>; 3],
+    /// `Some` while the camera only slides: its rays, cast at the rest pose.
+    pub(super) fixed: Option<FixedRays>,
     kernel: Kernel,
 }
 
-/// Pixels rendered together: their radiance stays in L1 until the sensor step.
+/// Numbers every ray of a frame shares, worked out once.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct CastConstants {
+    pub(super) inverse_focal: f32,
+    pub(super) inverse_radius: f32,
+    pub(super) inverse_texel: f32,
+    pub(super) detail_m: f32,
+    /// Full-resolution texture columns per radian around the pipe.
+    pub(super) columns_per_rad: f32,
+    pub(super) alpha2_over_pi: f32,
+    pub(super) alpha2_less_1: f32,
+}
+
+/// Pixels rendered together: their luminance stays in L1 until the sensor step.
 const CHUNK: usize = 256;
 
 /// 1/n for every sub-frame sample count n the config allows (a division costs more).
@@ -195,122 +245,137 @@ pub(super) static INVERSE: [f32; MOST_SAMPLES + 1] = {
     table
 };
 
-fn normalize(v: [f32; 3]) -> [f32; 3] {
-    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    [v[0] / n, v[1] / n, v[2] / n]
-}
-
-fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
+#[inline(always)]
+pub(super) fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
-/// LED diffuse factor and Blinn–Phong specular factor for a surface point seen along `dir`.
+/// x^n by repeated multiplication (n is small).
+#[inline(always)]
+pub(super) fn power(x: f32, n: u32) -> f32 {
+    let mut p = 1.0;
+    for _ in 0..n {
+        p *= x;
+    }
+    p
+}
+
+/// Coefficients of atan on [0, 1] (odd polynomial, error below 1e-5 rad: 5 µm on the wall).
+pub(super) const ATAN: [f32; 4] = [-0.046_496_475, 0.159_314_22, -0.327_622_76, 1.0];
+
+/// atan2(y, x) in (−π, π] from [`ATAN`].
+#[inline(always)]
+pub(super) fn atan2(y: f32, x: f32) -> f32 {
+    let (ax, ay) = (x.abs(), y.abs());
+    let ratio = ax.min(ay) / ax.max(ay).max(1e-30);
+    let s = ratio * ratio;
+    let mut r = ((ATAN[0] * s + ATAN[1]) * s + ATAN[2]) * s * ratio + ratio;
+    if ay > ax {
+        r = PI / 2.0 - r;
+    }
+    if x < 0.0 {
+        r = PI - r;
+    }
+    if y < 0.0 {
+        r = -r;
+    }
+    r
+}
+
+/// ⌊log₂ x⌋ for x ≥ 1, read off the exponent.
+#[inline(always)]
+pub(super) fn floor_log2(x: f32) -> u32 {
+    ((x.to_bits() >> 23) & 0xFF).saturating_sub(127)
+}
+
+/// LED diffuse factor (beam · cos incidence / d²) and that times the wet lobe's BRDF, for a
+/// surface point seen along `dir`.
+#[inline(always)]
 pub(super) fn led_factors(
     point: [f32; 3],
     normal: [f32; 3],
     dir: [f32; 3],
-    led: [f32; 3],
-    forward: [f32; 3],
+    pose: &RayPose,
     g: &Geometry,
+    c: &CastConstants,
 ) -> (f32, f32) {
+    let led = pose.led_m;
+    let forward = pose.axes[2];
     let to_led = [led[0] - point[0], led[1] - point[1], led[2] - point[2]];
     let distance_sq = dot(to_led, to_led).max(1e-6);
-    let to_led = normalize(to_led);
+    let inverse_distance = 1.0 / distance_sq.sqrt();
+    let to_led = [
+        to_led[0] * inverse_distance,
+        to_led[1] * inverse_distance,
+        to_led[2] * inverse_distance,
+    ];
     let cos_beam = (-dot(to_led, forward)).max(0.0);
     let cos_incidence = dot(normal, to_led).max(0.0);
-    let beam = cos_beam.powf(g.led_beam_exponent);
-    let diffuse = beam * cos_incidence / distance_sq;
-    let view = [-dir[0], -dir[1], -dir[2]];
-    let half = normalize([
-        to_led[0] + view[0],
-        to_led[1] + view[1],
-        to_led[2] + view[2],
-    ]);
-    let lobe = dot(normal, half).max(0.0).powf(g.specular_exponent) * (g.specular_exponent + 8.0)
-        / (8.0 * PI);
-    (diffuse, beam * cos_incidence * lobe / distance_sq)
+    let diffuse = power(cos_beam, g.led_cos_power) * cos_incidence / distance_sq;
+    // Half vector between the light and the viewer (−dir).
+    let half = [to_led[0] - dir[0], to_led[1] - dir[1], to_led[2] - dir[2]];
+    let inverse_half = 1.0 / dot(half, half).max(1e-12).sqrt();
+    let half = [
+        half[0] * inverse_half,
+        half[1] * inverse_half,
+        half[2] * inverse_half,
+    ];
+    let n_h = dot(normal, half).max(0.0);
+    let l_h = dot(to_led, half).max(MIN_LIGHT_HALF);
+    let d = n_h * n_h * c.alpha2_less_1 + 1.0;
+    let distribution = c.alpha2_over_pi / (d * d);
+    let m = 1.0 - l_h;
+    let m2 = m * m;
+    let fresnel = g.wet.f0 + (1.0 - g.wet.f0) * (m2 * m2 * m);
+    let lobe = g.wet.amplitude * fresnel * distribution / (4.0 * l_h * l_h);
+    (diffuse, diffuse * lobe)
 }
 
 impl Optics {
-    pub fn new(geometry: Geometry, wall: &Wall) -> Optics {
-        let wall_columns = wall.columns();
+    /// `rest` is the camera's pose without gait; `fixed_rays` casts the rays once for it (a
+    /// camera that only slides).
+    pub fn new(geometry: Geometry, wall: &Wall, rest: &RayPose, fixed_rays: bool) -> Optics {
         let g = geometry;
         let focal = (g.width as f32 / 2.0) / (g.hfov_rad / 2.0).tan();
-        let (sin_p, cos_p) = g.pitch_down_rad.sin_cos();
-        let forward = [0.0, -sin_p, cos_p];
-        let up = [0.0, cos_p, sin_p];
-        let origin = [g.camera_xy_m[0], g.camera_xy_m[1], 0.0];
-        let led = [
-            origin[0] + g.led_offset_m[0],
-            origin[1] + g.led_offset_m[1],
-            0.0,
-        ];
-        let r = g.radius_m;
-        let mut rays = Rays::default();
-        let mut wall_rays = WallRays::default();
+        let mut camera_dirs: [Vec<f32>; 3] = Default::default();
         for row in 0..g.height {
             for column in 0..g.width {
                 let x = (column as f32 + 0.5 - g.width as f32 / 2.0) / focal;
                 let y = (g.height as f32 / 2.0 - row as f32 - 0.5) / focal;
-                let dir = normalize([
-                    forward[0] + x + y * up[0],
-                    forward[1] + y * up[1],
-                    forward[2] + y * up[2],
-                ]);
-                let mut ray = Ray {
-                    dir,
-                    ground_x_m: f32::NAN,
-                    ground_dz_m: f32::NAN,
-                    headwall_beam: dir[2].max(0.0).powf(g.led_beam_exponent),
-                    ..Ray::default()
-                };
-                let mut wall_ray = WallRay::default();
-                // Inside the cylinder x² + y² = r²: the positive root of the 2-D quadratic.
-                let a = dir[0] * dir[0] + dir[1] * dir[1];
-                if a > 1e-9 {
-                    let b = 2.0 * (origin[0] * dir[0] + origin[1] * dir[1]);
-                    let c = origin[0] * origin[0] + origin[1] * origin[1] - r * r;
-                    let t = (-b + (b * b - 4.0 * a * c).max(0.0).sqrt()) / (2.0 * a);
-                    let point = [origin[0] + t * dir[0], origin[1] + t * dir[1], t * dir[2]];
-                    let normal = [-point[0] / r, -point[1] / r, 0.0];
-                    // Angle 0 at the invert (bottom), as in the texture.
-                    let angle = (point[0])
-                        .atan2(-point[1])
-                        .rem_euclid(std::f32::consts::TAU);
-                    let wall_u = angle / std::f32::consts::TAU * wall_columns as f32;
-                    wall_ray.dz_m = point[2];
-                    // The pixel's footprint: its angular size times distance, stretched by the
-                    // grazing angle (geometric mean of the two axes of the ellipse).
-                    let cos_view = (-dot(normal, dir)).max(0.02);
-                    let footprint_m = t / focal / cos_view.sqrt();
-                    let level = (footprint_m / wall.texel_m).max(1.0).log2().floor();
-                    let detail_m = wall.texel_m / DETAIL_PER_TEXEL;
-                    let grain = 0.5 * (detail_m / footprint_m).min(1.0);
-                    wall_ray.per_footprint_m = 1.0 / footprint_m.max(detail_m);
-                    wall_ray.tap = wall.tap(wall_u, level as usize, grain);
-                    (wall_ray.led, wall_ray.spec) =
-                        led_factors(point, normal, dir, led, forward, &g);
-                } else {
-                    wall_ray.dz_m = f32::INFINITY;
+                let n = (x * x + y * y + 1.0).sqrt();
+                for (axis, value) in camera_dirs.iter_mut().zip([x / n, y / n, 1.0 / n]) {
+                    axis.push(value);
                 }
-                // Ground plane at the invert's level, outside the pipe.
-                if dir[1] < -1e-6 {
-                    let t = (-r - origin[1]) / dir[1];
-                    let point = [origin[0] + t * dir[0], -r, t * dir[2]];
-                    ray.ground_x_m = point[0];
-                    ray.ground_dz_m = point[2];
-                    ray.ground_led = led_factors(point, [0.0, 1.0, 0.0], dir, led, forward, &g).0;
-                }
-                rays.push(ray);
-                wall_rays.push(wall_ray);
             }
         }
-        Optics {
+        let cast = CastConstants {
+            inverse_focal: 1.0 / focal,
+            inverse_radius: 1.0 / g.radius_m,
+            inverse_texel: 1.0 / wall.texel_m,
+            detail_m: wall.texel_m / DETAIL_PER_TEXEL,
+            columns_per_rad: wall.columns() as f32 / TAU,
+            alpha2_over_pi: g.wet.alpha2 / PI,
+            alpha2_less_1: g.wet.alpha2 - 1.0,
+        };
+        let mut optics = Optics {
             geometry,
-            wall_rays,
-            rays,
+            cast,
+            camera_dirs,
+            fixed: None,
             kernel: Kernel::best(),
+        };
+        if fixed_rays {
+            let mut fixed = FixedRays {
+                wall: WallRays::default(),
+                rays: Rays::default(),
+            };
+            for index in 0..g.width * g.height {
+                fixed.wall.push(optics.cast_wall(wall, rest, index));
+                fixed.rays.push(optics.cast_ray(rest, index));
+            }
+            optics.fixed = Some(fixed);
         }
+        optics
     }
 
     pub fn kernel(&self) -> Kernel {
@@ -327,15 +392,99 @@ impl Optics {
         self.kernel = kernel;
         Some(kernel)
     }
+
+    /// Pixel `index`'s viewing direction in the pipe's frame for `pose`.
+    #[inline(always)]
+    fn direction(&self, pose: &RayPose, index: usize) -> [f32; 3] {
+        let c = [
+            self.camera_dirs[0][index],
+            self.camera_dirs[1][index],
+            self.camera_dirs[2][index],
+        ];
+        let [right, up, forward] = pose.axes;
+        [
+            right[0] * c[0] + up[0] * c[1] + forward[0] * c[2],
+            right[1] * c[0] + up[1] * c[1] + forward[1] * c[2],
+            right[2] * c[0] + up[2] * c[1] + forward[2] * c[2],
+        ]
+    }
+
+    /// Where pixel `index`'s ray meets the pipe wall from `pose`.
+    pub(super) fn cast_wall(&self, wall: &Wall, pose: &RayPose, index: usize) -> WallRay {
+        let g = &self.geometry;
+        let c = &self.cast;
+        let dir = self.direction(pose, index);
+        let origin = [pose.origin_m[0], pose.origin_m[1], 0.0];
+        let r = g.radius_m;
+        // Inside the cylinder x² + y² = r²: the positive root of the 2-D quadratic.
+        let a = dir[0] * dir[0] + dir[1] * dir[1];
+        if a <= 1e-9 {
+            return WallRay {
+                dz_m: f32::INFINITY,
+                ..WallRay::default()
+            };
+        }
+        let b = 2.0 * (origin[0] * dir[0] + origin[1] * dir[1]);
+        let cc = origin[0] * origin[0] + origin[1] * origin[1] - r * r;
+        let t = (-b + (b * b - 4.0 * a * cc).max(0.0).sqrt()) / (2.0 * a);
+        let point = [origin[0] + t * dir[0], origin[1] + t * dir[1], t * dir[2]];
+        let normal = [
+            -point[0] * c.inverse_radius,
+            -point[1] * c.inverse_radius,
+            0.0,
+        ];
+        // Angle 0 at the invert (bottom), as in the texture.
+        let mut angle = atan2(point[0], -point[1]);
+        if angle < 0.0 {
+            angle += TAU;
+        }
+        // The pixel's footprint: its angular size times distance, stretched by the grazing
+        // angle (geometric mean of the two axes of the ellipse).
+        let cos_view = (-dot(normal, dir)).max(0.02);
+        let footprint_m = t * c.inverse_focal / cos_view.sqrt();
+        let level = floor_log2((footprint_m * c.inverse_texel).max(1.0));
+        let grain = 0.5 * (c.detail_m / footprint_m).min(1.0);
+        let (led, spec) = led_factors(point, normal, dir, pose, g, c);
+        WallRay {
+            tap: wall.tap(angle * c.columns_per_rad, level as usize, grain),
+            dz_m: point[2],
+            led,
+            spec,
+            per_footprint_m: 1.0 / footprint_m.max(c.detail_m),
+        }
+    }
+
+    /// The rest of pixel `index`'s ray from `pose`: ground hit and headwall beam.
+    pub(super) fn cast_ray(&self, pose: &RayPose, index: usize) -> Ray {
+        let g = &self.geometry;
+        let dir = self.direction(pose, index);
+        let forward = pose.axes[2];
+        let mut ray = Ray {
+            dir,
+            ground_x_m: f32::NAN,
+            ground_dz_m: f32::NAN,
+            ground_led: 0.0,
+            headwall_beam: power(dot(dir, forward).max(0.0), g.led_cos_power),
+        };
+        // Ground plane at the invert's level, outside the pipe.
+        if dir[1] < -1e-6 {
+            let t = (-g.radius_m - pose.origin_m[1]) / dir[1];
+            let point = [pose.origin_m[0] + t * dir[0], -g.radius_m, t * dir[2]];
+            ray.ground_x_m = point[0];
+            ray.ground_dz_m = point[2];
+            ray.ground_led = led_factors(point, [0.0, 1.0, 0.0], dir, pose, g, &self.cast).0;
+        }
+        ray
+    }
 }
 
-/// Light in the scene for one sub-frame sample.
+/// Light in the scene for one frame.
 #[derive(Debug, Clone, Copy)]
 pub struct Lighting {
-    pub daylight_w_m2: f32,
-    /// LED radiant intensity on its axis, W/sr (power × efficiency × (n+1)/2π).
-    pub led_intensity_w_sr: f32,
-    pub specular_strength: f32,
+    /// Horizontal illuminance outside, lx.
+    pub outdoor_lx: f32,
+    /// The LED's luminous intensity on its axis at the frame's mean power, cd.
+    pub led_cd: f32,
 }
 
 pub struct Scene<'a> {
@@ -343,32 +492,35 @@ pub struct Scene<'a> {
     pub ground: &'a Tile,
     pub headwall: &'a Tile,
     pub length_m: f32,
-    /// Ambient irradiance along the pipe, `ambient_samples_per_m` values per metre.
-    pub ambient_w_m2: &'a [f32],
+    /// Daylight's illuminance on the wall along the pipe, `ambient_samples_per_m` values per
+    /// metre, lx.
+    pub ambient_lx: &'a [f32],
     pub ambient_samples_per_m: f32,
 }
 
 impl Scene<'_> {
     #[inline]
     fn ambient(&self, z_m: f32) -> f32 {
-        let last = self.ambient_w_m2.len() - 1;
+        let last = self.ambient_lx.len() - 1;
         let index = (z_m * self.ambient_samples_per_m).clamp(0.0, last as f32);
         let i0 = (index as usize).min(last);
         let i1 = (i0 + 1).min(last);
         let f = index - i0 as f32;
-        self.ambient_w_m2[i0] * (1.0 - f) + self.ambient_w_m2[i1] * f
+        self.ambient_lx[i0] * (1.0 - f) + self.ambient_lx[i1] * f
     }
 }
 
-/// Sensor model parameters.
+/// The sensor as one frame uses it.
 #[derive(Debug, Clone, Copy)]
 pub struct Sensor {
-    /// Photo-electrons per unit radiance (W/m²/sr) per second of exposure: QE, pixel area and
-    /// aperture folded into one number.
-    pub electrons_per_radiance_s: f32,
+    /// Photo-electrons per cd/m² of scene luminance per second of exposure.
+    pub electrons_per_nit_s: f32,
     pub full_well_e: f32,
     pub read_noise_e: f32,
     pub dark_current_e_s: f32,
+    /// Electrons per ADC step at 0 dB, and the ADC's largest value.
+    pub electrons_per_dn: f32,
+    pub adc_bits: u32,
     pub gain_db: f32,
     /// 1 is linear; 2.2 is a display gamma.
     pub gamma: f32,
@@ -376,9 +528,11 @@ pub struct Sensor {
 
 /// How one frame is exposed.
 pub struct Exposure<'a> {
-    /// Camera position along the axis at each sub-frame sample (metres, 0 = entrance).
+    /// The camera at each sub-frame sample.
+    pub poses: &'a [RayPose],
+    /// Their distances along the axis (metres, 0 = entrance).
     pub z_samples_m: &'a [f32],
-    /// Where the exposure starts and how far the camera moves during it, metres.
+    /// Where the exposure starts and how far the camera moves along the axis during it.
     pub start_z_m: f32,
     pub motion_m: f32,
     pub exposure_s: f32,
@@ -391,65 +545,70 @@ const ALGAE_TINT: [f32; 3] = [0.55, 1.0, 0.45];
 pub(super) const HEADWALL_HALF_WIDTH_M: f32 = 3.0;
 pub(super) const HEADWALL_TOP_M: f32 = 1.5;
 
-/// Radiance (per channel) of the wall where `ray` meets it, `hit_z` along the axis.
+/// Luminance (per channel) of the wall where `ray` meets it, `hit_z` along the axis.
 #[inline(always)]
-fn wall_radiance(
+fn wall_luminance(
     ray: &WallRay,
     hit_z: f32,
     scene: &Scene<'_>,
     light: &Lighting,
     rgb: bool,
 ) -> [f32; 3] {
-    let led = light.led_intensity_w_sr;
+    let led = light.led_cd;
     let (albedo, wet, algae) = scene.wall.sample(&ray.tap, hit_z, !rgb);
-    let irradiance = scene.ambient(hit_z) + led * ray.led;
-    let specular = light.specular_strength * wet * led * ray.spec;
+    let illuminance = scene.ambient(hit_z) + led * ray.led;
+    let specular = wet * led * ray.spec;
     if rgb {
         let mut out = [0.0; 3];
         for (channel, value) in out.iter_mut().enumerate() {
             let tint = 1.0 + (ALGAE_TINT[channel] - 1.0) * algae;
-            *value = albedo * tint * (1.0 / PI) * irradiance + specular;
+            *value = albedo * tint * (1.0 / PI) * illuminance + specular;
         }
         out
     } else {
-        let value = albedo * (1.0 / PI) * irradiance + specular;
+        let value = albedo * (1.0 / PI) * illuminance + specular;
         [value; 3]
     }
 }
 
 impl Optics {
-    /// Radiance (per channel) of pixel `index` with the camera at `z_m`.
+    /// Luminance (per channel) along `ray` with the camera at `z_m`, `origin` off the axis.
     #[inline(always)]
-    fn radiance(
+    #[allow(clippy::too_many_arguments)]
+    fn luminance(
         &self,
-        index: usize,
+        ray: &Ray,
+        wall_ray: &WallRay,
+        origin: [f32; 2],
         z_m: f32,
         scene: &Scene<'_>,
         light: &Lighting,
         rgb: bool,
     ) -> [f32; 3] {
-        let ray = self.rays.get(index);
         let g = &self.geometry;
-        let led = light.led_intensity_w_sr;
-        let sky = [
-            light.daylight_w_m2 / PI * 1.1,
-            light.daylight_w_m2 / PI * 1.2,
-            light.daylight_w_m2 / PI * 1.4,
-        ];
+        let led = light.led_cd;
+        let tint = |value: f32, tint: [f32; 3]| {
+            if rgb {
+                [value * tint[0], value * tint[1], value * tint[2]]
+            } else {
+                [value; 3]
+            }
+        };
+        // A uniform overcast sky of luminance L gives πL on a horizontal plane.
+        let sky = || tint(light.outdoor_lx / PI, [0.9, 1.0, 1.15]);
         let outside_ground = |led_factor: f32| {
             let albedo = scene.ground.sample(ray.ground_x_m, z_m + ray.ground_dz_m);
-            let value = albedo / PI * (light.daylight_w_m2 + led * led_factor);
-            [value * 0.95, value, value * 0.85]
+            let value = albedo / PI * (light.outdoor_lx + led * led_factor);
+            tint(value, [0.95, 1.0, 0.85])
         };
         let beyond = || {
             if ray.dir[1] < -1e-6 {
                 outside_ground(0.0)
             } else {
-                sky
+                sky()
             }
         };
-        let wall_ray = self.wall_rays.get(index);
-        let wall = |hit_z: f32| wall_radiance(&wall_ray, hit_z, scene, light, rgb);
+        let wall = |hit_z: f32| wall_luminance(wall_ray, hit_z, scene, light, rgb);
 
         if z_m >= 0.0 && z_m <= scene.length_m {
             let hit = z_m + wall_ray.dz_m;
@@ -464,8 +623,8 @@ impl Optics {
         }
         // Outside, before the entrance: the headwall at z = 0 with the pipe's mouth in it.
         let t_wall = -z_m / ray.dir[2];
-        let x = g.camera_xy_m[0] + t_wall * ray.dir[0];
-        let y = g.camera_xy_m[1] + t_wall * ray.dir[1];
+        let x = origin[0] + t_wall * ray.dir[0];
+        let y = origin[1] + t_wall * ray.dir[1];
         let ground_first = ray.ground_dz_m.is_finite() && ray.ground_dz_m < t_wall * ray.dir[2];
         if ground_first {
             return outside_ground(ray.ground_led);
@@ -486,23 +645,26 @@ impl Optics {
                 .sample(x + HEADWALL_HALF_WIDTH_M, y + g.radius_m);
             let distance_sq = t_wall * t_wall;
             let cos_incidence = ray.dir[2];
-            let led_irradiance = led * ray.headwall_beam * cos_incidence / distance_sq;
-            let value = albedo / PI * (0.5 * light.daylight_w_m2 + led_irradiance);
+            let led_lx = led * ray.headwall_beam * cos_incidence / distance_sq;
+            // A vertical surface under a uniform sky gets half the horizontal illuminance.
+            let value = albedo / PI * (0.5 * light.outdoor_lx + led_lx);
             return [value; 3];
         }
         beyond()
     }
 
-    /// Mono radiance, averaged over the exposure, of the pixels from `start` on with the camera
-    /// inside the pipe all along: the loop nearly every frame spends its time in. Each pixel
-    /// takes as many sub-frame samples as the motion spans pixel footprints on the wall (up to
-    /// the frame's count): a far pixel, larger than the whole motion, needs one.
+    /// Mono luminance, averaged over the exposure, of the pixels from `start` on with a sliding
+    /// camera inside the pipe all along: the loop nearly every frame of such a camera spends
+    /// its time in. Each pixel takes as many sub-frame samples as the motion spans pixel
+    /// footprints on the wall (up to the frame's count): a far pixel, larger than the whole
+    /// motion, needs one.
     fn inside_mono(
         &self,
+        fixed: &FixedRays,
         start: usize,
         scene: &Scene<'_>,
         exposure: &Exposure<'_>,
-        radiance: &mut [f32],
+        luminance: &mut [f32],
     ) {
         let (z0, motion) = (exposure.start_z_m, exposure.motion_m);
         let most = exposure.z_samples_m.len().clamp(1, MOST_SAMPLES) as u32;
@@ -513,10 +675,10 @@ impl Optics {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `Kernel::Avx2` is only ever chosen where the CPU has AVX2.
             Kernel::Avx2 => unsafe {
-                super::simd::inside_mono(&self.wall_rays, start, scene, exposure, most, radiance)
+                super::simd::inside_mono(&fixed.wall, start, scene, exposure, most, luminance)
             },
         };
-        let dz_m = &self.wall_rays.dz_m[start..start + radiance.len()];
+        let dz_m = &fixed.wall.dz_m[start..start + luminance.len()];
         // One sample sees the wall from the middle of the motion.
         let sharp_z = z0 + 0.5 * motion;
         // Where the camera sees out of the far end at some point of the exposure: every kernel
@@ -525,14 +687,14 @@ impl Optics {
         let beyond_from_z = if most == 1 { sharp_z } else { z0 + motion };
         if most == 1 {
             let z = sharp_z;
-            for (offset, value) in radiance.iter_mut().enumerate().skip(done) {
-                let ray = self.wall_rays.get(start + offset);
+            for (offset, value) in luminance.iter_mut().enumerate().skip(done) {
+                let ray = fixed.wall.get(start + offset);
                 let hit = (z + ray.dz_m).min(scene.length_m);
-                *value = wall_radiance(&ray, hit, scene, light, false)[0];
+                *value = wall_luminance(&ray, hit, scene, light, false)[0];
             }
         } else {
-            for (offset, value) in radiance.iter_mut().enumerate().skip(done) {
-                let ray = self.wall_rays.get(start + offset);
+            for (offset, value) in luminance.iter_mut().enumerate().skip(done) {
+                let ray = fixed.wall.get(start + offset);
                 if beyond_from_z + ray.dz_m > scene.length_m {
                     continue;
                 }
@@ -542,28 +704,68 @@ impl Optics {
                 let mut sum = 0.0;
                 for sample in 0..samples {
                     let hit = z0 + step * (sample as f32 + 0.5) + ray.dz_m;
-                    sum += wall_radiance(&ray, hit, scene, light, false)[0];
+                    sum += wall_luminance(&ray, hit, scene, light, false)[0];
                 }
                 *value = sum * INVERSE[samples];
             }
         }
         for (offset, &dz_m) in dz_m.iter().enumerate() {
             if beyond_from_z + dz_m > scene.length_m {
-                radiance[offset] = self.mean_radiance(start + offset, scene, exposure)[0];
+                luminance[offset] = self.fixed_mean(fixed, start + offset, scene, exposure)[0];
             }
         }
     }
 
-    /// Radiance of pixel `index` averaged over the frame's sub-frame samples.
-    fn mean_radiance(&self, index: usize, scene: &Scene<'_>, exposure: &Exposure<'_>) -> [f32; 3] {
+    /// Luminance of pixel `index` of a sliding camera averaged over the frame's samples.
+    fn fixed_mean(
+        &self,
+        fixed: &FixedRays,
+        index: usize,
+        scene: &Scene<'_>,
+        exposure: &Exposure<'_>,
+    ) -> [f32; 3] {
+        let (ray, wall_ray) = (fixed.rays.get(index), fixed.wall.get(index));
+        let origin = exposure.poses[0].origin_m;
         let mut mean = [0.0f32; 3];
         for &z in exposure.z_samples_m {
-            let sample = self.radiance(index, z, scene, &exposure.lighting, exposure.rgb);
+            let sample = self.luminance(
+                &ray,
+                &wall_ray,
+                origin,
+                z,
+                scene,
+                &exposure.lighting,
+                exposure.rgb,
+            );
             for (value, add) in mean.iter_mut().zip(sample) {
                 *value += add;
             }
         }
         mean.map(|value| value / exposure.z_samples_m.len().max(1) as f32)
+    }
+
+    /// Luminance of pixel `index` of a walking camera averaged over the frame's poses, each
+    /// with its own ray.
+    fn walking_mean(&self, index: usize, scene: &Scene<'_>, exposure: &Exposure<'_>) -> [f32; 3] {
+        let mut sum = [0.0f32; 3];
+        for pose in exposure.poses {
+            let wall_ray = self.cast_wall(scene.wall, pose, index);
+            let ray = self.cast_ray(pose, index);
+            let sample = self.luminance(
+                &ray,
+                &wall_ray,
+                pose.origin_m,
+                pose.z_m,
+                scene,
+                &exposure.lighting,
+                exposure.rgb,
+            );
+            for (value, add) in sum.iter_mut().zip(sample) {
+                *value += add;
+            }
+        }
+        let inverse = INVERSE[exposure.poses.len().clamp(1, MOST_SAMPLES)];
+        sum.map(|value| value * inverse)
     }
 
     /// Renders rows `rows` of one frame into `out` (8-bit, 1 or 3 bytes per pixel) and returns
@@ -581,41 +783,68 @@ impl Optics {
         let inside =
             exposure.start_z_m >= 0.0 && exposure.start_z_m + exposure.motion_m <= scene.length_m;
         let digitiser = Digitiser::new(sensor, exposure);
-        let mut radiance = [0.0f32; CHUNK * 3];
+        let mut luminance = [0.0f32; CHUNK * 3];
         let mut sum = 0u64;
         for (chunk, out) in out.chunks_mut(CHUNK * channels).enumerate() {
             let start = rows.start * width + chunk * CHUNK;
-            let radiance = &mut radiance[..out.len()];
-            if inside && !exposure.rgb {
-                self.inside_mono(start, scene, exposure, radiance);
-            } else {
-                // The pixels the eight-lane kernel did; the loop below does the rest.
-                let done = match self.kernel {
-                    #[cfg(target_arch = "x86_64")]
-                    // SAFETY: `Kernel::Avx2` is only ever chosen where the CPU has AVX2.
-                    Kernel::Avx2 if !exposure.rgb => unsafe {
-                        super::simd::general_mono(self, start, scene, exposure, radiance)
-                    },
-                    _ => 0,
-                };
-                for (offset, values) in radiance.chunks_exact_mut(channels).enumerate().skip(done) {
-                    let mean = self.mean_radiance(start + offset, scene, exposure);
-                    values.copy_from_slice(&mean[..channels]);
+            let luminance = &mut luminance[..out.len()];
+            match &self.fixed {
+                Some(fixed) if inside && !exposure.rgb => {
+                    self.inside_mono(fixed, start, scene, exposure, luminance)
+                }
+                Some(fixed) => {
+                    // The pixels the eight-lane kernel did; the loop below does the rest.
+                    let done = match self.kernel {
+                        #[cfg(target_arch = "x86_64")]
+                        // SAFETY: `Kernel::Avx2` is only ever chosen where the CPU has AVX2.
+                        Kernel::Avx2 if !exposure.rgb => unsafe {
+                            super::simd::general_mono(
+                                self, fixed, start, scene, exposure, luminance,
+                            )
+                        },
+                        _ => 0,
+                    };
+                    for (offset, values) in
+                        luminance.chunks_exact_mut(channels).enumerate().skip(done)
+                    {
+                        let mean = self.fixed_mean(fixed, start + offset, scene, exposure);
+                        values.copy_from_slice(&mean[..channels]);
+                    }
+                }
+                None => {
+                    let done = match self.kernel {
+                        #[cfg(target_arch = "x86_64")]
+                        // SAFETY: `Kernel::Avx2` is only ever chosen where the CPU has AVX2.
+                        Kernel::Avx2 if !exposure.rgb => unsafe {
+                            super::simd::walking_mono(self, start, scene, exposure, luminance)
+                        },
+                        _ => 0,
+                    };
+                    for (offset, values) in
+                        luminance.chunks_exact_mut(channels).enumerate().skip(done)
+                    {
+                        let mean = self.walking_mean(start + offset, scene, exposure);
+                        values.copy_from_slice(&mean[..channels]);
+                    }
                 }
             }
-            sum += digitiser.digitise(self.kernel, start * channels, radiance, out);
+            sum += digitiser.digitise(self.kernel, start * channels, luminance, out);
         }
         sum
     }
 }
 
-/// The sensor's conversion of one frame's radiance into digital numbers.
+/// The sensor's conversion of one frame's luminance into digital numbers: electrons with shot,
+/// dark and read noise, clipped at the full well, a 12-bit ADC, and the top 8 bits out.
 pub(super) struct Digitiser {
     pub(super) to_electrons: f32,
     pub(super) dark_e: f32,
     pub(super) read_variance: f32,
     pub(super) full_well_e: f32,
     pub(super) dn_per_e: f32,
+    pub(super) adc_max: f32,
+    /// Right shift from the ADC's bits to 8.
+    pub(super) shift: u32,
     pub(super) inverse_gamma: f32,
     pub(super) noise_seed: u64,
 }
@@ -623,43 +852,45 @@ pub(super) struct Digitiser {
 impl Digitiser {
     fn new(sensor: &Sensor, exposure: &Exposure<'_>) -> Self {
         Self {
-            to_electrons: sensor.electrons_per_radiance_s * exposure.exposure_s,
+            to_electrons: sensor.electrons_per_nit_s * exposure.exposure_s,
             dark_e: sensor.dark_current_e_s * exposure.exposure_s,
             read_variance: sensor.read_noise_e * sensor.read_noise_e,
             full_well_e: sensor.full_well_e,
-            dn_per_e: 255.0 / sensor.full_well_e * 10f32.powf(sensor.gain_db / 20.0),
+            dn_per_e: 10f32.powf(sensor.gain_db / 20.0) / sensor.electrons_per_dn,
+            adc_max: ((1u32 << sensor.adc_bits) - 1) as f32,
+            shift: sensor.adc_bits.saturating_sub(8),
             inverse_gamma: 1.0 / sensor.gamma,
             noise_seed: exposure.noise_seed,
         }
     }
 
-    /// Turns mean radiance (of the values from `first` on, channels interleaved) into output
+    /// Turns mean luminance (of the values from `first` on, channels interleaved) into output
     /// values; returns their sum.
-    fn digitise(&self, kernel: Kernel, first: usize, radiance: &[f32], out: &mut [u8]) -> u64 {
+    fn digitise(&self, kernel: Kernel, first: usize, luminance: &[f32], out: &mut [u8]) -> u64 {
         let (done, mut sum) = match kernel {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `Kernel::Avx2` is only ever chosen where the CPU has AVX2.
             Kernel::Avx2 if self.inverse_gamma == 1.0 => unsafe {
-                super::simd::digitise(self, first, radiance, out)
+                super::simd::digitise(self, first, luminance, out)
             },
             _ => (0, 0),
         };
-        for (offset, (&radiance, value)) in
-            radiance.iter().zip(out.iter_mut()).enumerate().skip(done)
+        for (offset, (&luminance, value)) in
+            luminance.iter().zip(out.iter_mut()).enumerate().skip(done)
         {
             let bits = splitmix64(
                 self.noise_seed ^ ((first + offset) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
             );
-            let mean_e = radiance * self.to_electrons + self.dark_e;
+            let mean_e = luminance * self.to_electrons + self.dark_e;
             // Shot noise (variance = mean) and read noise are independent Gaussians: one
             // draw with the summed variance.
             let sigma_e = (mean_e + self.read_variance).sqrt();
             let electrons = (mean_e + sigma_e * standard_normal(bits)).clamp(0.0, self.full_well_e);
             let mut dn = electrons * self.dn_per_e;
             if self.inverse_gamma != 1.0 {
-                dn = 255.0 * (dn / 255.0).min(1.0).powf(self.inverse_gamma);
+                dn = self.adc_max * (dn / self.adc_max).min(1.0).powf(self.inverse_gamma);
             }
-            *value = (dn + 0.5).min(255.0) as u8;
+            *value = (((dn + 0.5).min(self.adc_max) as u32) >> self.shift) as u8;
             sum += *value as u64;
         }
         sum

@@ -11,6 +11,14 @@ fn small() -> SimConfig {
     }
 }
 
+/// A camera that only slides along the axis (no gait).
+fn sliding() -> GaitConfig {
+    GaitConfig {
+        enabled: false,
+        ..GaitConfig::default()
+    }
+}
+
 fn render(sim: &mut Simulator) -> (Vec<u8>, FrameInfo) {
     let mut pixels = vec![0u8; sim.frame_bytes()];
     let info = sim.render(&mut pixels);
@@ -41,9 +49,9 @@ fn same_seed_gives_bit_identical_frames_and_another_seed_does_not() {
 fn exposure_and_led_power_scale_the_signal_linearly_below_saturation() {
     // Daylight off: the LED is the only light, so every pixel is LED-lit and nothing is clipped.
     let base = SimConfig {
-        daylight_w_m2: 0.0,
-        deep_ambient_ratio: 0.0,
+        outdoor_lx: 0.0,
         dark_current_e_s: 0.0,
+        gait: sliding(),
         ..small()
     };
     let signal = |exposure_us: f64, led_power: f32| {
@@ -60,14 +68,14 @@ fn exposure_and_led_power_scale_the_signal_linearly_below_saturation() {
         assert_eq!(info.header.exposure_us, exposure_us);
         mean(&pixels)
     };
-    let (one, two) = (signal(1000.0, 0.4), signal(2000.0, 0.4));
+    let (one, two) = (signal(4000.0, 0.4), signal(8000.0, 0.4));
     assert!(one > 5.0, "too dark to test: {one}");
     assert!(
         (two / one - 2.0).abs() < 0.03,
         "2x exposure gave {}x",
         two / one
     );
-    let doubled_led = signal(1000.0, 0.8);
+    let doubled_led = signal(4000.0, 0.8);
     assert!(
         (doubled_led / one - 2.0).abs() < 0.03,
         "2x LED power gave {}x",
@@ -76,102 +84,161 @@ fn exposure_and_led_power_scale_the_signal_linearly_below_saturation() {
 }
 
 #[test]
-fn led_irradiance_falls_with_the_square_of_distance() {
+fn led_illuminance_falls_with_the_square_of_distance_and_the_cosine_of_incidence() {
     let geometry = Geometry {
         width: 8,
         height: 8,
         hfov_rad: 1.0,
-        pitch_down_rad: 0.0,
         radius_m: 0.5,
-        camera_xy_m: [0.0, 0.0],
-        led_offset_m: [0.0, 0.0],
-        led_beam_exponent: 4.0,
-        specular_exponent: 40.0,
+        led_cos_power: 4,
+        wet: optics::WetLobe {
+            alpha2: 0.0625,
+            f0: 0.02,
+            amplitude: 1.0,
+        },
+    };
+    let constants = optics::CastConstants {
+        inverse_focal: 1.0,
+        inverse_radius: 2.0,
+        inverse_texel: 200.0,
+        detail_m: 0.001,
+        columns_per_rad: 100.0,
+        alpha2_over_pi: 0.0625 / std::f32::consts::PI,
+        alpha2_less_1: 0.0625 - 1.0,
+    };
+    let pose = RayPose {
+        z_m: 0.0,
+        origin_m: [0.0, 0.0],
+        axes: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        led_m: [0.0; 3],
     };
     let forward = [0.0, 0.0, 1.0];
     let facing = [0.0, 0.0, -1.0];
-    let near = optics::led_factors(
-        [0.0, 0.0, 1.0],
-        facing,
-        forward,
-        [0.0; 3],
-        forward,
-        &geometry,
-    )
-    .0;
-    let far = optics::led_factors(
-        [0.0, 0.0, 2.0],
-        facing,
-        forward,
-        [0.0; 3],
-        forward,
-        &geometry,
-    )
-    .0;
+    let factors =
+        |point, normal| optics::led_factors(point, normal, forward, &pose, &geometry, &constants);
+    let near = factors([0.0, 0.0, 1.0], facing).0;
+    let far = factors([0.0, 0.0, 2.0], facing).0;
     assert!((near / far - 4.0).abs() < 1e-4, "{}", near / far);
-    // And with the incidence cosine: a surface tilted by 60° gets half.
+    // A surface tilted by 60° gets half.
     let tilted = [
         0.0,
         -(60f32.to_radians().sin()),
         -(60f32.to_radians().cos()),
     ];
-    let oblique = optics::led_factors(
-        [0.0, 0.0, 1.0],
-        tilted,
-        forward,
-        [0.0; 3],
-        forward,
-        &geometry,
+    let oblique = factors([0.0, 0.0, 1.0], tilted).0;
+    assert!((oblique / near - 0.5).abs() < 1e-4, "{}", oblique / near);
+    // 32.75° off the beam's axis a cos⁴ beam is at half intensity (its 65.5° FWHM).
+    let angle = 32.75f32.to_radians();
+    let off_axis = factors(
+        [angle.sin(), 0.0, angle.cos()],
+        [-angle.sin(), 0.0, -angle.cos()],
     )
     .0;
-    assert!((oblique / near - 0.5).abs() < 1e-4, "{}", oblique / near);
-}
-
-#[test]
-fn close_wet_walls_saturate_at_high_power_and_long_exposure() {
-    let config = SimConfig {
-        wet_fraction: 0.6,
-        ..small()
-    };
-    let saturated = |led_power: f32, exposure_us: f64| {
-        let mut sim = Simulator::new(SimConfig {
-            led_power,
-            ..config.clone()
-        })
-        .expect("valid config");
-        sim.set_position_m(8.0);
-        sim.set_exposure(exposure_us, 0.0);
-        let (pixels, _) = render(&mut sim);
-        pixels.iter().filter(|&&p| p == 255).count() as f64 / pixels.len() as f64
-    };
-    let glare = saturated(1.0, 30_000.0);
+    assert!((off_axis / near - 0.5).abs() < 2e-3, "{}", off_axis / near);
+    // Facing the LED head-on, the wet lobe peaks: D = 1/(πα²), Fresnel f0, l·h = 1.
+    let (diffuse, spec) = factors([0.0, 0.0, 1.0], facing);
+    let peak = 0.02 / (std::f32::consts::PI * 0.0625) / 4.0;
     assert!(
-        glare > 0.05,
-        "only {:.1}% saturated at full power",
-        glare * 100.0
-    );
-    assert!(
-        saturated(0.1, 2000.0) < 0.02,
-        "dim settings should not saturate the walls"
+        (spec / diffuse / peak - 1.0).abs() < 1e-4,
+        "{}",
+        spec / diffuse
     );
 }
 
+/// Frames of auto-exposure 33 m into the 66 m pipe with the LED at `led_power`, walking.
+fn auto_exposure_deep_inside(led_power: f32, wet_fraction: f32) -> (Vec<u8>, FrameInfo, f64) {
+    let mut sim = Simulator::new(SimConfig {
+        width: 320,
+        height: 240,
+        pipe_length_m: 66.0,
+        texture_mm: 10.0,
+        auto_exposure: true,
+        led_power,
+        wet_fraction,
+        threads: 2,
+        ..SimConfig::default()
+    })
+    .expect("valid config");
+    sim.set_position_m(32.0);
+    let mut last = render(&mut sim);
+    for _ in 0..60 {
+        last = render(&mut sim);
+    }
+    let limit = sim.config().max_exposure_us();
+    (last.0, last.1, limit)
+}
+
+/// Share of saturated pixels in the bottom third of the frame, where the floor and the lower
+/// walls are closest to the LED.
+fn near_saturated(pixels: &[u8], width: usize, height: usize) -> f64 {
+    let near = &pixels[2 * height / 3 * width..];
+    near.iter().filter(|&&p| p == 255).count() as f64 / near.len() as f64
+}
+
 #[test]
-fn noise_variance_equals_the_mean_in_electrons() {
-    let full_well_e = 1000.0;
+fn deep_inside_the_led_off_leaves_auto_exposure_at_the_limit_and_the_frame_black() {
+    let (pixels, info, limit) = auto_exposure_deep_inside(0.0, 0.25);
+    assert_eq!(
+        info.header.exposure_us, limit,
+        "AE should end at the frame-rate limit"
+    );
+    assert!(
+        info.mean_intensity < 10.0 && mean(&pixels) < 10.0,
+        "33 m into the pipe with the LED off: mean grey {}",
+        info.mean_intensity
+    );
+    assert!(
+        info.ambient_lx < 0.1,
+        "daylight 33 m in: {} lx",
+        info.ambient_lx
+    );
+}
+
+#[test]
+fn deep_inside_the_full_led_lets_auto_exposure_reach_its_target_and_saturates_wet_near_walls() {
+    let (pixels, info, limit) = auto_exposure_deep_inside(1.0, 0.25);
+    assert!(info.header.exposure_us < limit, "AE pinned at the limit");
+    assert!(
+        (info.mean_intensity - 127.5).abs() < 13.0,
+        "AE did not reach its target: mean {}",
+        info.mean_intensity
+    );
+    let wet = near_saturated(&pixels, 320, 240);
+    assert!(
+        wet > 0.005,
+        "only {:.2} % of the near pixels saturate",
+        wet * 100.0
+    );
+    // Dry walls glare less at the same target: the wet lobe adds highlights.
+    let (dry_pixels, _, _) = auto_exposure_deep_inside(1.0, 0.0);
+    let dry = near_saturated(&dry_pixels, 320, 240);
+    assert!(wet > dry, "wet {wet} vs dry {dry}");
+}
+
+#[test]
+fn noise_variance_is_the_shot_noise_plus_the_read_noise() {
     let config = SimConfig {
-        full_well_e,
-        read_noise_e: 0.0,
         dark_current_e_s: 0.0,
         led_power: 0.7,
+        // Enough gain that the noise spans several output steps.
+        gain_db: 24.0,
+        gait: sliding(),
         ..small()
     };
     let mut sim = Simulator::new(config).expect("valid config");
     sim.set_position_m(4.0);
     sim.set_paused(true);
-    sim.set_exposure(8000.0, 0.0);
-    // Same scene, independent noise: var(a − b) = 2 var(noise); in DN, var = mean_DN × DN/e.
-    let dn_per_e = 255.0 / full_well_e as f64;
+    sim.set_exposure(1500.0, 24.0);
+    // Until the robot has stopped: a moving scene would add its own differences.
+    for _ in 0..60 {
+        render(&mut sim);
+    }
+    let sensor = *sim.sensor();
+    // Output steps per electron: the ADC's, times the gain, over the 16 steps of one 8-bit value.
+    let dn_per_e = 10f64.powf(24.0 / 20.0) / sensor.electrons_per_dn / 16.0;
+    let read_variance = sensor.read_noise_e.powi(2) * dn_per_e * dn_per_e;
+    // Same scene, independent noise: var(a − b) = 2 var(noise); in DN, var = mean_DN × DN/e
+    // plus the read noise.
     let (mut sum_mean, mut sum_var, mut count) = (0.0, 0.0, 0.0);
     for _pair in 0..4 {
         let (a, _) = render(&mut sim);
@@ -186,58 +253,86 @@ fn noise_variance_equals_the_mean_in_electrons() {
         }
     }
     assert!(count > 2000.0, "too few mid-range pixels: {count}");
-    let ratio = (sum_var / count - 1.0 / 12.0) / (sum_mean / count * dn_per_e);
+    let ratio = (sum_var / count - 1.0 / 12.0) / (sum_mean / count * dn_per_e + read_variance);
     assert!(
         (ratio - 1.0).abs() < 0.15,
-        "variance / mean in electrons = {ratio}"
+        "variance / (shot + read) = {ratio}"
     );
 }
 
 #[test]
-fn ambient_light_falls_monotonically_into_the_pipe() {
-    let config = small();
-    let mut last = config.ambient_w_m2(-1.0);
-    for step in 0..100 {
-        let ambient = config.ambient_w_m2(step as f32 * 0.1);
-        assert!(
-            ambient < last || step == 0,
-            "ambient rose at {} m",
-            step as f32 * 0.1
-        );
-        last = ambient;
-    }
-    assert!(
-        config.ambient_w_m2(-1.0) / config.ambient_w_m2(30.0) > 1e4,
-        "not orders of magnitude"
-    );
-    let mut sim = Simulator::new(config).expect("valid config");
+fn daylight_falls_monotonically_into_the_pipe_to_a_tenth_of_a_lux() {
+    let mut sim = Simulator::new(SimConfig {
+        pipe_length_m: 66.0,
+        texture_mm: 10.0,
+        ..small()
+    })
+    .expect("valid config");
     sim.set_exposure(5000.0, 0.0);
-    let mut previous = f64::INFINITY;
-    for position in [0.3, 1.5, 3.0, 6.0] {
+    let mut previous = (f64::INFINITY, f32::INFINITY);
+    for position in [-1.0, 0.3, 1.5, 3.0, 6.0, 10.0, 33.0] {
         sim.set_position_m(position);
         let (pixels, info) = render(&mut sim);
+        // Once the frame is black, noise may lift it by a fraction of a step.
         assert!(
-            mean(&pixels) < previous,
+            mean(&pixels) <= previous.0 + 0.5 && info.ambient_lx < previous.1,
             "frame at {position} m is not darker"
         );
-        assert!(info.ambient_w_m2 > 0.0);
-        previous = mean(&pixels);
+        previous = (mean(&pixels), info.ambient_lx);
+        if position == 10.0 {
+            assert!(
+                (0.3..3.0).contains(&info.ambient_lx),
+                "{} lx 10 m in",
+                info.ambient_lx
+            );
+        }
     }
+    assert!(
+        previous.1 < 0.1 && previous.1 > 0.0,
+        "{} lx in the middle",
+        previous.1
+    );
 }
 
 #[test]
-fn a_paused_robot_stands_still_while_frames_keep_coming() {
+fn a_paused_robot_settles_and_stands_still_while_frames_keep_coming() {
     let mut sim = Simulator::new(small()).expect("valid config");
     let (_, first) = render(&mut sim);
     sim.set_paused(true);
+    let (_, stopping) = render(&mut sim);
+    // Two seconds: several settling time constants.
+    for _ in 0..60 {
+        render(&mut sim);
+    }
     let (_, paused_a) = render(&mut sim);
     let (_, paused_b) = render(&mut sim);
-    assert_eq!(paused_a.position_m, paused_b.position_m);
+    assert!((paused_a.position_m - paused_b.position_m).abs() < 1e-4);
     assert!(paused_b.header.seq > paused_a.header.seq);
-    assert!(paused_b.paused);
+    assert!(paused_b.paused && stopping.paused);
+    let rate = |info: &FrameInfo| {
+        info.angular_rate_rad_s
+            .iter()
+            .map(|v| v * v)
+            .sum::<f64>()
+            .sqrt()
+            .to_degrees()
+    };
+    assert!(
+        rate(&paused_b) < 0.5,
+        "a standing robot turns at {} °/s",
+        rate(&paused_b)
+    );
+    assert!(
+        rate(&first) > 2.0,
+        "a walking robot turns at {} °/s",
+        rate(&first)
+    );
     sim.set_paused(false);
+    for _ in 0..30 {
+        render(&mut sim);
+    }
     let (_, walking) = render(&mut sim);
-    assert!(walking.position_m > paused_b.position_m);
+    assert!(walking.position_m > paused_b.position_m + 0.2);
     assert!(first.position_m < paused_a.position_m);
 }
 
@@ -281,7 +376,7 @@ fn auto_exposure_reaches_half_scale_outside_and_pins_at_the_limit_deep_inside() 
         "AE should pin at the frame-rate limit"
     );
     assert!(
-        last.mean_intensity < 40.0,
+        last.mean_intensity < 10.0,
         "deep inside with the LED off stays dark: {}",
         last.mean_intensity
     );
@@ -352,6 +447,23 @@ fn invalid_configs_name_the_field_and_the_range() {
     .err()
     .expect("rejected");
     assert!(error.to_string().contains("readout_margin_us"), "{error}");
+    let error = Simulator::new(SimConfig {
+        ae_roi: [0.5, 0.0, 0.4, 1.0],
+        ..small()
+    })
+    .err()
+    .expect("rejected");
+    assert!(error.to_string().contains("ae_roi"), "{error}");
+    let error = Simulator::new(SimConfig {
+        gait: GaitConfig {
+            roll_deg: f32::NAN,
+            ..GaitConfig::default()
+        },
+        ..small()
+    })
+    .err()
+    .expect("rejected");
+    assert!(error.to_string().contains("gait"), "{error}");
 }
 
 #[test]
@@ -364,6 +476,7 @@ fn walking_during_a_long_exposure_blurs_the_near_floor() {
             exposure_us: 30_000.0,
             led_power: 0.3,
             blur_samples,
+            gait: sliding(),
             ..small()
         })
         .expect("valid config");
@@ -395,6 +508,76 @@ fn walking_during_a_long_exposure_blurs_the_near_floor() {
     );
 }
 
+/// Gradient energy per pixel over the mean grey squared: sharpness independent of brightness.
+fn normalised_gradient_energy(pixels: &[u8], width: usize, height: usize) -> f64 {
+    let mut energy = 0.0;
+    for y in 0..height - 1 {
+        for x in 0..width - 1 {
+            let here = pixels[y * width + x] as f64;
+            let right = pixels[y * width + x + 1] as f64 - here;
+            let down = pixels[(y + 1) * width + x] as f64 - here;
+            energy += right * right + down * down;
+        }
+    }
+    energy / ((width - 1) * (height - 1)) as f64 / mean(pixels).powi(2)
+}
+
+#[test]
+fn the_gait_blurs_a_long_exposure_while_walking_and_not_while_standing() {
+    // The same spot 33 m in, lit by the LED alone (daylight there is 1e-4 of it): 2 ms at full
+    // power and 16 ms at an eighth collect the same light, so only the motion differs.
+    let (width, height) = (640, 480);
+    let sharpness = |exposure_us: f64, led_power: f32, paused: bool| {
+        let mut sim = Simulator::new(SimConfig {
+            width: width as u32,
+            height: height as u32,
+            pipe_length_m: 66.0,
+            texture_mm: 10.0,
+            threads: 2,
+            ..SimConfig::default()
+        })
+        .expect("valid config");
+        sim.set_position_m(32.0);
+        sim.set_paused(paused);
+        sim.set_led(led_power, 0.0);
+        sim.set_exposure(exposure_us, 0.0);
+        // Settle (a standing robot stops within a second), then ten frames of the gait.
+        for _ in 0..40 {
+            render(&mut sim);
+        }
+        let (mut energy, mut grey) = (0.0, 0.0);
+        for _ in 0..10 {
+            let (pixels, _) = render(&mut sim);
+            energy += normalised_gradient_energy(&pixels, width, height);
+            grey += mean(&pixels) / 10.0;
+        }
+        (energy, grey)
+    };
+    let (short, short_grey) = sharpness(2_000.0, 1.0, false);
+    let (long, long_grey) = sharpness(16_000.0, 0.125, false);
+    assert!(
+        (long_grey / short_grey - 1.0).abs() < 0.05,
+        "not the same brightness: {short_grey} vs {long_grey}"
+    );
+    assert!(
+        long < 0.9 * short,
+        "walking: 16 ms kept {:.3} of 2 ms's gradient energy",
+        long / short
+    );
+    let (still_short, _) = sharpness(2_000.0, 1.0, true);
+    let (still_long, _) = sharpness(16_000.0, 0.125, true);
+    eprintln!(
+        "gradient energy of 16 ms over 2 ms: walking {:.3}, standing {:.3}",
+        long / short,
+        still_long / still_short
+    );
+    assert!(
+        (still_long / still_short - 1.0).abs() < 0.03,
+        "standing: 16 ms kept {:.3} of 2 ms's gradient energy",
+        still_long / still_short
+    );
+}
+
 #[test]
 fn every_kernel_renders_the_same_frames_bit_for_bit() {
     let kernels = [Kernel::Scalar, Kernel::best()];
@@ -404,63 +587,69 @@ fn every_kernel_renders_the_same_frames_bit_for_bit() {
     }
     // Sharp and blurred, LED glare on wet walls and darkness, the far end coming into view
     // (those pixels leave the fast loop), RGB and gamma (their sensor step differs), outside;
-    // a width that is no multiple of 8 leaves a tail.
+    // each with the walking camera (rays cast per pose) and the sliding one (rays cast once).
+    // A width that is no multiple of 8 leaves a tail.
     let mono = SimPixelFormat::Mono8;
-    let inside = (30_000.0, 1.0);
-    // (exposure µs, daylight scale): outside frames need short exposures or dimmer daylight
-    // not to saturate, and a saturated pixel would hide a difference.
+    // (exposure µs, LED power, daylight scale)
+    let inside = (20_000.0, 1.0, 1.0);
     let cases = [
-        (1, 0.0, 8.0, 0.0, mono, 1.0, inside),
-        (1, 0.4, 8.0, 1.0, mono, 1.0, (10_000.0, 1.0)),
-        (4, 2.0, 8.0, 0.3, mono, 1.0, inside),
-        (16, 2.0, 3.0, 1.0, mono, 1.0, (10_000.0, 1.0)),
-        (4, 2.0, 17.0, 0.5, mono, 1.0, (8_000.0, 0.02)),
-        (1, 0.4, 19.5, 0.5, mono, 1.0, (100.0, 1.0)),
-        (4, 0.4, 8.0, 0.5, SimPixelFormat::Rgb8, 1.0, inside),
-        (4, 0.4, 8.0, 0.5, mono, 2.2, inside),
+        (1, 0.0, 8.0, mono, 1.0, inside),
+        (1, 0.4, 8.0, mono, 1.0, (10_000.0, 1.0, 1.0)),
+        (4, 2.0, 8.0, mono, 1.0, (30_000.0, 0.6, 1.0)),
+        (16, 2.0, 3.0, mono, 1.0, (10_000.0, 1.0, 1.0)),
+        (4, 2.0, 17.0, mono, 1.0, (8_000.0, 1.0, 0.02)),
+        (1, 0.4, 19.5, mono, 1.0, (2_000.0, 1.0, 1.0)),
+        (4, 0.4, 8.0, SimPixelFormat::Rgb8, 1.0, inside),
+        (4, 0.4, 8.0, mono, 2.2, inside),
         // Outside (ground, headwall, the pipe's mouth, sky), across the entrance, past the exit.
-        (1, 0.4, -2.0, 0.5, mono, 1.0, (100.0, 1.0)),
-        (4, 2.0, -4.5, 1.0, mono, 1.0, (3_000.0, 0.02)),
-        (4, 2.0, -0.03, 1.0, mono, 1.0, (8_000.0, 0.02)),
-        (1, 0.4, 21.0, 0.5, mono, 1.0, (50.0, 1.0)),
+        (1, 0.4, -2.0, mono, 1.0, (100.0, 0.5, 1.0)),
+        (4, 2.0, -4.5, mono, 1.0, (3_000.0, 1.0, 0.02)),
+        (4, 2.0, -0.03, mono, 1.0, (8_000.0, 1.0, 0.02)),
+        (1, 0.4, 21.0, mono, 1.0, (50.0, 0.5, 1.0)),
     ];
-    for (blur_samples, speed_m_s, position_m, led_power, pixel_format, gamma, light) in cases {
-        let (exposure_us, daylight_scale) = light;
-        let frames = kernels.map(|kernel| {
-            let config = small();
-            let mut sim = Simulator::new(SimConfig {
-                width: 165,
-                height: 120,
-                speed_m_s,
-                exposure_us,
-                daylight_w_m2: config.daylight_w_m2 * daylight_scale,
-                led_power,
-                blur_samples,
-                pixel_format,
-                gamma,
-                // Coarser texels: the world builds four times faster, and the kernels still
-                // sample every mip level.
-                texture_mm: 10.0,
-                ..config
-            })
-            .expect("valid config");
-            assert_eq!(sim.set_kernel(kernel), Some(kernel));
-            sim.set_position_m(position_m);
-            (0..2).map(|_| render(&mut sim).0).collect::<Vec<_>>()
-        });
-        let saturated = frames[0][1].iter().filter(|&&p| p == 255).count();
-        assert!(
-            mean(&frames[0][1]) > 1.0 && saturated < frames[0][1].len() * 9 / 10,
-            "at {position_m} m the frame is black or saturated (mean {}, {saturated} at 255): it would prove nothing",
-            mean(&frames[0][1])
-        );
-
-        for (frame, (scalar, fast)) in frames[0].iter().zip(&frames[1]).enumerate() {
-            let differing = scalar.iter().zip(fast).filter(|(a, b)| a != b).count();
-            assert_eq!(
-                differing, 0,
-                "{blur_samples} samples at {position_m} m, frame {frame}: {differing} pixels differ"
+    for walking in [true, false] {
+        for (blur_samples, speed_m_s, position_m, pixel_format, gamma, light) in cases {
+            let (exposure_us, led_power, daylight_scale) = light;
+            let frames = kernels.map(|kernel| {
+                let config = small();
+                let mut sim = Simulator::new(SimConfig {
+                    width: 165,
+                    height: 120,
+                    speed_m_s,
+                    exposure_us,
+                    outdoor_lx: config.outdoor_lx * daylight_scale,
+                    led_power,
+                    blur_samples,
+                    pixel_format,
+                    gamma,
+                    gait: GaitConfig {
+                        enabled: walking,
+                        ..GaitConfig::default()
+                    },
+                    // Coarser texels: the world builds four times faster, and the kernels still
+                    // sample every mip level.
+                    texture_mm: 10.0,
+                    ..config
+                })
+                .expect("valid config");
+                assert_eq!(sim.set_kernel(kernel), Some(kernel));
+                sim.set_position_m(position_m);
+                (0..2).map(|_| render(&mut sim).0).collect::<Vec<_>>()
+            });
+            let saturated = frames[0][1].iter().filter(|&&p| p == 255).count();
+            assert!(
+                mean(&frames[0][1]) > 1.0 && saturated < frames[0][1].len() * 9 / 10,
+                "walking {walking}, at {position_m} m the frame is black or saturated (mean {}, {saturated} at 255): it would prove nothing",
+                mean(&frames[0][1])
             );
+
+            for (frame, (scalar, fast)) in frames[0].iter().zip(&frames[1]).enumerate() {
+                let differing = scalar.iter().zip(fast).filter(|(a, b)| a != b).count();
+                assert_eq!(
+                    differing, 0,
+                    "walking {walking}, {blur_samples} samples at {position_m} m, frame {frame}: {differing} pixels differ"
+                );
+            }
         }
     }
 }

@@ -2,6 +2,7 @@
 //! for the ground and the headwall outside. Everything is a pure function of the seed.
 
 use super::noise::{fbm, floor_i64, hash2, value_noise};
+use super::physics::WET_DARKENING;
 
 /// Albedo of the brightest texel value (255): fresh concrete is about 0.4, nothing here is white.
 pub const ALBEDO_SCALE: f32 = 0.8 / 255.0;
@@ -88,10 +89,29 @@ struct LevelShape {
     base: usize,
 }
 
-/// Where one ray reads the wall, as far as it does not depend on the camera's position: the
-/// camera only moves along the axis, so a pixel's column around the pipe and its mip level are
-/// fixed for the whole mission, and only the row changes from frame to frame. A lookup then
-/// touches nothing but this and the texels.
+/// Mip levels kept: the eight-lane ray cast reads the per-level numbers with one shuffle from
+/// eight lanes. The eighth level's texels are 128 times the finest, larger than the pipe.
+pub(super) const MAX_LEVELS: usize = 8;
+
+/// Every mip level's numbers a lookup needs, one array per field (unused levels repeat the
+/// last).
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct LevelTable {
+    pub(super) count: usize,
+    /// Index of the level's first texel.
+    pub(super) base: [u32; MAX_LEVELS],
+    pub(super) columns: [u32; MAX_LEVELS],
+    /// 1 / 2^level: full-resolution columns to this level's.
+    pub(super) scale: [f32; MAX_LEVELS],
+    pub(super) rows_per_m: [f32; MAX_LEVELS],
+    pub(super) last_row: [u32; MAX_LEVELS],
+    pub(super) tile_row_texels: [u32; MAX_LEVELS],
+}
+
+/// Where one ray reads the wall, as far as it does not depend on the camera's distance along
+/// the axis: a pixel's column around the pipe and its mip level follow from the camera's pose
+/// relative to the axis, and only the row changes as it walks. A lookup then touches nothing
+/// but this and the texels.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct WallTap {
     /// Index parts of the two columns the bilinear filter blends (the level's base included).
@@ -119,7 +139,7 @@ pub struct Wall {
     /// Every mip level's texels (see [`Level`]), finest first, one after another: a lookup
     /// needs no per-level indirection.
     pub(super) texels: Vec<[u8; 4]>,
-    levels: Vec<LevelShape>,
+    pub(super) level_table: LevelTable,
     /// Fine aggregate at a quarter of the texel size, in a small tile that stays in cache: it
     /// gives close walls their grain without a texture of hundreds of megabytes.
     pub(super) detail: Box<[u8; DETAIL_SIZE * DETAIL_SIZE]>,
@@ -163,7 +183,7 @@ impl Wall {
         let mut levels = vec![base];
         while let Some(last) = levels
             .last()
-            .filter(|level| level.columns > 8 && level.rows > 8)
+            .filter(|level| level.columns > 8 && level.rows > 8 && levels.len() < MAX_LEVELS)
         {
             let coarser = last.halve();
             levels.push(coarser);
@@ -205,47 +225,86 @@ impl Wall {
                 shape
             })
             .collect();
+        let shapes: Vec<LevelShape> = shapes;
+        let mut level_table = LevelTable {
+            count: shapes.len(),
+            ..LevelTable::default()
+        };
+        for index in 0..MAX_LEVELS {
+            let level = index.min(shapes.len() - 1);
+            let shape = shapes[level];
+            level_table.base[index] = shape.base as u32;
+            level_table.columns[index] = shape.columns as u32;
+            level_table.scale[index] = 1.0 / (1u32 << level) as f32;
+            level_table.rows_per_m[index] = 1.0 / (spec.texel_m * (1u32 << level) as f32);
+            level_table.last_row[index] = (shape.rows - 1) as u32;
+            level_table.tile_row_texels[index] = (shape.tiles_per_row * TILE * TILE) as u32;
+        }
         Wall {
             texel_m: spec.texel_m,
             detail_per_m: DETAIL_PER_TEXEL / spec.texel_m,
             texels,
-            levels: shapes,
+            level_table,
             detail,
         }
     }
 
+    /// Mean albedo of the dry wall above the water line (mono, algae included), at full
+    /// resolution.
+    pub fn mean_dry_albedo(&self) -> f32 {
+        let (mut sum, mut count) = (0.0f64, 0u64);
+        let finest = if self.level_table.count > 1 {
+            self.level_table.base[1] as usize
+        } else {
+            self.texels.len()
+        };
+        for texel in &self.texels[..finest] {
+            // Bytes: albedo, wetness, algae, mono albedo; padding texels are all zero.
+            if texel[1] == 0 && texel[3] > 0 {
+                sum += texel[3] as f64;
+                count += 1;
+            }
+        }
+        (sum / count.max(1) as f64) as f32 * ALBEDO_SCALE
+    }
+
     /// Texels around the circumference at full resolution.
     pub fn columns(&self) -> usize {
-        self.levels[0].columns
+        self.level_table.columns[0] as usize
     }
 
     /// The lookup of a ray that meets the wall `u` full-resolution texels around, read from mip
     /// level `level` with fine grain of relative amplitude `grain`.
+    #[inline(always)]
     pub fn tap(&self, u: f32, level: usize, grain: f32) -> WallTap {
-        let level_index = level.min(self.levels.len() - 1);
-        let level = self.levels[level_index];
+        let t = &self.level_table;
+        let level = level.min(t.count - 1);
         let detail_column = (u * DETAIL_PER_TEXEL) as u32 & (DETAIL_SIZE as u32 - 1);
-        let u = u / (1u32 << level_index) as f32 - 0.5;
+        let u = u * t.scale[level] - 0.5;
         let column0 = floor_i64(u);
         let fu = u - column0 as f32;
+        let columns = t.columns[level] as i64;
         let column0 = if column0 < 0 {
-            level.columns - 1
+            columns - 1
         } else {
-            (column0 as usize).min(level.columns - 1)
+            column0.min(columns - 1)
         };
-        let column1 = if column0 + 1 >= level.columns {
+        let column1 = if column0 + 1 >= columns {
             0
         } else {
             column0 + 1
         };
-        let column_part = |column: usize| (column / TILE) * TILE * TILE + column % TILE;
+        let column_part = |column: i64| {
+            let column = column as u32;
+            t.base[level] + (column / TILE as u32) * (TILE * TILE) as u32 + column % TILE as u32
+        };
         WallTap {
-            column0: (level.base + column_part(column0)) as u32,
-            column1: (level.base + column_part(column1)) as u32,
+            column0: column_part(column0),
+            column1: column_part(column1),
             fu,
-            rows_per_m: 1.0 / (self.texel_m * (1u32 << level_index) as f32),
-            last_row: (level.rows - 1) as u32,
-            tile_row_texels: (level.tiles_per_row * TILE * TILE) as u32,
+            rows_per_m: t.rows_per_m[level],
+            last_row: t.last_row[level],
+            tile_row_texels: t.tile_row_texels[level],
             detail_column,
             grain,
         }
@@ -363,7 +422,7 @@ fn wall_texel(spec: &WallSpec, column: usize, columns: usize, row: usize) -> (u8
         let threshold = 1.0 - spec.wet_fraction.clamp(0.0, 1.0);
         if patch > threshold {
             wetness = ((patch - threshold) * 8.0).min(1.0);
-            albedo *= 1.0 - 0.25 * wetness;
+            albedo *= 1.0 - WET_DARKENING * wetness;
         }
         if height_m < water + 0.15 {
             algae = (0.8 - (height_m - water) / 0.15).max(0.0) * mottle;
@@ -435,6 +494,12 @@ impl Tile {
             texel_m,
             albedo,
         }
+    }
+
+    /// The tile's mean albedo.
+    pub fn mean_albedo(&self) -> f32 {
+        self.albedo.iter().map(|&a| a as f64).sum::<f64>() as f32 / self.albedo.len() as f32
+            * ALBEDO_SCALE
     }
 
     #[inline(always)]
