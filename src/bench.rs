@@ -333,84 +333,56 @@ fn process_cpu_s() -> f64 {
 }
 
 fn bench_sim(frames: u64) -> Result<()> {
-    use nighthawk_capture::sim::{Kernel, SimConfig, Simulator};
-    const ROUNDS: u64 = 10;
+    use nighthawk_capture::sim::bench::render_speed;
     println!("simulator render speed, 640x480 Mono8, walking at 0.4 m/s, 15 ms exposure, LED at 50 %, {frames} frames per row");
     println!(
-        "(kernels alternate in {ROUNDS} rounds on the same simulator; CPU ms/frame counts only this process: \
-         it is what frames/s would be on an idle machine)"
+        "(walking: rays cast for every sub-frame pose; sliding: the camera only moves along the axis, its rays \
+         cast once, as before the gait existed. Cameras and kernels alternate in rounds; CPU ms/frame counts \
+         only this process: it is what frames/s would be on an idle machine)"
     );
+    let rows = render_speed(frames, &process_cpu_s)?;
     println!(
-        "| {:<8} | {:<20} | {:>7} | {:>6} | {:>15} | {:>13} | {:>12} | {:>13} |",
+        "| {:<8} | {:<7} | {:<4} | {:>7} | {:>6} | {:>15} | {:>13} | {:>12} | {:>13} | {:>15} |",
         "camera",
+        "place",
         "blur",
         "threads",
         "kernel",
         "frames/s (wall)",
         "wall ms/frame",
         "CPU ms/frame",
-        "CPU vs scalar"
+        "CPU vs scalar",
+        "CPU vs sliding"
     );
     println!(
-        "|{:-<10}|{:-<22}|{:-<9}|{:-<8}|{:-<17}|{:-<15}|{:-<14}|{:-<15}|",
-        "", "", "", "", "", "", "", ""
+        "|{:-<10}|{:-<9}|{:-<6}|{:-<9}|{:-<8}|{:-<17}|{:-<15}|{:-<14}|{:-<15}|{:-<17}|",
+        "", "", "", "", "", "", "", "", "", ""
     );
-    let mut kernels = vec![Kernel::Scalar];
-    if Kernel::best() != Kernel::Scalar {
-        kernels.push(Kernel::best());
-    }
-    // Inside is where a mission spends nearly all its frames (and the fast kernels run); outside,
-    // 2 m before the entrance, every pixel takes the general path (ground, headwall, sky).
-    for (place, position_m) in [("inside", 10.0), ("outside", -2.0)] {
-        for blur_samples in [1, 4] {
-            for threads in [1, 2] {
-                let config = SimConfig {
-                    blur_samples,
-                    threads,
-                    led_power: 0.5,
-                    // Long enough that the walk during the exposure calls for all 4 blur samples.
-                    exposure_us: 15_000.0,
-                    ..SimConfig::default()
-                };
-                let mut sim = Simulator::new(config)?;
-                sim.set_position_m(position_m);
-                let mut pixels = vec![0u8; sim.frame_bytes()];
-                // (wall seconds, CPU seconds) per kernel.
-                let mut spent = vec![(0.0, 0.0); kernels.len()];
-                for _ in 0..ROUNDS {
-                    for (kernel, spent) in kernels.iter().zip(&mut spent) {
-                        sim.set_kernel(*kernel);
-                        sim.render(&mut pixels);
-                        let started = Instant::now();
-                        let cpu_started = process_cpu_s();
-                        for _ in 0..frames.div_ceil(ROUNDS) {
-                            std::hint::black_box(sim.render(&mut pixels));
-                        }
-                        spent.0 += started.elapsed().as_secs_f64();
-                        spent.1 += process_cpu_s() - cpu_started;
-                    }
-                }
-                let label = if blur_samples == 1 {
-                    "none".to_owned()
-                } else {
-                    format!("{blur_samples} sub-frame samples")
-                };
-                let rendered = (frames.div_ceil(ROUNDS) * ROUNDS) as f64;
-                for (kernel, (seconds, cpu_seconds)) in kernels.iter().zip(&spent) {
-                    println!(
-                    "| {:<8} | {:<20} | {:>7} | {:>6} | {:>15.0} | {:>13.2} | {:>12.2} | {:>12.2}x |",
-                    place,
-                    label,
-                    threads,
-                    format!("{kernel:?}").to_lowercase(),
-                    rendered / seconds,
-                    seconds * 1000.0 / rendered,
-                    cpu_seconds * 1000.0 / rendered,
-                    spent[0].1 / cpu_seconds,
-                );
-                }
-            }
-        }
+    let cpu_of = |camera: &str, row: &nighthawk_capture::sim::bench::RenderSpeed, kernel| {
+        rows.iter()
+            .find(|other| {
+                other.camera == camera
+                    && other.place == row.place
+                    && other.blur_samples == row.blur_samples
+                    && other.threads == row.threads
+                    && other.kernel == kernel
+            })
+            .map_or(f64::NAN, |other| other.cpu_ms_per_frame)
+    };
+    for row in &rows {
+        println!(
+            "| {:<8} | {:<7} | {:<4} | {:>7} | {:>6} | {:>15.0} | {:>13.2} | {:>12.2} | {:>12.2}x | {:>14.2}x |",
+            row.camera,
+            row.place,
+            row.blur_samples,
+            row.threads,
+            format!("{:?}", row.kernel).to_lowercase(),
+            row.frames_per_s,
+            row.wall_ms_per_frame,
+            row.cpu_ms_per_frame,
+            cpu_of(row.camera, row, nighthawk_capture::sim::Kernel::Scalar) / row.cpu_ms_per_frame,
+            cpu_of("sliding", row, row.kernel) / row.cpu_ms_per_frame,
+        );
     }
     Ok(())
 }

@@ -35,12 +35,55 @@ fn sim_command_writes_pngs_and_metadata() {
     );
     let csv = std::fs::read_to_string(out.join("frames.csv")).expect("csv");
     let lines: Vec<&str> = csv.lines().collect();
-    assert!(
-        lines[0].starts_with("seq,time_s,position_m,led_power,exposure_us"),
-        "{}",
-        lines[0]
-    );
+    let header: Vec<&str> = lines[0].split(',').collect();
+    for column in [
+        "seq",
+        "position_m",
+        "x_m",
+        "y_m",
+        "qw",
+        "qx",
+        "qy",
+        "qz",
+        "wx_rad_s",
+        "wy_rad_s",
+        "wz_rad_s",
+        "led_power",
+        "exposure_us",
+        "ambient_lx",
+        "paused",
+        "file",
+    ] {
+        assert!(header.contains(&column), "no {column} in {}", lines[0]);
+    }
     assert_eq!(lines.len(), 7, "{csv}");
+    // The ground-truth pose: a unit quaternion, a camera inside the pipe, a walking gait's rate.
+    let field = |line: &str, column: &str| -> f64 {
+        let index = header.iter().position(|c| *c == column).expect("column");
+        line.split(',')
+            .nth(index)
+            .expect("field")
+            .parse()
+            .expect("number")
+    };
+    for line in &lines[1..] {
+        let norm: f64 = ["qw", "qx", "qy", "qz"]
+            .iter()
+            .map(|c| field(line, c).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!((norm - 1.0).abs() < 1e-5, "{line}");
+        assert!(
+            field(line, "x_m").abs() < 0.1 && field(line, "y_m") < 0.0,
+            "{line}"
+        );
+        let rate = ["wx_rad_s", "wy_rad_s", "wz_rad_s"]
+            .iter()
+            .map(|c| field(line, c).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(rate > 0.01 && rate < 2.0, "{line}");
+    }
     let first = image::open(out.join("frame_000000.png"))
         .expect("png")
         .into_luma8();

@@ -2,6 +2,7 @@
 //! and a dimmable LED. Deterministic from a seed; usable without the runtime (the `nighthawk sim`
 //! command and the experiments drive it directly).
 
+pub mod bench;
 mod config;
 pub mod noise;
 mod optics;
