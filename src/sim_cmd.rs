@@ -41,6 +41,11 @@ pub struct SimArgs {
     /// DIR/utility_landscape.json (the optimiser benchmark's fixture format).
     #[arg(long)]
     landscape: bool,
+    /// Instead of a sequence, print the figures the simulator derives from its params (sensor
+    /// scaled to the frame size, LED intensity, albedos, the wet lobe, daylight along the pipe,
+    /// the gait's angular rates) as JSON, and write them to DIR/physics.json.
+    #[arg(long)]
+    physics: bool,
 }
 
 /// M_feat over a P × Δt grid with the robot standing still, as the optimiser's benchmark reads it.
@@ -306,7 +311,14 @@ pub fn run(args: SimArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
-    if args.contact_sheet {
+    if args.physics {
+        let derived = Simulator::new(config)?.derived();
+        let json = serde_json::to_string_pretty(&derived)?;
+        let path = args.out.join("physics.json");
+        std::fs::write(&path, &json).with_context(|| format!("cannot write {}", path.display()))?;
+        println!("{json}");
+        Ok(())
+    } else if args.contact_sheet {
         contact_sheet(&args, config)
     } else if args.landscape {
         landscape(&args, config)

@@ -19,8 +19,11 @@ use nighthawk_score::baseline::GrayImage;
 use nighthawk_score::r2d2::{R2d2, R2d2Config};
 use nighthawk_score::Scorer;
 
+/// The robot stops at once here (a real one, and the default sim, settle over `gait.settle_ms`),
+/// so the test can hold every frame of an episode to a still camera and the grid to its place.
 const CAMERA: &str = "mode: lockstep, width: 320, height: 240, fps: 30, seed: 11, exposure_us: 2000, \
-                      pipe_length_m: 6, speed_m_s: 1.0, start_before_m: 1.5, end_after_m: 0.5, texture_mm: 5";
+                      pipe_length_m: 6, speed_m_s: 1.0, start_before_m: 1.5, end_after_m: 0.5, texture_mm: 5, \
+                      gait: { settle_ms: 1 }";
 
 /// The Spot sidecar with its simulated-robot backend, listening on `port`, once it is ready.
 fn start_sidecar(port: u16, log: &Path) -> Reaper {

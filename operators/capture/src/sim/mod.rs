@@ -79,6 +79,27 @@ pub struct FrameInfo {
     pub auto_exposure: bool,
 }
 
+/// Figures the simulator derives from its params and sources.
+#[derive(Debug, Clone, Serialize)]
+pub struct Derived {
+    pub sensor: ScaledSensor,
+    pub led_axial_cd: f64,
+    pub led_fwhm_deg: f64,
+    /// Mean albedo of the dry wall texture, and of a soaked patch's diffuse part.
+    pub wall_dry_albedo: f64,
+    pub wall_wet_albedo: f64,
+    /// The wet lobe's amplitude solved from `wet_s1`, and the film's normal-incidence Fresnel.
+    pub wet_lobe_amplitude: f64,
+    pub water_f0: f64,
+    pub ground_albedo: f64,
+    /// (metres in, lx on the wall) from daylight.
+    pub ambient_lx: [(f64, f64); 5],
+    /// RMS angular rate of the camera, walking and standing, °/s.
+    pub rms_rate_walking_deg_s: f64,
+    pub rms_rate_standing_deg_s: f64,
+    pub max_exposure_us: f64,
+}
+
 pub struct Simulator {
     config: SimConfig,
     wall: Wall,
@@ -301,6 +322,49 @@ impl Simulator {
     /// The camera's pose at sim time `t_s` (ground truth).
     pub fn pose_at(&self, t_s: f64) -> Pose {
         self.gait.pose(t_s)
+    }
+
+    /// The figures this world derives from its params (what `docs/simulator.md` quotes).
+    pub fn derived(&self) -> Derived {
+        let config = &self.config;
+        let ground_albedo = self.ground.mean_albedo();
+        let rms_rate_deg_s = |walking: bool| {
+            let mut gait = Gait::new(
+                config.gait.clone(),
+                [0.0, 0.0],
+                0.0,
+                config.speed_m_s as f64,
+                0.0,
+                config.seed,
+            );
+            gait.command(walking, 0.0);
+            let n = 3000;
+            let sum: f64 = (0..n)
+                .map(|i| {
+                    let rate = gait.angular_rate_rad_s(5.0 + i as f64 / 300.0);
+                    rate.iter().map(|v| v * v).sum::<f64>()
+                })
+                .sum();
+            (sum / n as f64).sqrt().to_degrees()
+        };
+        let middle = config.pipe_length_m as f64 / 2.0;
+        let geometry = self.optics.geometry;
+        Derived {
+            sensor: self.sensor,
+            led_axial_cd: self.led_cd as f64,
+            led_fwhm_deg: physics::beam_fwhm_deg(config.led_cos_power),
+            wall_dry_albedo: self.wall.mean_dry_albedo() as f64,
+            wall_wet_albedo: self.wall.mean_dry_albedo() as f64
+                * (1.0 - physics::WET_DARKENING as f64),
+            wet_lobe_amplitude: geometry.wet.amplitude as f64,
+            water_f0: geometry.wet.f0 as f64,
+            ground_albedo: ground_albedo as f64,
+            ambient_lx: [1.0, 5.0, 10.0, 20.0, middle]
+                .map(|z| (z, ambient_lx(config, ground_albedo as f64, z))),
+            rms_rate_walking_deg_s: rms_rate_deg_s(true),
+            rms_rate_standing_deg_s: rms_rate_deg_s(false),
+            max_exposure_us: config.max_exposure_us(),
+        }
     }
 
     /// Sub-frame samples for an exposure from `t0_s` lasting `exposure_s`: one per pixel the

@@ -52,7 +52,7 @@ pub const WET_DARKENING: f32 = 0.23 / 0.59;
 /// The sensor as the simulator's frames see it: `width × height` pixels over the whole native
 /// array, each the sum of the native pixels it covers (signal, saturation and shot noise scale
 /// with their number, read noise with its square root).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ScaledSensor {
     /// Native pixels per simulated pixel.
     pub native_per_pixel: f64,

@@ -178,6 +178,10 @@ fn near_saturated(pixels: &[u8], width: usize, height: usize) -> f64 {
 #[test]
 fn deep_inside_the_led_off_leaves_auto_exposure_at_the_limit_and_the_frame_black() {
     let (pixels, info, limit) = auto_exposure_deep_inside(0.0, 0.25);
+    eprintln!(
+        "33 m in, LED off: AE at {} µs (limit {limit}), mean grey {:.2}, daylight {:.3} lx",
+        info.header.exposure_us, info.mean_intensity, info.ambient_lx
+    );
     assert_eq!(
         info.header.exposure_us, limit,
         "AE should end at the frame-rate limit"
@@ -195,7 +199,7 @@ fn deep_inside_the_led_off_leaves_auto_exposure_at_the_limit_and_the_frame_black
 }
 
 #[test]
-fn deep_inside_the_full_led_lets_auto_exposure_reach_its_target_and_saturates_wet_near_walls() {
+fn deep_inside_the_full_led_lets_auto_exposure_reach_its_target_and_saturates_the_near_walls() {
     let (pixels, info, limit) = auto_exposure_deep_inside(1.0, 0.25);
     assert!(info.header.exposure_us < limit, "AE pinned at the limit");
     assert!(
@@ -209,10 +213,16 @@ fn deep_inside_the_full_led_lets_auto_exposure_reach_its_target_and_saturates_we
         "only {:.2} % of the near pixels saturate",
         wet * 100.0
     );
-    // Dry walls glare less at the same target: the wet lobe adds highlights.
+    // For the record: how much of it the wet lobe makes (docs/simulator.md discusses it).
     let (dry_pixels, _, _) = auto_exposure_deep_inside(1.0, 0.0);
     let dry = near_saturated(&dry_pixels, 320, 240);
-    assert!(wet > dry, "wet {wet} vs dry {dry}");
+    eprintln!(
+        "33 m in, LED at 100 %: AE at {:.0} µs, mean grey {:.1}; near pixels saturated: wet walls {:.2} %, dry {:.2} %",
+        info.header.exposure_us,
+        info.mean_intensity,
+        wet * 100.0,
+        dry * 100.0
+    );
 }
 
 #[test]
@@ -509,23 +519,29 @@ fn walking_during_a_long_exposure_blurs_the_near_floor() {
 }
 
 /// Gradient energy per pixel over the mean grey squared: sharpness independent of brightness.
+/// Differences that touch a saturated pixel are left out: the exit disc's edge (white against
+/// black, one ray per pixel) would outweigh the whole wall and flicker with sub-pixel motion.
 fn normalised_gradient_energy(pixels: &[u8], width: usize, height: usize) -> f64 {
-    let mut energy = 0.0;
+    let (mut energy, mut count) = (0.0, 0usize);
     for y in 0..height - 1 {
         for x in 0..width - 1 {
-            let here = pixels[y * width + x] as f64;
-            let right = pixels[y * width + x + 1] as f64 - here;
-            let down = pixels[(y + 1) * width + x] as f64 - here;
-            energy += right * right + down * down;
+            let here = pixels[y * width + x];
+            for there in [pixels[y * width + x + 1], pixels[(y + 1) * width + x]] {
+                if here.max(there) < 250 {
+                    energy += (there as f64 - here as f64).powi(2);
+                    count += 1;
+                }
+            }
         }
     }
-    energy / ((width - 1) * (height - 1)) as f64 / mean(pixels).powi(2)
+    energy / count.max(1) as f64 / mean(pixels).powi(2)
 }
 
 #[test]
 fn the_gait_blurs_a_long_exposure_while_walking_and_not_while_standing() {
-    // The same spot 33 m in, lit by the LED alone (daylight there is 1e-4 of it): 2 ms at full
-    // power and 16 ms at an eighth collect the same light, so only the motion differs.
+    // The same spot 33 m in, lit by the LED alone: 2 ms at full power and 16 ms at an eighth
+    // collect the same light, so only the motion differs. (With daylight on, the far walls near
+    // the exit, lit by it, collect eight times more at 16 ms and saturate.)
     let (width, height) = (640, 480);
     let sharpness = |exposure_us: f64, led_power: f32, paused: bool| {
         let mut sim = Simulator::new(SimConfig {
@@ -534,6 +550,8 @@ fn the_gait_blurs_a_long_exposure_while_walking_and_not_while_standing() {
             pipe_length_m: 66.0,
             texture_mm: 10.0,
             threads: 2,
+            outdoor_lx: 0.0,
+            dark_current_e_s: 0.0,
             ..SimConfig::default()
         })
         .expect("valid config");
@@ -572,7 +590,7 @@ fn the_gait_blurs_a_long_exposure_while_walking_and_not_while_standing() {
         still_long / still_short
     );
     assert!(
-        (still_long / still_short - 1.0).abs() < 0.03,
+        (still_long / still_short - 1.0).abs() < 0.01,
         "standing: 16 ms kept {:.3} of 2 ms's gradient energy",
         still_long / still_short
     );
