@@ -158,7 +158,7 @@ fn render_sequence(args: &SimArgs, config: SimConfig) -> Result<()> {
         } else {
             String::new()
         };
-        trace.row(&info, &file)?;
+        trace.row(&info, &file, "")?;
         if sim.mission_over() {
             break;
         }

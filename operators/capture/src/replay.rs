@@ -311,7 +311,7 @@ mod tests {
                 expected.push((info.header, pixels.clone()));
                 format!("frames/{name}")
             };
-            trace.row(&info, &file).expect("row");
+            trace.row(&info, &file, "").expect("row");
         }
         trace.flush().expect("flush");
 

@@ -26,6 +26,8 @@ pub struct SimCamera {
     trace: Option<Trace>,
     /// Where frames are saved, and how the trace names that directory.
     record: Option<(std::path::PathBuf, String)>,
+    /// The surface mask's buffer, when masks are recorded.
+    mask: Option<Vec<u8>>,
 }
 
 impl SimCamera {
@@ -60,22 +62,36 @@ impl SimCamera {
         let mut loan = output.loan(template)?;
         let info = self.sim.render(loan.pixels_mut());
         *loan.header_mut() = info.header;
-        let file = match &self.record {
-            Some((dir, listed_as)) => {
-                let name = format!("{:06}.png", info.header.seq);
-                crate::sim::save_png(&dir.join(&name), &info, loan.pixels_mut())
-                    .map_err(OperatorError::Failed)?;
+        let (mut file, mut mask) = (String::new(), String::new());
+        if let Some((dir, listed_as)) = &self.record {
+            let name = format!("{:06}.png", info.header.seq);
+            crate::sim::save_png(&dir.join(&name), &info, loan.pixels_mut())
+                .map_err(OperatorError::Failed)?;
+            let listed = |name: &str| {
                 if listed_as.is_empty() {
-                    name
+                    name.to_owned()
                 } else {
                     format!("{listed_as}/{name}")
                 }
+            };
+            file = listed(&name);
+            if let Some(buffer) = &mut self.mask {
+                self.sim.surface_mask(buffer);
+                let name = format!("masks/{:06}.png", info.header.seq);
+                image::save_buffer(
+                    dir.join(&name),
+                    buffer,
+                    info.header.width,
+                    info.header.height,
+                    image::ExtendedColorType::L8,
+                )
+                .map_err(|e| OperatorError::Failed(format!("cannot write {name}: {e}")))?;
+                mask = listed(&name);
             }
-            None => String::new(),
-        };
+        }
         if let Some(trace) = &mut self.trace {
             trace
-                .row(&info, &file)
+                .row(&info, &file, &mask)
                 .map_err(|e| OperatorError::Failed(format!("cannot write the trace: {e}")))?;
         }
         loan.send()?;
@@ -166,8 +182,13 @@ impl Operator for SimCamera {
         };
         let record = match &params.record_frames {
             Some(dir) => {
-                std::fs::create_dir_all(dir).map_err(|e| {
-                    OperatorError::Config(format!("cannot create {}: {e}", dir.display()))
+                let create = if params.record_masks {
+                    dir.join("masks")
+                } else {
+                    dir.clone()
+                };
+                std::fs::create_dir_all(&create).map_err(|e| {
+                    OperatorError::Config(format!("cannot create {}: {e}", create.display()))
                 })?;
                 // The trace lists frames relative to its own directory when it can.
                 let base = params.trace.as_ref().and_then(|t| t.parent());
@@ -180,6 +201,9 @@ impl Operator for SimCamera {
             }
             None => None,
         };
+        let mask = params
+            .record_masks
+            .then(|| vec![0u8; params.width as usize * params.height as usize]);
         let sim = Simulator::new(params).map_err(|e| OperatorError::Config(e.to_string()))?;
         debug!(elapsed = ?started.elapsed(), "culvert generated");
         let clock_input = match mode {
@@ -205,6 +229,7 @@ impl Operator for SimCamera {
             finished: false,
             trace,
             record,
+            mask,
         })
     }
 

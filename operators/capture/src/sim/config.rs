@@ -142,6 +142,11 @@ pub struct SimConfig {
     /// Also save every frame as a PNG in this directory (named by seq, listed in the trace's
     /// `file` column): a recording for offline evaluation.
     pub record_frames: Option<std::path::PathBuf>,
+    /// With `record_frames`: also save, per frame, which pixels saw a surface (the pipe's wall
+    /// and floor, the headwall, the ground outside: 255) rather than the sky or what lies beyond
+    /// the far opening (0), as `masks/<seq>.png` beside the frames, listed in the trace's `mask`
+    /// column.
+    pub record_masks: bool,
 }
 
 impl Default for SimConfig {
@@ -200,6 +205,7 @@ impl Default for SimConfig {
             threads: 2,
             trace: None,
             record_frames: None,
+            record_masks: false,
         }
     }
 }
@@ -397,6 +403,12 @@ impl SimConfig {
             "gait",
             format!("{g:?}"),
             "0 < frequency_hz ≤ 10, amplitudes ≥ 0, bob and sway < 0.2 m, angles ≤ 20°",
+        )?;
+        check(
+            !self.record_masks || self.record_frames.is_some(),
+            "record_masks",
+            self.record_masks,
+            "record_masks needs record_frames (the masks are saved beside the frames)",
         )?;
         let [left, top, right, bottom] = self.ae_roi;
         check(

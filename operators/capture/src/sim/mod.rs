@@ -118,6 +118,8 @@ pub struct Simulator {
     /// (first frame it applies to, exposure µs, gain dB)
     pending_exposure: VecDeque<(u64, f64, f32)>,
     led: LedRamp,
+    /// The last frame's camera at mid-exposure (what [`Simulator::surface_mask`] looks from).
+    last_mid_pose: Option<RayPose>,
 }
 
 const AMBIENT_STEP_M: f32 = 0.05;
@@ -212,6 +214,7 @@ impl Simulator {
                 duration_s: 0.0,
             },
             frame: 0,
+            last_mid_pose: None,
             sensor: config.sensor(),
             led_cd: physics::led_axial_cd(
                 config.led_flux_lm as f64,
@@ -496,6 +499,7 @@ impl Simulator {
 
         let mid_t = t0 + exposure_s / 2.0;
         let pose = self.gait.pose(mid_t);
+        self.last_mid_pose = Some(ray_pose(&pose, config.led_offset_m));
         let mid_z = pose.position_m[2];
         let ambient_lx = if mid_z < 0.0 || mid_z > config.pipe_length_m as f64 {
             config.outdoor_lx
@@ -532,6 +536,23 @@ impl Simulator {
         }
         self.frame += 1;
         info
+    }
+
+    /// Which pixels of the last rendered frame saw a surface at mid-exposure (255) and which the
+    /// sky or what lies beyond the far opening (0): the exit disc, whose image stands still.
+    /// `mask` is width × height bytes; `false` before the first frame.
+    pub fn surface_mask(&self, mask: &mut [u8]) -> bool {
+        let Some(pose) = &self.last_mid_pose else {
+            return false;
+        };
+        let pixels = self.config.width as usize * self.config.height as usize;
+        self.optics.surface_mask(
+            &self.wall,
+            pose,
+            self.config.pipe_length_m,
+            &mut mask[..pixels],
+        );
+        true
     }
 
     /// Mean output value over the auto-exposure metering region.
@@ -603,20 +624,20 @@ pub struct TraceWriter<W: std::io::Write> {
 
 impl<W: std::io::Write> TraceWriter<W> {
     pub const HEADER: &'static str =
-        "seq,time_s,position_m,x_m,y_m,qw,qx,qy,qz,wx_rad_s,wy_rad_s,wz_rad_s,led_power,exposure_us,gain_db,mean_intensity,ambient_lx,paused,auto_exposure,file";
+        "seq,time_s,position_m,x_m,y_m,qw,qx,qy,qz,wx_rad_s,wy_rad_s,wz_rad_s,led_power,exposure_us,gain_db,mean_intensity,ambient_lx,paused,auto_exposure,file,mask";
 
     pub fn new(mut out: W) -> std::io::Result<Self> {
         writeln!(out, "{}", Self::HEADER)?;
         Ok(Self { out })
     }
 
-    /// One frame; `file` names the image saved for it, if any.
-    pub fn row(&mut self, info: &FrameInfo, file: &str) -> std::io::Result<()> {
+    /// One frame; `file` names the image saved for it, `mask` its surface mask, if any.
+    pub fn row(&mut self, info: &FrameInfo, file: &str, mask: &str) -> std::io::Result<()> {
         let [qw, qx, qy, qz] = info.pose.quaternion();
         let [wx, wy, wz] = info.angular_rate_rad_s;
         writeln!(
             self.out,
-            "{},{:.4},{:.5},{:.5},{:.5},{qw:.7},{qx:.7},{qy:.7},{qz:.7},{wx:.5},{wy:.5},{wz:.5},{:.4},{:.1},{:.1},{:.2},{:.6},{},{},{file}",
+            "{},{:.4},{:.5},{:.5},{:.5},{qw:.7},{qx:.7},{qy:.7},{qz:.7},{wx:.5},{wy:.5},{wz:.5},{:.4},{:.1},{:.1},{:.2},{:.6},{},{},{file},{mask}",
             info.header.seq,
             info.time_s,
             info.position_m,

@@ -653,6 +653,52 @@ impl Optics {
         beyond()
     }
 
+    /// Whether `ray` from a camera at `z_m` meets a surface (the pipe's wall and floor, the
+    /// headwall, the ground outside) rather than the sky or whatever lies beyond the far opening:
+    /// [`Optics::luminance`]'s cases, without the light.
+    fn sees_surface(
+        &self,
+        ray: &Ray,
+        wall_ray: &WallRay,
+        origin: [f32; 2],
+        z_m: f32,
+        length_m: f32,
+    ) -> bool {
+        let ground = ray.dir[1] < -1e-6;
+        if z_m >= 0.0 && z_m <= length_m {
+            return z_m + wall_ray.dz_m <= length_m;
+        }
+        if z_m > length_m || ray.dir[2] <= 1e-6 {
+            return ground;
+        }
+        let t_wall = -z_m / ray.dir[2];
+        let x = origin[0] + t_wall * ray.dir[0];
+        let y = origin[1] + t_wall * ray.dir[1];
+        if ray.ground_dz_m.is_finite() && ray.ground_dz_m < t_wall * ray.dir[2] {
+            return true;
+        }
+        if x * x + y * y < self.geometry.radius_m * self.geometry.radius_m {
+            let hit = z_m + wall_ray.dz_m;
+            return if hit < 0.0 { ground } else { hit <= length_m };
+        }
+        (x.abs() < HEADWALL_HALF_WIDTH_M && y < HEADWALL_TOP_M) || ground
+    }
+
+    /// [`Optics::sees_surface`] for every pixel from `pose`: 255 where it does, 0 elsewhere.
+    pub fn surface_mask(&self, wall: &Wall, pose: &RayPose, length_m: f32, mask: &mut [u8]) {
+        for (index, value) in mask.iter_mut().enumerate() {
+            let (wall_ray, ray) = (
+                self.cast_wall(wall, pose, index),
+                self.cast_ray(pose, index),
+            );
+            *value = if self.sees_surface(&ray, &wall_ray, pose.origin_m, pose.z_m, length_m) {
+                255
+            } else {
+                0
+            };
+        }
+    }
+
     /// Mono luminance, averaged over the exposure, of the pixels from `start` on with a sliding
     /// camera inside the pipe all along: the loop nearly every frame of such a camera spends
     /// its time in. Each pixel takes as many sub-frame samples as the motion spans pixel

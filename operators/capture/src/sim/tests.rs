@@ -671,3 +671,41 @@ fn every_kernel_renders_the_same_frames_bit_for_bit() {
         }
     }
 }
+
+#[test]
+fn the_surface_mask_leaves_out_exactly_the_exit_disc() {
+    let (width, height) = (320usize, 240usize);
+    let mut sim = Simulator::new(SimConfig {
+        width: width as u32,
+        height: height as u32,
+        pipe_length_m: 66.0,
+        texture_mm: 10.0,
+        exposure_us: 30_000.0,
+        ..small()
+    })
+    .expect("valid config");
+    let mut mask = vec![0u8; width * height];
+    assert!(!sim.surface_mask(&mut mask), "a mask before any frame");
+    let mut beyond_share = |position_m: f64| {
+        sim.set_position_m(position_m);
+        let (pixels, _) = render(&mut sim);
+        assert!(sim.surface_mask(&mut mask));
+        let beyond: Vec<usize> = (0..mask.len()).filter(|&i| mask[i] == 0).collect();
+        // With the LED off, the daylit view out of the far end is all that is bright.
+        assert!(
+            beyond.iter().all(|&i| pixels[i] >= 250),
+            "{position_m} m: a pixel beyond the far end is not the bright exit"
+        );
+        let dark_surface = (0..mask.len())
+            .filter(|&i| mask[i] == 255 && pixels[i] < 250)
+            .count();
+        assert!(
+            dark_surface > mask.len() / 2,
+            "{position_m} m: the walls are not in the mask"
+        );
+        beyond.len() as f64 / mask.len() as f64
+    };
+    let (middle, near_exit) = (beyond_share(33.0), beyond_share(60.0));
+    assert!(middle > 0.0 && middle < 0.01, "{middle}");
+    assert!(near_exit > 5.0 * middle, "{near_exit} vs {middle}");
+}
