@@ -48,19 +48,21 @@ pub struct ExperimentArgs {
     /// Configurations to run, comma-separated.
     #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Config::AeP0, Config::AeP1, Config::Nighthawk])]
     configs: Vec<Config>,
-    /// Culvert and noise seed: same seed, same numbers.
-    #[arg(long, default_value_t = 7)]
-    seed: u64,
+    /// Culvert and noise seeds, one mission of each configuration per seed (same seed, same
+    /// numbers); the report gives means with 95 % intervals across them.
+    #[arg(long, value_delimiter = ',', default_values_t = [1, 2, 3])]
+    seeds: Vec<u64>,
     /// Output directory (report.md, plots, recordings).
     #[arg(long, default_value = "results/culvert")]
     out: PathBuf,
     /// Pipe length, metres.
     #[arg(long, default_value_t = 66.0)]
     pipe_length_m: f32,
-    /// Camera resolution.
-    #[arg(long, default_value_t = 640)]
+    /// Camera resolution. 320x240 keeps the three-seed run within a working session on two
+    /// cores; the sensor model scales to it.
+    #[arg(long, default_value_t = 320)]
     width: u32,
-    #[arg(long, default_value_t = 480)]
+    #[arg(long, default_value_t = 240)]
     height: u32,
     /// Walking speed, m/s.
     #[arg(long, default_value_t = 0.4)]
@@ -74,26 +76,55 @@ pub struct ExperimentArgs {
     /// Sweep positions for the metric study (0: no sweep).
     #[arg(long, default_value_t = 6)]
     sweep_positions: usize,
+    /// Gait amplitude scales (bob, sway, roll, pitch, yaw and jitter together) for the
+    /// sensitivity sweep: one mission of each --sensitivity-configs per scale, first seed only.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.5, 2.0])]
+    gait_scales: Vec<f32>,
+    /// Configurations of the sensitivity sweep.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Config::Nighthawk, Config::AeP1])]
+    sensitivity_configs: Vec<Config>,
     /// Record and sweep only; do not run the Python evaluation.
     #[arg(long)]
     no_evaluate: bool,
+}
+
+/// One mission's world: its seed and gait scale (1: the default gait).
+#[derive(Clone, Copy)]
+struct World {
+    seed: u64,
+    gait_scale: f32,
 }
 
 /// Size every score is computed at, as in dataflow.yaml.
 const SCORE_SIZE: (usize, usize) = (160, 120);
 const FPS: f64 = 30.0;
 
-fn camera_params(args: &ExperimentArgs) -> String {
-    format!(
+fn camera_params(args: &ExperimentArgs, world: World) -> String {
+    let mut params = format!(
         "mode: lockstep, width: {}, height: {}, fps: {FPS}, seed: {}, pipe_length_m: {}, speed_m_s: {}",
-        args.width, args.height, args.seed, args.pipe_length_m, args.speed_m_s
-    )
+        args.width, args.height, world.seed, args.pipe_length_m, args.speed_m_s
+    );
+    if world.gait_scale != 1.0 {
+        let g = nighthawk_capture::sim::GaitConfig::default();
+        let k = world.gait_scale;
+        let _ = write!(
+            params,
+            ", gait: {{ bob_m: {}, sway_m: {}, roll_deg: {}, pitch_deg: {}, yaw_deg: {}, jitter_rate_deg_s: {} }}",
+            g.bob_m * k,
+            g.sway_m * k,
+            g.roll_deg * k,
+            g.pitch_deg * k,
+            g.yaw_deg * k,
+            g.jitter_rate_deg_s * k
+        );
+    }
+    params
 }
 
-fn graph(args: &ExperimentArgs, config: Config, dir: &Path) -> String {
-    let camera = camera_params(args);
+fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> String {
+    let camera = camera_params(args, world);
     let record = format!(
-        "trace: \"{}\", record_frames: \"{}\"",
+        "trace: \"{}\", record_frames: \"{}\", record_masks: true",
         dir.join("frames.csv").display(),
         dir.join("frames").display()
     );
@@ -172,21 +203,59 @@ fn graph(args: &ExperimentArgs, config: Config, dir: &Path) -> String {
     yaml
 }
 
+/// Records one mission into `dir`, unless a complete recording made by this commit from the same
+/// graph is there already (an interrupted run resumes). Returns whether it was reused.
 fn run_config(
     args: &ExperimentArgs,
+    world: World,
     config: Config,
     registry: &Registry,
     dir: &Path,
-) -> Result<()> {
+) -> Result<bool> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let yaml = graph(args, world, config, dir);
+    let stamp = serde_json::json!({ "source": source_stamp(), "graph": yaml });
+    let stamp_path = dir.join("recording.json");
+    let recorded = std::fs::read_to_string(&stamp_path)
+        .ok()
+        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok());
+    if recorded.as_ref() == Some(&stamp) && dir.join("frames.csv").exists() {
+        return Ok(true);
+    }
+    // A stale or partial recording goes: its frames must not mix with the new ones.
+    let _ = std::fs::remove_file(&stamp_path);
+    let _ = std::fs::remove_dir_all(dir.join("frames"));
     let path = dir.join("graph.yaml");
-    std::fs::write(&path, graph(args, config, dir))
-        .with_context(|| format!("cannot write {}", path.display()))?;
+    std::fs::write(&path, &yaml).with_context(|| format!("cannot write {}", path.display()))?;
     let graph = nighthawk_runtime::load_and_validate(&path, registry)?;
     let exe = std::env::current_exe().context("cannot find the nighthawk executable")?;
     match launcher::run_graph(&graph, registry, &LaunchOptions::new(exe))? {
-        StopCause::Requested => Ok(()),
+        StopCause::Requested => {}
         StopCause::Signal => bail!("interrupted during {}", config.name()),
+    }
+    std::fs::write(&stamp_path, serde_json::to_string_pretty(&stamp)?)
+        .with_context(|| format!("cannot write {}", stamp_path.display()))?;
+    Ok(false)
+}
+
+/// The commit, and a hash of any uncommitted changes to tracked files: what made a recording.
+fn source_stamp() -> String {
+    let diff = std::process::Command::new("git")
+        .args(["diff", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| o.stdout);
+    match diff {
+        Some(diff) if diff.is_empty() => commit(),
+        Some(diff) => {
+            // FNV-1a: stable across builds, unlike std's hasher.
+            let hash = diff.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+                (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+            });
+            format!("{}+changes-{hash:016x}", commit())
+        }
+        None => "unknown".to_owned(),
     }
 }
 
@@ -204,12 +273,13 @@ fn sweep_positions(pipe_length_m: f64, count: usize) -> Vec<f64> {
 /// Frame pairs one frame period apart, while walking, at a grid of (P, Δt) from far under- to
 /// far over-exposure, each scored by every metric (on the pair's first frame, at the graph's
 /// score size).
-fn sweep(args: &ExperimentArgs, dir: &Path) -> Result<()> {
+fn sweep(args: &ExperimentArgs, world: World, dir: &Path) -> Result<()> {
     let frames_dir = dir.join("frames");
     std::fs::create_dir_all(&frames_dir)
         .with_context(|| format!("cannot create {}", frames_dir.display()))?;
-    let config: SimConfig = marked_yaml::from_yaml(0, &format!("{{ {} }}", camera_params(args)))
-        .context("sweep camera params")?;
+    let config: SimConfig =
+        marked_yaml::from_yaml(0, &format!("{{ {} }}", camera_params(args, world)))
+            .context("sweep camera params")?;
     let (width, height) = (config.width as usize, config.height as usize);
     let mut sim = Simulator::new(config)?;
     let (sw, sh) = SCORE_SIZE;
@@ -346,7 +416,6 @@ fn python_tool(script: &str, out: &Path, extra: &[&str]) -> Result<()> {
     if !status.success() {
         bail!("{} failed ({status})", script.display());
     }
-    eprintln!("report: {}", out.join("report.md").display());
     Ok(())
 }
 
@@ -365,52 +434,130 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
     if args.configs.is_empty() {
         bail!("--configs is empty; choose from ae-p0, ae-p1, nighthawk");
     }
+    if args.seeds.is_empty() {
+        bail!("--seeds is empty; give at least one (the report's intervals need three)");
+    }
+    if let Some(scale) = args.gait_scales.iter().find(|s| !(0.0..=4.0).contains(*s)) {
+        bail!("--gait-scales {scale}: each scale must be within 0..=4");
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let out = args
         .out
         .canonicalize()
         .with_context(|| format!("cannot resolve {}", args.out.display()))?;
+    // Every mission: (world, configuration, folder of its experiment).
+    let mut missions = Vec::new();
+    let mut experiments = Vec::new();
+    for &seed in &args.seeds {
+        let world = World {
+            seed,
+            gait_scale: 1.0,
+        };
+        let dir = out.join(format!("seed-{seed}"));
+        missions.extend(args.configs.iter().map(|c| (world, *c, dir.clone())));
+        experiments.push((world, args.configs.clone(), dir));
+    }
+    for &gait_scale in &args.gait_scales {
+        let world = World {
+            seed: args.seeds[0],
+            gait_scale,
+        };
+        let dir = out.join("sensitivity").join(format!("gait-x{gait_scale}"));
+        missions.extend(
+            args.sensitivity_configs
+                .iter()
+                .map(|c| (world, *c, dir.clone())),
+        );
+        experiments.push((world, args.sensitivity_configs.clone(), dir));
+    }
+    for (world, configs, dir) in &experiments {
+        write_run_json(&args, *world, configs, dir)?;
+    }
+    let started = std::time::Instant::now();
+    let mut recorded = 0u32;
+    for (index, (world, config, dir)) in missions.iter().enumerate() {
+        let eta = if recorded == 0 {
+            "ETA after the first recording".to_owned()
+        } else {
+            let per_mission = started.elapsed().as_secs_f64() / recorded as f64;
+            format!(
+                "ETA {:.0} min",
+                per_mission * (missions.len() - index) as f64 / 60.0
+            )
+        };
+        eprintln!(
+            "[{}/{}] seed {}, gait ×{}, {}: recording the mission ({eta})",
+            index + 1,
+            missions.len(),
+            world.seed,
+            world.gait_scale,
+            config.name()
+        );
+        let reused = run_config(&args, *world, *config, registry, &dir.join(config.name()))
+            .with_context(|| format!("seed {}, configuration {}", world.seed, config.name()))?;
+        if reused {
+            eprintln!("  reused the recording made by this commit from the same graph");
+        } else {
+            recorded += 1;
+        }
+    }
+    let first = experiments[0].2.clone();
+    if args.sweep_positions > 0 {
+        eprintln!(
+            "metric study: sweeping (P, Δt) at {} positions",
+            args.sweep_positions
+        );
+        sweep(&args, experiments[0].0, &first.join("sweep"))?;
+    }
+    if args.no_evaluate {
+        return Ok(());
+    }
+    for (index, (world, _, dir)) in experiments.iter().enumerate() {
+        eprintln!(
+            "[{}/{}] evaluating seed {}, gait ×{}",
+            index + 1,
+            experiments.len(),
+            world.seed,
+            world.gait_scale
+        );
+        python_tool("evaluate.py", dir, &["--jobs", "2"])?;
+    }
+    python_tool("aggregate.py", &out, &[])?;
+    eprintln!("report: {}", out.join("report.md").display());
+    Ok(())
+}
+
+/// `dir/run.json`: what the evaluation needs to know of one seed's (or one gait scale's) missions.
+fn write_run_json(
+    args: &ExperimentArgs,
+    world: World,
+    configs: &[Config],
+    dir: &Path,
+) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let sim: serde_json::Value =
-        marked_yaml::from_yaml(0, &format!("{{ {} }}", camera_params(&args)))
+        marked_yaml::from_yaml(0, &format!("{{ {} }}", camera_params(args, world)))
             .context("camera params")?;
     let defaults = SimConfig::default();
     let run = serde_json::json!({
         "commit": commit(),
-        "seed": args.seed,
-        "configs": args.configs.iter().map(|c| c.name()).collect::<Vec<_>>(),
+        "seed": world.seed,
+        "gait_scale": world.gait_scale,
+        "configs": configs.iter().map(|c| c.name()).collect::<Vec<_>>(),
         "fps": FPS,
         "led_watts": defaults.led_max_w,
         "pipe_length_m": args.pipe_length_m,
         "start_m": -defaults.start_before_m,
         "width": args.width,
         "height": args.height,
+        "hfov_deg": defaults.hfov_deg,
         "objective": args.objective,
         "model": args.model,
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "sim": sim,
     });
-    std::fs::write(out.join("run.json"), serde_json::to_string_pretty(&run)?)
-        .context("cannot write run.json")?;
-    for (index, config) in args.configs.iter().enumerate() {
-        eprintln!(
-            "[{}/{}] {}: recording the mission",
-            index + 1,
-            args.configs.len(),
-            config.name()
-        );
-        run_config(&args, *config, registry, &out.join(config.name()))
-            .with_context(|| format!("configuration {}", config.name()))?;
-    }
-    if args.sweep_positions > 0 {
-        eprintln!(
-            "metric study: sweeping (P, Δt) at {} positions",
-            args.sweep_positions
-        );
-        sweep(&args, &out.join("sweep"))?;
-    }
-    if args.no_evaluate {
-        return Ok(());
-    }
-    python_tool("evaluate.py", &out, &["--jobs", "2"])
+    let path = dir.join("run.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&run)?)
+        .with_context(|| format!("cannot write {}", path.display()))
 }

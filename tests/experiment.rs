@@ -1,5 +1,6 @@
-//! `nighthawk experiment culvert`, CI-sized: a 1 m pipe walked fast at 160x120. All three
-//! configurations must run, and the report must carry its tables, plots and provenance.
+//! `nighthawk experiment culvert`, CI-sized: a 1 m pipe walked fast at 160x120, two seeds and one
+//! gait scale. All three configurations must run, the report must carry its intervals, visual
+//! odometry, sensitivity table, plots and provenance, and a second run must reuse the recordings.
 
 use std::process::Command;
 
@@ -11,8 +12,10 @@ fn a_short_experiment_runs_every_configuration_and_writes_the_report() {
         .args([
             "experiment",
             "culvert",
-            "--seed",
-            "3",
+            "--seeds",
+            "3,4",
+            "--gait-scales",
+            "2",
             "--pipe-length-m",
             "1",
         ])
@@ -29,10 +32,25 @@ fn a_short_experiment_runs_every_configuration_and_writes_the_report() {
         &std::fs::read_to_string(out.join("results.json")).expect("results.json"),
     )
     .expect("results are JSON");
-    let text = results.to_string();
+    assert_eq!(results["seeds"], serde_json::json!([3, 4]));
+    let seed = out.join("seed-3");
     for config in ["ae-p0", "ae-p1", "nighthawk"] {
-        assert!(text.contains(config), "{config} missing from results.json");
-        let scores = std::fs::read_to_string(out.join(config).join("scores.csv"))
+        let aggregate = &results["aggregate"][config]["detectors"]["orb"];
+        assert!(
+            aggregate["mean_track_length"]["n"] == 2,
+            "{config}: l̄ not over both seeds: {aggregate}"
+        );
+        assert!(
+            aggregate["vo_failure_rate_stride_1"]["mean"].is_number(),
+            "{config}: no VO failure rate: {aggregate}"
+        );
+        let masks = seed.join(config).join("frames/masks");
+        assert!(
+            std::fs::read_dir(&masks).map(|d| d.count()).unwrap_or(0) > 30,
+            "{config}: no surface masks in {}",
+            masks.display()
+        );
+        let scores = std::fs::read_to_string(seed.join(config).join("scores.csv"))
             .unwrap_or_else(|_| panic!("{config} recorded no scores"));
         assert!(
             scores.lines().count() > 30,
@@ -40,32 +58,71 @@ fn a_short_experiment_runs_every_configuration_and_writes_the_report() {
         );
     }
     let nighthawk_scores =
-        std::fs::read_to_string(out.join("nighthawk/scores.csv")).expect("scores");
+        std::fs::read_to_string(seed.join("nighthawk/scores.csv")).expect("scores");
     assert!(
         nighthawk_scores.contains("OPTIMIZING"),
         "NightHawk ran no episode"
     );
     let report = std::fs::read_to_string(out.join("report.md")).expect("report.md");
     for needle in [
-        "seed",
+        "seeds",
         "ae-p0",
         "ae-p1",
         "nighthawk",
         "6.94",
-        "mission.png",
-        "Spearman",
+        " ± ",
+        "VO failure",
+        "surface l̄",
+        "Sensitivity to the gait",
+        "gait-x2",
+        "seed-3/mission.png",
     ] {
         assert!(report.contains(needle), "report.md lacks `{needle}`");
     }
-    for plot in ["mission.png", "tracks.png", "metric_study.png"] {
+    for plot in [
+        "tracks.png",
+        "vo.png",
+        "seed-3/mission.png",
+        "seed-3/metric_study.png",
+    ] {
         let bytes = std::fs::metadata(out.join(plot))
             .map(|m| m.len())
             .unwrap_or(0);
         assert!(bytes > 10_000, "{plot} missing or empty");
     }
     let run: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).expect("run.json"))
+        serde_json::from_str(&std::fs::read_to_string(seed.join("run.json")).expect("run.json"))
             .expect("run.json is JSON");
     assert_eq!(run["seed"], 3);
     assert!(run["commit"].as_str().is_some_and(|c| !c.is_empty()));
+
+    // Run again: every recording is reused, none is made anew.
+    let again = Command::new(env!("CARGO_BIN_EXE_nighthawk"))
+        .args([
+            "experiment",
+            "culvert",
+            "--seeds",
+            "3,4",
+            "--gait-scales",
+            "2",
+        ])
+        .args(["--pipe-length-m", "1", "--width", "160", "--height", "120"])
+        .args([
+            "--speed-m-s",
+            "3",
+            "--sweep-positions",
+            "0",
+            "--no-evaluate",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("experiment runs again");
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(again.status.success(), "{stderr}");
+    assert_eq!(
+        stderr.matches("reused the recording").count(),
+        8,
+        "every mission (3 configurations × 2 seeds, 2 of the gait scale) reused: {stderr}"
+    );
 }

@@ -12,6 +12,7 @@ DIR/metric_study_real.png). Same input and options ⇒ the same results.json, by
 """
 
 import argparse
+import collections
 import csv
 import dataclasses
 import functools
@@ -20,6 +21,7 @@ import math
 import multiprocessing
 import os
 import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
 
 import cv2
@@ -29,6 +31,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import features  # noqa: E402
 import tracking  # noqa: E402
+import vo  # noqa: E402
 
 RUN_KEYS = {
     "commit": str, "seed": int, "configs": list, "fps": (int, float), "led_watts": (int, float),
@@ -37,6 +40,12 @@ RUN_KEYS = {
 }
 FRAME_COLUMNS = ("seq", "time_s", "position_m", "led_power", "exposure_us", "gain_db", "mean_intensity",
                  "ambient_lx", "paused", "auto_exposure", "file")
+# The simulator's ground truth, for visual odometry (older recordings lack it: no VO then).
+POSE_COLUMNS = ("x_m", "y_m", "qw", "qx", "qy", "qz")
+# Frame pairs VO is measured on: consecutive evaluated frames, and five apart.
+VO_STRIDES = (1, 5)
+# The camera's field of view when run.json does not give it (capture/sim's default).
+DEFAULT_HFOV_DEG = 63.7
 SCORE_COLUMNS = ("frame_seq", "value", "mean_repeatability", "mean_reliability", "state", "episode")
 STUDY_COLUMNS = ("position_m", "led_power", "exposure_us", "pair", "file")
 STATES = ("NORMAL", "OPTIMIZING", "ABORTED")
@@ -72,6 +81,13 @@ DEFINITIONS = {
     "led_energy_wh": "sum over all frames of led_power * led_watts / fps / 3600",
     "episodes": "distinct episode ids among the OPTIMIZING rows of scores.csv",
     "paused_s": "frames with paused = true, divided by fps",
+    "surface tracks": "tracks every observation of which lies on a pixel the simulator's mask marks as a "
+                      "surface (pipe wall or floor, headwall, ground outside), not the sky or the exit disc",
+    "vo": "for each pair of evaluated frames (consecutive, stride 1, and 5 apart), the relative pose from the "
+          "detector's matches (essential matrix by RANSAC with the known intrinsics, 1 px, then recoverPose) "
+          "against the true one from frames.csv: rotation error = angle of R_est R_true^T, translation "
+          "error = angle between the unit translations; a pair fails with fewer than 20 inliers or a rotation "
+          "error above 2 degrees; a pair belongs to the segment of its first frame",
     "noise_sigma, median_snr": "Immerkaer's noise estimate of each evaluated frame, and the median of "
                                "frame mean / noise sigma over the evaluated frames",
     "spearman": "per position, Spearman rho between a metric (on the pair-0 frame) and the matches between "
@@ -194,8 +210,12 @@ def load_mission(directory, config, max_frames):
             "seq": cell.int("seq"), "position_m": cell.float("position_m"), "led_power": cell.float("led_power"),
             "exposure_us": cell.float("exposure_us"), "gain_db": cell.float("gain_db"),
             "mean_intensity": cell.float("mean_intensity"), "paused": cell.bool("paused"),
-            "auto_exposure": cell.bool("auto_exposure"), "file": row["file"],
+            "auto_exposure": cell.bool("auto_exposure"), "file": row["file"], "mask": row.get("mask", ""),
+            "pose": None,
         }
+        if all(c in row for c in POSE_COLUMNS):
+            frame["pose"] = ((cell.float("x_m"), cell.float("y_m"), frame["position_m"]),
+                             tuple(cell.float(c) for c in ("qw", "qx", "qy", "qz")))
         if frame["seq"] in seen:
             raise ExperimentError(f"{path} line {line}: seq {frame['seq']} appears twice")
         seen.add(frame["seq"])
@@ -305,18 +325,40 @@ def evaluate_mission(directory, config, mission, run, options):
     sequence = [f for f in frames if f["file"] and (options.include_paused or not f["paused"])]
     summary["evaluated_frames"] = len(sequence)
     trackers = {d: tracking.tracker(d, options.settings) for d in options.detectors}
+    k = vo.intrinsics(run["width"], run["height"], run.get("hfov_deg", DEFAULT_HFOV_DEG))
+    # Per detector, the last frames (image, detections, pose, segment) for the VO pairs.
+    history = {d: collections.deque(maxlen=max(VO_STRIDES) + 1) for d in options.detectors}
+    vo_pairs = {d: {stride: [] for stride in VO_STRIDES} for d in options.detectors}
     sigmas, snrs = [], []
     shape = (run["height"], run["width"])
+    started = time.monotonic()
     for i, frame in enumerate(sequence):
         img = _load_image(os.path.join(directory, config, frame["file"]), shape)
+        mask = (_load_image(os.path.join(directory, config, frame["mask"]), shape) if frame["mask"]
+                else None)
         sigma = noise_sigma(img)
         sigmas.append(sigma)
         if sigma > 0:
             snrs.append(float(img.mean()) / sigma)
-        for t in trackers.values():
-            t.step(img)
+        where = tracking.segment(frame["position_m"], run["pipe_length_m"])
+        for d, t in trackers.items():
+            found = t.step(img, mask)
+            if frame["pose"] is None:
+                continue
+            history[d].append((img, found, frame["pose"], where))
+            for stride in VO_STRIDES:
+                if len(history[d]) > stride:
+                    (img_a, found_a, pose_a, where_a), (_, found_b, pose_b, _) = history[d][-1 - stride], \
+                        history[d][-1]
+                    a, b = features.matched_points(img_a, img, d, options.settings, found_a, found_b)
+                    pair = vo.evaluate_pair(a, b, k, vo.relative_pose(pose_a, pose_b), seed=i)
+                    pair["segment"] = where_a
+                    vo_pairs[d][stride].append(pair)
         if (i + 1) % 200 == 0 or i + 1 == len(sequence):
-            progress(f"{config}: {i + 1}/{len(sequence)} frames tracked")
+            elapsed = time.monotonic() - started
+            eta = elapsed / (i + 1) * (len(sequence) - i - 1)
+            progress(f"{config}: {i + 1}/{len(sequence)} frames tracked "
+                     f"({100 * (i + 1) / len(sequence):.0f} %, ETA {eta / 60:.1f} min)")
     summary["noise_sigma"] = tracking.mean_or_none(sigmas)
     summary["median_snr"] = float(np.median(snrs)) if snrs else None
     positions = [f["position_m"] for f in sequence]
@@ -324,6 +366,15 @@ def evaluate_mission(directory, config, mission, run, options):
         d: tracking.summarise(t.chains.tracks(), t.counts, positions, run["pipe_length_m"])
         for d, t in trackers.items()
     }
+    for d in options.detectors:
+        summary["detectors"][d]["vo"] = {
+            f"stride_{stride}": {
+                "all": vo.summarise(pairs),
+                "segments": {name: vo.summarise([p for p in pairs if p["segment"] == name])
+                             for name in tracking.SEGMENTS},
+            }
+            for stride, pairs in vo_pairs[d].items()
+        } if any(vo_pairs[d].values()) else None
     return summary
 
 
@@ -633,8 +684,23 @@ def summary_table(configs, results, detectors):
     rows = [["l̄ (frames), the paper"] + [paper(c, "mean_track_length") for c in configs]]
     rows += [[f"l̄ (frames), {DETECTOR_LABELS[d]}"]
              + [fmt(results[c]["detectors"][d]["mean_track_length"]) for c in configs] for d in detectors]
+    rows += [[f"surface l̄ (frames), {DETECTOR_LABELS[d]}"]
+             + [fmt(results[c]["detectors"][d].get("mean_surface_track_length")) for c in configs]
+             for d in detectors]
     rows += [[f"tracks, {DETECTOR_LABELS[d]}"] + [results[c]["detectors"][d]["tracks"] for c in configs]
              for d in detectors]
+
+    def vo_cell(c, d, stride, key, scale=1.0, digits=2):
+        found = results[c]["detectors"][d].get("vo")
+        value = None if found is None else found[f"stride_{stride}"]["all"][key]
+        return fmt(None if value is None else value * scale, digits)
+
+    for stride in VO_STRIDES:
+        rows += [[f"VO failure rate (%), stride {stride}, {DETECTOR_LABELS[d]}"]
+                 + [vo_cell(c, d, stride, "failure_rate", 100, 1) for c in configs] for d in detectors]
+        rows += [[f"VO median rotation error (°), stride {stride}, {DETECTOR_LABELS[d]}"]
+                 + [vo_cell(c, d, stride, "median_rotation_error_deg", 1, 3) for c in configs]
+                 for d in detectors]
     rows += [[f"matches per frame, {DETECTOR_LABELS[d]}"]
              + [fmt(results[c]["detectors"][d]["matches_per_frame"], 1) for c in configs] for d in detectors]
     rows += [

@@ -238,6 +238,19 @@ def klt_track(img_a, img_b, points_a, settings=DEFAULT):
     return good[keep], p1[good[keep]]
 
 
+def matched_points(img_a, img_b, detector, settings=DEFAULT, features_a=None, features_b=None):
+    """Pixel coordinates (N×2 each, A then B) of the verified correspondences between two frames: ORB, AKAZE
+    and R2D2 match their detections (given, or detected here); KLT tracks A's corners into B."""
+    if detector == "klt":
+        points = corners(img_a, settings)
+        kept, moved = klt_track(img_a, img_b, points, settings)
+        return points[kept], moved
+    fa = features_a if features_a is not None else detect(img_a, detector, settings)
+    fb = features_b if features_b is not None else detect(img_b, detector, settings)
+    pairs = correspond(fa, fb, settings)
+    return fa.points[pairs[:, 0]], fb.points[pairs[:, 1]]
+
+
 def matches(img_a, img_b, detector, settings=DEFAULT):
     """Verified correspondences between two grey uint8 frames for one detector (0 when there are too few)."""
     check_detector(detector)

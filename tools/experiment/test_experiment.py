@@ -88,14 +88,21 @@ def test_chains_match_a_hand_computed_track_set():
     # Frames 0..3. Feature 0 of frame 0 is followed to frame 3 (length 4); feature 1 of frame 0 lives one link
     # (length 2); a new track starts at frame 1 (feature 2 -> 0 of frame 2, length 2); one starts at frame 2
     # and is alive at the end (length 2). l̄ = (4 + 2 + 2 + 2) / 4 = 2.5.
+    # Surface masks: feature 5 of frame 1 (on the long track) and feature 4 of frame 2 are off the surface
+    # (sky, exit disc), so only the two length-2 tracks without them are surface tracks.
     chains = tracking.Chains()
-    chains.add([[0, 5], [1, 3]])
-    chains.add([[5, 1], [2, 0]])
-    chains.add([[1, 7], [4, 2]])
+    on = np.ones(8, bool)
+    off_5, off_4 = on.copy(), on.copy()
+    off_5[5], off_4[4] = False, False
+    chains.add([[0, 5], [1, 3]], on, off_5)
+    chains.add([[5, 1], [2, 0]], off_5, on)
+    chains.add([[1, 7], [4, 2]], off_4, on)
     tracks = chains.tracks()
-    assert tracks == [(0, 2), (0, 4), (1, 2), (2, 2)]
+    assert tracks == [(0, 2, True), (0, 4, False), (1, 2, True), (2, 2, False)]
     summary = tracking.summarise(tracks, [2, 2, 2], [-1.0, 0.5, 6.0, 11.0], PIPE_M)
     assert summary["mean_track_length"] == 2.5
+    assert summary["mean_surface_track_length"] == 2.0 and summary["surface_tracks"] == 2
+    assert summary["segments"]["outside"]["surface_tracks"] == 1
     assert summary["segments"]["outside"]["mean_track_length"] == 3.0
     assert summary["segments"]["entrance"]["mean_track_length"] == 2.0
     assert summary["segments"]["inside"]["tracks"] == 1
@@ -319,3 +326,14 @@ def test_real_image_study_scores_and_matches_reference_pairs(tmp_path):
     original = next(s for s in study["samples"] if s["exposure_us"] == 1000)
     assert darkest["matches"]["orb"] < original["matches"]["orb"], "a ×0.01 frame should match worse"
     assert "Metric study: real images" in (out / "report.md").read_text()
+
+
+def test_the_interval_across_seeds_is_students_t():
+    import aggregate
+
+    stat = aggregate.interval([1.0, 2.0, 3.0, None])
+    assert stat["mean"] == 2.0 and stat["n"] == 3
+    assert stat["ci95"] == pytest.approx(4.303 * 1.0 / np.sqrt(3))
+    assert aggregate.interval([5.0])["ci95"] is None
+    assert aggregate.interval([None])["mean"] is None
+    assert aggregate.show(stat, 100, 1) == "200.0 ± 248.4"
