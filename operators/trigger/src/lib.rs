@@ -9,6 +9,12 @@
 //! It also fires once at start-up (on the first score, so the camera is known to be alive) and
 //! whenever a command asks for it.
 //!
+//! With `noise_sigmas` k > 0 the tolerance is at least k·σ̂, where σ̂ is a running estimate of the
+//! score's frame-to-frame noise: the median absolute difference of consecutive scores over the
+//! last `noise_window` frames, scaled to a Gaussian σ (1.4826 / √2). A slow change of the scene
+//! barely moves consecutive differences, and neither does a collapse, which is one large step; so
+//! σ̂ follows the noise alone, and steady light with a noisy score fires nothing.
+//!
 //! Every score is forwarded on `scores` *after* the decision about it was sent on `events`, so a
 //! consumer of both (the episode driver) always sees the event before the score that caused it:
 //! closed-loop runs are reproducible.
@@ -42,6 +48,11 @@ pub struct TriggerParams {
     /// (0: take the optimiser's best observed value). The best of 20 noisy evaluations sits
     /// above what the setting gives on average, and would fire the trigger again at once.
     pub reference_frames: u32,
+    /// k: the tolerance is at least k times the score's estimated frame-to-frame noise σ̂
+    /// (0: off, the fixed tolerances alone).
+    pub noise_sigmas: f64,
+    /// Frames the noise estimate looks back over.
+    pub noise_window: u32,
 }
 
 impl Default for TriggerParams {
@@ -54,6 +65,8 @@ impl Default for TriggerParams {
             hysteresis: 0.0,
             fire_at_startup: true,
             reference_frames: 5,
+            noise_sigmas: 0.0,
+            noise_window: 30,
         }
     }
 }
@@ -69,9 +82,21 @@ impl TriggerParams {
                 self.epsilon_rel
             ));
         }
-        if self.epsilon == 0.0 && self.epsilon_rel == 0.0 {
+        if !(self.noise_sigmas.is_finite() && self.noise_sigmas >= 0.0) {
+            return Err(format!(
+                "noise_sigmas {} must be a number ≥ 0",
+                self.noise_sigmas
+            ));
+        }
+        if self.noise_sigmas > 0.0 && self.noise_window < 5 {
+            return Err(format!(
+                "noise_window {} is too short to estimate the noise; use at least 5 frames",
+                self.noise_window
+            ));
+        }
+        if self.epsilon == 0.0 && self.epsilon_rel == 0.0 && self.noise_sigmas == 0.0 {
             return Err(
-                "epsilon and epsilon_rel are both 0: the trigger could never fire; set one"
+                "epsilon, epsilon_rel and noise_sigmas are all 0: the trigger could never fire; set one"
                     .to_owned(),
             );
         }
@@ -97,6 +122,8 @@ pub struct TriggerLogic {
     started: bool,
     /// Scores collected for the reference after an episode.
     measuring: Option<Vec<f64>>,
+    /// The last scores outside episodes, for the noise estimate.
+    recent: std::collections::VecDeque<f64>,
 }
 
 impl TriggerLogic {
@@ -109,6 +136,7 @@ impl TriggerLogic {
             quiet_until_seq: 0,
             started: false,
             measuring: None,
+            recent: std::collections::VecDeque::new(),
         }
     }
 
@@ -144,9 +172,41 @@ impl TriggerLogic {
         self.optimum
     }
 
-    /// The tolerance at the current optimum. A frame violates when it exceeds any enabled
-    /// tolerance, so the tighter one decides.
+    /// The score's frame-to-frame noise σ̂ from the recent scores; `None` until there are enough.
+    pub fn noise_sigma(&self) -> Option<f64> {
+        if self.recent.len() < 5 {
+            return None;
+        }
+        let mut steps: Vec<f64> = self
+            .recent
+            .iter()
+            .zip(self.recent.iter().skip(1))
+            .map(|(a, b)| (b - a).abs())
+            .collect();
+        steps.sort_by(f64::total_cmp);
+        let median = steps[steps.len() / 2];
+        // The difference of two independent draws has σ√2; the MAD of a Gaussian is 0.6745 σ.
+        Some(1.4826 * median / std::f64::consts::SQRT_2)
+    }
+
+    /// The tolerance at the current optimum. A frame violates when it exceeds any enabled fixed
+    /// tolerance (the tighter one decides), and always k·σ̂ when the noise is estimated.
     fn tolerance(&self, optimum: f64) -> f64 {
+        let fixed = self.fixed_tolerance(optimum);
+        match self.noise_sigma() {
+            Some(sigma) if self.params.noise_sigmas > 0.0 => {
+                let noise = self.params.noise_sigmas * sigma;
+                if fixed.is_finite() {
+                    fixed.max(noise)
+                } else {
+                    noise
+                }
+            }
+            _ => fixed,
+        }
+    }
+
+    fn fixed_tolerance(&self, optimum: f64) -> f64 {
         let relative = if self.params.epsilon_rel > 0.0 {
             self.params.epsilon_rel * optimum.abs()
         } else {
@@ -190,6 +250,10 @@ impl TriggerLogic {
             return None;
         }
         let tolerance = self.tolerance(optimum);
+        self.recent.push_back(value);
+        while self.recent.len() > self.params.noise_window.max(5) as usize {
+            self.recent.pop_front();
+        }
         let drop = optimum - value;
         if drop > tolerance {
             self.streak += 1;
@@ -209,6 +273,8 @@ impl TriggerLogic {
         match OptimizerState::try_from(status.state) {
             Ok(OptimizerState::Normal) if status.best_value.is_finite() => {
                 self.optimum = Some(status.best_value);
+                // A new setting has its own noise.
+                self.recent.clear();
                 self.measuring = (self.params.reference_frames > 0).then(Vec::new);
                 self.waiting_for_episode = false;
                 self.streak = 0;
@@ -379,6 +445,105 @@ mod tests {
         assert_eq!(logic.on_score(0, 1.0), Some(TriggerReason::Startup));
         logic.on_status(&settled(1.0), 0);
         logic
+    }
+
+    /// Deterministic standard normal draws (Box–Muller on a 64-bit LCG).
+    fn normals(seed: u64) -> impl Iterator<Item = f64> {
+        let mut state = seed;
+        let mut uniform = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        std::iter::from_fn(move || {
+            let (u, v) = (uniform(), uniform());
+            Some((-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos())
+        })
+    }
+
+    /// Fires over `frames` of a steady score (mean 1, σ `sigma`) after the start-up episode.
+    fn false_fires(params: TriggerParams, sigma: f64, frames: u64) -> usize {
+        let mut logic = armed(params);
+        normals(7)
+            .take(frames as usize)
+            .enumerate()
+            .filter(|&(i, z)| {
+                let fired = logic.on_score(i as u64 + 1, 1.0 + sigma * z).is_some();
+                if fired {
+                    // The episode finds the same setting: the optimum is where it was.
+                    logic.on_status(&settled(1.0), i as u64 + 1);
+                }
+                fired
+            })
+            .count()
+    }
+
+    #[test]
+    fn a_noise_aware_tolerance_ignores_a_noisy_steady_score_and_still_catches_a_collapse() {
+        // ±10 % frame to frame, as Fast-R2D2's M_feat at 160x120, against a fixed 15 % over 3.
+        let fixed = TriggerParams {
+            cooldown_frames: 0,
+            ..TriggerParams::default()
+        };
+        let aware = TriggerParams {
+            noise_sigmas: 3.0,
+            ..fixed.clone()
+        };
+        let (fixed_fires, aware_fires) = (
+            false_fires(fixed.clone(), 0.1, 20_000),
+            false_fires(aware.clone(), 0.1, 20_000),
+        );
+        assert!(
+            fixed_fires > 0,
+            "the fixed tolerance never fired: the test proves nothing"
+        );
+        assert_eq!(aware_fires, 0, "fixed fired {fixed_fires} times");
+        // A collapse to half, after steady frames, fires on the third frame as before.
+        let mut logic = armed(aware);
+        for (i, z) in normals(3).take(30).enumerate() {
+            assert_eq!(logic.on_score(i as u64 + 1, 1.0 + 0.1 * z), None);
+        }
+        let sigma = logic.noise_sigma().expect("estimated");
+        assert!((sigma - 0.1).abs() < 0.04, "σ̂ {sigma}");
+        assert_eq!(logic.on_score(31, 0.5), None);
+        assert_eq!(logic.on_score(32, 0.5), None);
+        assert_eq!(logic.on_score(33, 0.5), Some(TriggerReason::Degraded));
+    }
+
+    #[test]
+    fn the_noise_estimate_needs_a_window_and_can_stand_alone() {
+        let error = TriggerParams {
+            noise_sigmas: 3.0,
+            noise_window: 3,
+            ..TriggerParams::default()
+        }
+        .validate()
+        .expect_err("too short");
+        assert!(error.contains("noise_window"), "{error}");
+        let alone = TriggerParams {
+            epsilon_rel: 0.0,
+            noise_sigmas: 3.0,
+            cooldown_frames: 0,
+            ..TriggerParams::default()
+        };
+        assert!(alone.validate().is_ok());
+        let mut logic = armed(alone);
+        for (i, z) in normals(5).take(20).enumerate() {
+            assert_eq!(logic.on_score(i as u64 + 1, 1.0 + 0.02 * z), None);
+        }
+        let fired = (21..24)
+            .map(|seq| logic.on_score(seq, 0.7))
+            .last()
+            .flatten();
+        assert_eq!(fired, Some(TriggerReason::Degraded));
+        let none = TriggerParams {
+            epsilon_rel: 0.0,
+            ..TriggerParams::default()
+        }
+        .validate()
+        .expect_err("nothing enabled");
+        assert!(none.contains("noise_sigmas"), "{none}");
     }
 
     #[test]
