@@ -521,7 +521,7 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
             world.seed,
             world.gait_scale
         );
-        python_tool("evaluate.py", dir, &["--jobs", "2"])?;
+        python_tool("evaluate.py", dir, &["--jobs", "2", "--reuse"])?;
     }
     python_tool("aggregate.py", &out, &[])?;
     eprintln!("report: {}", out.join("report.md").display());
@@ -551,7 +551,8 @@ fn write_run_json(
         "start_m": -defaults.start_before_m,
         "width": args.width,
         "height": args.height,
-        "hfov_deg": defaults.hfov_deg,
+        // Through its decimal text: f32 → f64 would carry the float's binary tail into the JSON.
+        "hfov_deg": defaults.hfov_deg.to_string().parse::<f64>().unwrap_or(defaults.hfov_deg as f64),
         "objective": args.objective,
         "model": args.model,
         "command": std::env::args().collect::<Vec<_>>().join(" "),

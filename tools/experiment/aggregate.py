@@ -238,8 +238,10 @@ def write_report(path, directory, seeds, sensitivity, agg, findings):
         parts.append(f"### {title} by segment\n\n" + table(["configuration", "detector", *tracking.SEGMENTS],
                                                             seg_rows))
     first = os.path.relpath(os.path.join(directory, f"seed-{run['seed']}", "mission.png"), directory)
+    per_seed = ", ".join(f"[seed {s['run']['seed']}](seed-{s['run']['seed']}/report.md)" for s in seeds)
     parts.append(f"## Along the pipe (seed {run['seed']})\n\nM, P and Δt of every configuration:\n\n"
-                 f"![mission]({first})\n\n![visual odometry](vo.png)")
+                 f"![mission]({first})\n\n![visual odometry](vo.png)\n\nEach seed's own report, with its "
+                 f"tables per segment and, for the first seed, the metric study: {per_seed}.")
     if sensitivity:
         head = ["gait scale", "configuration"] + [f"surface l̄, {evaluate.DETECTOR_LABELS[d]}" for d in detectors] \
             + [f"VO failure inside (%), {evaluate.DETECTOR_LABELS[d]}" for d in detectors]

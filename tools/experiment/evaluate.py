@@ -804,6 +804,10 @@ def parse_args(argv):
                    help="track through paused frames too (default: skip them)")
     p.add_argument("--r2d2-width", type=int, default=features.DEFAULT.r2d2_width,
                    help="downsample wider frames to this width before R2D2 (default %(default)s)")
+    p.add_argument("--reuse", action="store_true",
+                   help="take a configuration's numbers from an earlier results.json of this folder when its "
+                        "run.json, options and the mission's frames.csv are unchanged (an interrupted "
+                        "evaluation resumes; the metric study is always recomputed)")
     p.add_argument("--jobs", type=int, default=1,
                    help="worker processes (configurations and study settings run in parallel; default 1)")
     args = p.parse_args(argv)
@@ -813,12 +817,42 @@ def parse_args(argv):
     return args
 
 
+def mission_fingerprint(directory, config):
+    """What an evaluation of a mission depends on besides the options: its frames.csv (size, mtime)."""
+    path = os.path.join(directory, config, "frames.csv")
+    stat = os.stat(path)
+    return {"frames_csv_bytes": stat.st_size, "frames_csv_mtime_ns": stat.st_mtime_ns}
+
+
+def reusable_results(directory, run, settings, inputs):
+    """The configurations of an earlier results.json that were evaluated from the same inputs."""
+    path = os.path.join(directory, "results.json")
+    try:
+        with open(path) as f:
+            earlier = json.load(f)
+    except (OSError, json.JSONDecodeError):
+        return {}
+    if earlier.get("run") != run or earlier.get("options") != settings:
+        return {}
+    return {c: r for c, r in earlier.get("configs", {}).items()
+            if c in inputs and earlier.get("inputs", {}).get(c) == inputs[c]}
+
+
 def evaluate(directory, options):
     run = load_run(directory)
     configs = run["configs"]
     missions = {c: load_mission(directory, c, options.max_frames) for c in configs}
+    settings = {"detectors": options.detectors, "study_detectors": options.study_detectors,
+                "max_frames": options.max_frames, "include_paused": options.include_paused,
+                "settings": dataclasses.asdict(options.settings)}
+    inputs = {c: mission_fingerprint(directory, c) for c in configs}
+    results = reusable_results(directory, run, settings, inputs) if options.reuse else {}
+    if results:
+        progress(f"reusing the numbers of {', '.join(results)} from results.json")
+    todo = [c for c in configs if c not in results]
     task = functools.partial(evaluate_mission, directory, run=run, options=options)
-    results = dict(zip(configs, in_parallel(task, options.jobs, configs, [missions[c] for c in configs])))
+    results.update(zip(todo, in_parallel(task, options.jobs, todo, [missions[c] for c in todo])))
+    results = {c: results[c] for c in configs}
     studies = {name: evaluate_study(directory, name, options) for name, (folder, _, _) in STUDIES.items()
                if os.path.exists(os.path.join(directory, folder, "frames.csv"))}
     findings = (ranking_findings(configs, results, options.detectors, "mean_track_length", "l̄")
@@ -829,9 +863,8 @@ def evaluate(directory, options):
         findings += study_findings(name, study)
     output = {
         "run": run,
-        "options": {"detectors": options.detectors, "study_detectors": options.study_detectors,
-                    "max_frames": options.max_frames, "include_paused": options.include_paused,
-                    "settings": dataclasses.asdict(options.settings)},
+        "options": settings,
+        "inputs": inputs,
         "definitions": DEFINITIONS,
         "paper": PAPER,
         "configs": results,

@@ -337,3 +337,20 @@ def test_the_interval_across_seeds_is_students_t():
     assert aggregate.interval([5.0])["ci95"] is None
     assert aggregate.interval([None])["mean"] is None
     assert aggregate.show(stat, 100, 1) == "200.0 ± 248.4"
+
+
+def test_reuse_takes_unchanged_missions_from_results_json_and_redoes_changed_ones(experiment, monkeypatch):
+    root, _ = experiment
+    options = evaluate.parse_args([str(root), "--reuse", "--study-detectors", "orb"])
+    evaluate.evaluate(str(root), options)
+    evaluated = []
+    real = evaluate.evaluate_mission
+    monkeypatch.setattr(evaluate, "evaluate_mission",
+                        lambda directory, config, mission, **kw: evaluated.append(config)
+                        or real(directory, config, mission, **kw))
+    evaluate.evaluate(str(root), options)
+    assert evaluated == []
+    frames = root / "nighthawk" / "frames.csv"
+    frames.write_text(frames.read_text())  # same rows, a new mtime: the mission counts as changed
+    evaluate.evaluate(str(root), options)
+    assert evaluated == ["nighthawk"]
