@@ -2,13 +2,12 @@
 //! gait scale. All three configurations must run, the report must carry its intervals, visual
 //! odometry, sensitivity table, plots and provenance, and a second run must reuse the recordings.
 
-use std::process::Command;
+use std::path::Path;
+use std::process::{Command, Output};
 
-#[test]
-fn a_short_experiment_runs_every_configuration_and_writes_the_report() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let out = dir.path().join("culvert");
-    let output = Command::new(env!("CARGO_BIN_EXE_nighthawk"))
+/// The CI-sized experiment into `out`, with `extra` arguments.
+fn experiment(out: &Path, extra: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_nighthawk"))
         .args([
             "experiment",
             "culvert",
@@ -16,15 +15,21 @@ fn a_short_experiment_runs_every_configuration_and_writes_the_report() {
             "3,4",
             "--gait-scales",
             "2",
-            "--pipe-length-m",
-            "1",
         ])
-        .args(["--width", "160", "--height", "120", "--speed-m-s", "3"])
-        .args(["--sweep-positions", "2"])
+        .args(["--pipe-length-m", "1", "--width", "160", "--height", "120"])
+        .args(["--speed-m-s", "3"])
+        .args(extra)
         .arg("--out")
-        .arg(&out)
+        .arg(out)
         .output()
-        .expect("experiment runs");
+        .expect("experiment runs")
+}
+
+#[test]
+fn a_short_experiment_runs_every_configuration_and_writes_the_report() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("culvert");
+    let output = experiment(&out, &["--sweep-positions", "2"]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(output.status.success(), "{stderr}");
 
@@ -97,27 +102,7 @@ fn a_short_experiment_runs_every_configuration_and_writes_the_report() {
     assert!(run["commit"].as_str().is_some_and(|c| !c.is_empty()));
 
     // Run again: every recording is reused, none is made anew.
-    let again = Command::new(env!("CARGO_BIN_EXE_nighthawk"))
-        .args([
-            "experiment",
-            "culvert",
-            "--seeds",
-            "3,4",
-            "--gait-scales",
-            "2",
-        ])
-        .args(["--pipe-length-m", "1", "--width", "160", "--height", "120"])
-        .args([
-            "--speed-m-s",
-            "3",
-            "--sweep-positions",
-            "0",
-            "--no-evaluate",
-        ])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .expect("experiment runs again");
+    let again = experiment(&out, &["--sweep-positions", "0", "--no-evaluate"]);
     let stderr = String::from_utf8_lossy(&again.stderr);
     assert!(again.status.success(), "{stderr}");
     assert_eq!(
