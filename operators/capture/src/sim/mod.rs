@@ -106,6 +106,8 @@ pub struct Simulator {
     ground: Tile,
     headwall: Tile,
     ambient: Vec<f32>,
+    /// The ground tile's mean albedo (what the openings show below the horizon).
+    ground_albedo: f64,
     optics: Optics,
     gait: Gait,
     sensor: ScaledSensor,
@@ -225,6 +227,7 @@ impl Simulator {
             ground,
             headwall,
             ambient,
+            ground_albedo,
             optics,
             gait,
             config,
@@ -330,7 +333,7 @@ impl Simulator {
     /// The figures this world derives from its params (what `docs/simulator.md` quotes).
     pub fn derived(&self) -> Derived {
         let config = &self.config;
-        let ground_albedo = self.ground.mean_albedo();
+        let ground_albedo = self.ground_albedo;
         let rms_rate_deg_s = |walking: bool| {
             let mut gait = Gait::new(
                 config.gait.clone(),
@@ -361,9 +364,9 @@ impl Simulator {
                 * (1.0 - physics::WET_DARKENING as f64),
             wet_lobe_amplitude: geometry.wet.amplitude as f64,
             water_f0: geometry.wet.f0 as f64,
-            ground_albedo: ground_albedo as f64,
+            ground_albedo,
             ambient_lx: [1.0, 5.0, 10.0, 20.0, middle]
-                .map(|z| (z, ambient_lx(config, ground_albedo as f64, z))),
+                .map(|z| (z, ambient_lx(config, ground_albedo, z))),
             rms_rate_walking_deg_s: rms_rate_deg_s(true),
             rms_rate_standing_deg_s: rms_rate_deg_s(false),
             max_exposure_us: config.max_exposure_us(),
@@ -504,7 +507,7 @@ impl Simulator {
         let ambient_lx = if mid_z < 0.0 || mid_z > config.pipe_length_m as f64 {
             config.outdoor_lx
         } else {
-            ambient_lx(config, self.ground.mean_albedo() as f64, mid_z) as f32
+            ambient_lx(config, self.ground_albedo, mid_z) as f32
         };
         let info = FrameInfo {
             header: FrameHeader {
