@@ -20,8 +20,12 @@ pub enum Config {
     AeP0,
     /// The camera's auto-exposure, LED at 100 %.
     AeP1,
-    /// NightHawk's closed loop.
+    /// NightHawk's closed loop, pausing the robot to optimise.
     Nighthawk,
+    /// NightHawk optimising on walking frames, never pausing.
+    NighthawkWalking,
+    /// NightHawk pausing, with the motion-aware objective (blur predicted from the gyro).
+    NighthawkMotion,
 }
 
 impl Config {
@@ -30,6 +34,8 @@ impl Config {
             Config::AeP0 => "ae-p0",
             Config::AeP1 => "ae-p1",
             Config::Nighthawk => "nighthawk",
+            Config::NighthawkWalking => "nighthawk-walking",
+            Config::NighthawkMotion => "nighthawk-motion",
         }
     }
 }
@@ -86,6 +92,11 @@ pub struct ExperimentArgs {
     /// Record and sweep only; do not run the Python evaluation.
     #[arg(long)]
     no_evaluate: bool,
+    /// Reuse a complete recording made from the same graph by an earlier commit too, for a run
+    /// that adds configurations to an experiment; the report names the commit of each. Only
+    /// sound while the simulator's frames are unchanged since.
+    #[arg(long)]
+    keep_recordings: bool,
 }
 
 /// One mission's world: its seed and gait scale (1: the default gait).
@@ -168,23 +179,45 @@ fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> Str
                 score(&args.objective, &args.model)
             );
         }
-        Config::Nighthawk => {
+        Config::Nighthawk | Config::NighthawkWalking | Config::NighthawkMotion => {
+            let (mut camera_outputs, mut trigger, mut optimize, mut optimize_inputs) = (
+                "frames".to_owned(),
+                String::new(),
+                String::new(),
+                String::new(),
+            );
+            match config {
+                Config::NighthawkWalking => optimize.push_str(", pause_robot: false"),
+                Config::NighthawkMotion => {
+                    camera_outputs.push_str(", motion");
+                    // Half a second of walking to measure the gait by before the first episode.
+                    trigger.push_str(", startup_after_frames: 15");
+                    let _ = write!(
+                        optimize,
+                        ", motion_blur: {{ hfov_deg: {}, image_width_px: {} }}",
+                        SimConfig::default().hfov_deg,
+                        args.width
+                    );
+                    optimize_inputs.push_str(", motion: camera/motion");
+                }
+                _ => {}
+            }
             let _ = write!(
                 yaml,
                 "  - id: camera
     operator: capture/sim
     params: {{ {camera}, {record}, exposure_us: 2000 }}
     inputs: {{ led: actuate/led, control: actuate/camera_control, robot: optimize/robot }}
-    outputs: [frames]
+    outputs: [{camera_outputs}]
 {}  - id: trigger
     operator: trigger
-    params: {{ epsilon_rel: 0.15, consecutive: 3, cooldown_frames: 15 }}
+    params: {{ epsilon_rel: 0.15, consecutive: 3, cooldown_frames: 15{trigger} }}
     inputs: {{ scores: score/scores, optimum: optimize/optimum }}
     outputs: [events, scores]
   - id: optimize
     operator: optimize
-    params: {{ max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: {FPS}, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000 }}
-    inputs: {{ events: trigger/events, scores: trigger/scores }}
+    params: {{ max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: {FPS}, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000{optimize} }}
+    inputs: {{ events: trigger/events, scores: trigger/scores{optimize_inputs} }}
     outputs: [setpoints, optimum, status, robot]
   - id: actuate
     operator: actuate
@@ -219,7 +252,10 @@ fn run_config(
     let recorded = std::fs::read_to_string(&stamp_path)
         .ok()
         .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok());
-    if recorded.as_ref() == Some(&stamp) && dir.join("frames.csv").exists() {
+    let same = recorded.as_ref().is_some_and(|recorded| {
+        recorded == &stamp || (args.keep_recordings && recorded.get("graph") == stamp.get("graph"))
+    });
+    if same && dir.join("frames.csv").exists() {
         return Ok(true);
     }
     // A stale or partial recording goes: its frames must not mix with the new ones.
@@ -432,7 +468,7 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
         );
     }
     if args.configs.is_empty() {
-        bail!("--configs is empty; choose from ae-p0, ae-p1, nighthawk");
+        bail!("--configs is empty; choose from ae-p0, ae-p1, nighthawk, nighthawk-walking, nighthawk-motion");
     }
     if args.seeds.is_empty() {
         bail!("--seeds is empty; give at least one (the report's intervals need three)");
@@ -497,7 +533,7 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
         let reused = run_config(&args, *world, *config, registry, &dir.join(config.name()))
             .with_context(|| format!("seed {}, configuration {}", world.seed, config.name()))?;
         if reused {
-            eprintln!("  reused the recording made by this commit from the same graph");
+            eprintln!("  reused the recording made from the same graph");
         } else {
             recorded += 1;
         }

@@ -166,6 +166,21 @@ pub struct Score {
     pub latency_us: f64,
 }
 
+/// How the camera moved while a frame was exposed: what a gyro on the camera reads, and the body's
+/// velocity (Spot's odometry, or the simulator's ground truth). The optimiser predicts from it
+/// the motion blur an exposure would cause.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[repr(C)]
+pub struct Motion {
+    /// Sequence number of the frame this sample belongs to.
+    pub frame_seq: u64,
+    pub capture_time_ns: u64,
+    /// Angular velocity in the camera's frame (x right, y up, z along the optical axis), rad/s.
+    pub angular_rate_rad_s: [f64; 3],
+    /// Linear velocity in the camera's frame, m/s.
+    pub velocity_m_s: [f64; 3],
+}
+
 /// Exposure and gain for a camera to apply from its next possible frame on.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
 #[repr(C)]
@@ -372,6 +387,7 @@ pub enum MessageKind {
     LedCommand,
     RobotCommand,
     ParamUpdate,
+    Motion,
 }
 
 impl MessageKind {
@@ -386,6 +402,7 @@ impl MessageKind {
             MessageKind::LedCommand => "LedCommand",
             MessageKind::RobotCommand => "RobotCommand",
             MessageKind::ParamUpdate => "ParamUpdate",
+            MessageKind::Motion => "Motion",
         }
     }
 }
@@ -414,6 +431,7 @@ pub enum Message {
     LedCommand(LedCommand),
     RobotCommand(RobotCommand),
     ParamUpdate(ParamUpdate),
+    Motion(Motion),
 }
 
 macro_rules! wire_messages {
@@ -435,7 +453,8 @@ wire_messages!(
     OptimizerStatus,
     LedCommand,
     RobotCommand,
-    ParamUpdate
+    ParamUpdate,
+    Motion
 );
 
 #[cfg(test)]

@@ -7,8 +7,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use nighthawk_messages::{
-    CameraControl, FrameHeader, LedCommand, Message, MessageKind, OptimizerStatus, ParamUpdate,
-    RobotCommand, Score, Setpoint, TriggerEvent, WireMessage,
+    CameraControl, FrameHeader, LedCommand, Message, MessageKind, Motion, OptimizerStatus,
+    ParamUpdate, RobotCommand, Score, Setpoint, TriggerEvent, WireMessage,
 };
 use tracing::{debug, error, info, info_span, warn};
 
@@ -75,6 +75,7 @@ pub enum OutputPort {
     LedCommand(Output<LedCommand>),
     RobotCommand(Output<RobotCommand>),
     ParamUpdate(Output<ParamUpdate>),
+    Motion(Output<Motion>),
 }
 
 /// An output port type an operator can take from its [`Context`].
@@ -142,7 +143,8 @@ message_outputs!(
     OptimizerStatus,
     LedCommand,
     RobotCommand,
-    ParamUpdate
+    ParamUpdate,
+    Motion
 );
 
 /// What an operator can do with the runtime.
@@ -653,5 +655,6 @@ try_from_message!(
     OptimizerStatus,
     LedCommand,
     RobotCommand,
-    ParamUpdate
+    ParamUpdate,
+    Motion
 );

@@ -26,7 +26,8 @@ T_975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 
 COST_KEYS = (("led_energy_wh", "LED energy (Wh)", 1, 3), ("mean_exposure_ms", "mean Δt (ms)", 1, 2),
              ("mean_led_power", "mean LED power (%)", 100, 1), ("paused_s", "time paused (s)", 1, 1),
              ("duration_s", "mission time (s)", 1, 1), ("episodes", "episodes", 1, 1),
-             ("mean_intensity", "mean grey", 1, 1))
+             ("mean_intensity", "mean grey", 1, 1), ("paused_fraction", "time paused (% of mission)", 100, 1),
+             ("evaluations_per_episode", "evaluations per episode", 1, 1))
 
 
 def interval(values):
@@ -86,7 +87,8 @@ def aggregate(seeds):
     out = {}
     for c in configs:
         results = [s["configs"][c] for s in seeds if c in s["configs"]]
-        entry = {"cost": {key: interval([r[key] for r in results]) for key, *_ in COST_KEYS}, "detectors": {}}
+        entry = {"cost": {key: interval([r.get(key) for r in results]) for key, *_ in COST_KEYS},
+                 "recorded_by": sorted({r.get("recorded_by") or "unknown" for r in results}), "detectors": {}}
         for d in detectors:
             per = {}
             for key in ("mean_track_length", "mean_surface_track_length", "matches_per_frame"):
@@ -202,6 +204,8 @@ def write_report(path, directory, seeds, sensitivity, agg, findings):
                    f"(paused frames left out)"],
         ["detectors", ", ".join(evaluate.DETECTOR_LABELS[d] for d in detectors)],
         ["VO pairs", "consecutive evaluated frames (stride 1) and five apart (stride 5)"],
+        ["recordings made by", "; ".join(f"{c}: {', '.join(f'`{x}`' for x in agg[c]['recorded_by'])}"
+                                         for c in configs)],
     ]) + "\n\nEvery cell is the mean over seeds ± the half-width of its 95 % t interval. Simulator parameters: "
        "`docs/simulator.md` (frozen table) and each seed's `run.json`.")
     paper_row = lambda key, scale=1, digits=2: [  # noqa: E731

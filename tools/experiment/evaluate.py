@@ -453,8 +453,14 @@ def evaluate_study(directory, name, options):
 
 # --- findings: sentences computed from the numbers ----------------------------------------------------------
 
+# NightHawk's own variants, which the paper did not run.
+LABELS = {"nighthawk-walking": "NightHawk, walking mode", "nighthawk-motion": "NightHawk, motion-aware"}
+
+
 def label(config):
-    return f"{PAPER[config]['label']} ({config})" if config in PAPER else config
+    if config in PAPER:
+        return f"{PAPER[config]['label']} ({config})"
+    return f"{LABELS[config]} ({config})" if config in LABELS else config
 
 
 def percent(a, b):
@@ -711,6 +717,11 @@ def summary_table(configs, results, detectors):
         ["LED energy (Wh)"] + [fmt(results[c]["led_energy_wh"], 4) for c in configs],
         ["episodes"] + [results[c]["episodes"] for c in configs],
         ["time paused (s)"] + [fmt(results[c]["paused_s"], 1) for c in configs],
+        ["time paused (% of mission)"] + [fmt(100 * results[c]["paused_fraction"], 1) for c in configs],
+        ["evaluations per episode"] + [fmt(results[c]["evaluations_per_episode"], 1)
+                                       if results[c]["evaluations_per_episode"] is not None else "–"
+                                       for c in configs],
+        ["recorded by commit"] + [results[c]["recorded_by"] or "–" for c in configs],
         ["mean intensity (grey)"] + [fmt(results[c]["mean_intensity"], 1) for c in configs],
         ["median SNR (mean / noise σ)"] + [fmt(results[c]["median_snr"], 1) for c in configs],
         ["frames (evaluated)"] + [f"{results[c]['frames']} ({results[c]['evaluated_frames']})" for c in configs],
@@ -824,6 +835,28 @@ def mission_fingerprint(directory, config):
     return {"frames_csv_bytes": stat.st_size, "frames_csv_mtime_ns": stat.st_mtime_ns}
 
 
+def mission_facts(directory, config, result):
+    """Cheap facts read afresh even when the tracking numbers are reused: the optimiser's evaluations
+    per episode (from the console's summary.json), the fraction of the mission paused, and the commit
+    that recorded the mission (its recording.json)."""
+    facts = {"paused_fraction": result["paused_s"] / result["duration_s"] if result["duration_s"] else 0.0,
+             "evaluations_per_episode": None, "episode_evaluations": [], "recorded_by": None}
+    try:
+        with open(os.path.join(directory, config, "summary.json")) as f:
+            episodes = json.load(f).get("episodes", [])
+        facts["episode_evaluations"] = [int(e["evaluations"]) for e in episodes]
+        if episodes:
+            facts["evaluations_per_episode"] = float(np.mean(facts["episode_evaluations"]))
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError):
+        pass
+    try:
+        with open(os.path.join(directory, config, "recording.json")) as f:
+            facts["recorded_by"] = json.load(f).get("source")
+    except (OSError, json.JSONDecodeError, AttributeError):
+        pass
+    return facts
+
+
 def reusable_results(directory, run, settings, inputs):
     """The configurations of an earlier results.json that were evaluated from the same inputs."""
     path = os.path.join(directory, "results.json")
@@ -832,7 +865,11 @@ def reusable_results(directory, run, settings, inputs):
             earlier = json.load(f)
     except (OSError, json.JSONDecodeError):
         return {}
-    if earlier.get("run") != run or earlier.get("options") != settings:
+    # A run that adds configurations (or is evaluated at a later commit) keeps the numbers of the
+    # missions it did not re-record: each mission's inputs are fingerprinted below.
+    def world(r):
+        return {k: v for k, v in (r or {}).items() if k not in ("configs", "commit", "command")}
+    if world(earlier.get("run")) != world(run) or earlier.get("options") != settings:
         return {}
     return {c: r for c, r in earlier.get("configs", {}).items()
             if c in inputs and earlier.get("inputs", {}).get(c) == inputs[c]}
@@ -852,7 +889,7 @@ def evaluate(directory, options):
     todo = [c for c in configs if c not in results]
     task = functools.partial(evaluate_mission, directory, run=run, options=options)
     results.update(zip(todo, in_parallel(task, options.jobs, todo, [missions[c] for c in todo])))
-    results = {c: results[c] for c in configs}
+    results = {c: {**results[c], **mission_facts(directory, c, results[c])} for c in configs}
     studies = {name: evaluate_study(directory, name, options) for name, (folder, _, _) in STUDIES.items()
                if os.path.exists(os.path.join(directory, folder, "frames.csv"))}
     findings = (ranking_findings(configs, results, options.detectors, "mean_track_length", "l̄")

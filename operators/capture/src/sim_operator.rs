@@ -3,9 +3,9 @@
 
 use std::time::{Duration, Instant};
 
-use nighthawk_messages::{FrameHeader, MessageKind, RobotAction};
+use nighthawk_messages::{FrameHeader, MessageKind, Motion, RobotAction};
 use nighthawk_runtime::{
-    expect_message, Context, Event, FrameOutput, Operator, OperatorError, PortDecl,
+    expect_message, Context, Event, FrameOutput, Operator, OperatorError, Output, PortDecl,
 };
 use tracing::{debug, info, warn};
 
@@ -17,6 +17,7 @@ type Trace = TraceWriter<std::io::BufWriter<std::fs::File>>;
 pub struct SimCamera {
     sim: Simulator,
     output: Option<FrameOutput>,
+    motion: Option<Output<Motion>>,
     lockstep: LockstepClock,
     clock_input: Option<&'static str>,
     last_frame_wall: Instant,
@@ -94,6 +95,15 @@ impl SimCamera {
                 .row(&info, &file, &mask)
                 .map_err(|e| OperatorError::Failed(format!("cannot write the trace: {e}")))?;
         }
+        // Motion first: whoever predicts blur from it has it before the frame's score.
+        if let Some(motion) = &self.motion {
+            motion.send(Motion {
+                frame_seq: info.header.seq,
+                capture_time_ns: info.header.capture_time_ns,
+                angular_rate_rad_s: info.angular_rate_rad_s,
+                velocity_m_s: info.velocity_m_s,
+            })?;
+        }
         loan.send()?;
         self.last_frame_wall = Instant::now();
         if self.clock_input.is_some() {
@@ -149,11 +159,14 @@ impl Operator for SimCamera {
             "lockstep clock: a score of the last frame lets the next one go",
         ),
     ];
-    const OUTPUTS: &'static [PortDecl] = &[PortDecl::required(
-        "frames",
-        MessageKind::Frame,
-        "rendered frames",
-    )];
+    const OUTPUTS: &'static [PortDecl] = &[
+        PortDecl::required("frames", MessageKind::Frame, "rendered frames"),
+        PortDecl::optional(
+            "motion",
+            MessageKind::Motion,
+            "the camera's angular rate and velocity at each frame's mid-exposure (a gyro and odometry)",
+        ),
+    ];
     type Params = SimConfig;
 
     fn new(params: SimConfig, ctx: &mut Context) -> Result<Self, OperatorError> {
@@ -221,6 +234,7 @@ impl Operator for SimCamera {
         Ok(Self {
             sim,
             output: ctx.output::<FrameOutput>("frames")?,
+            motion: ctx.output::<Output<Motion>>("motion")?,
             lockstep: LockstepClock::new(timeout),
             clock_input,
             last_frame_wall: Instant::now(),

@@ -9,8 +9,8 @@
 //! clock a lockstep simulator advances on; real drivers treat a repeated setpoint as a no-op.
 
 use nighthawk_messages::{
-    MessageKind, OptimizerState, OptimizerStatus, ParamUpdate, RobotAction, RobotCommand, Score,
-    Setpoint, TriggerEvent,
+    MessageKind, Motion, OptimizerState, OptimizerStatus, ParamUpdate, RobotAction, RobotCommand,
+    Score, Setpoint, TriggerEvent,
 };
 use nighthawk_runtime::{
     expect_message, Context, Event, Operator, OperatorError, Output, PortDecl,
@@ -19,7 +19,10 @@ use schemars::JsonSchema;
 use serde::Deserialize;
 use tracing::{info, info_span, warn};
 
-use crate::{Acquisition, Bounds, EarlyStop, Optimizer, OptimizerConfig, Point, SearchSpace};
+use crate::{
+    Acquisition, BlurModel, Bounds, EarlyStop, MotionEstimate, Optimizer, OptimizerConfig, Point,
+    SearchSpace,
+};
 
 #[derive(Debug, Clone, Copy, Deserialize, JsonSchema, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
@@ -65,8 +68,14 @@ pub struct EpisodeParams {
     pub early_stop: bool,
     pub early_stop_k: usize,
     pub early_stop_delta: f64,
-    /// Ask the robot to stand still during an episode.
+    /// Ask the robot to stand still during an episode (the paused mode); false: candidates are
+    /// evaluated on walking frames (the walking mode), whose blur the scores then show, and the
+    /// GP's noise term absorbs the scene drifting past during the episode.
     pub pause_robot: bool,
+    /// The motion-aware objective, for the paused mode: each evaluation is discounted by the
+    /// contrast a feature keeps under the blur its exposure would cause at the motion measured
+    /// while walking (`motion` input). Omitted: scores are told as they are.
+    pub motion_blur: Option<MotionBlurParams>,
     /// Setting before the first episode.
     pub initial_led_power: f64,
     pub initial_exposure_us: f64,
@@ -95,10 +104,57 @@ impl Default for EpisodeParams {
             early_stop_k: 5,
             early_stop_delta: 0.01,
             pause_robot: true,
+            motion_blur: None,
             initial_led_power: 0.0,
             initial_exposure_us: 2000.0,
             seed: 1,
         }
+    }
+}
+
+/// How the motion-aware objective sees the camera (see [`BlurModel`]).
+#[derive(Debug, Clone, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct MotionBlurParams {
+    /// The camera's horizontal field of view, degrees.
+    pub hfov_deg: f64,
+    /// Width of the images features are used on (the camera's frames, where tracking and VO
+    /// run), pixels.
+    pub image_width_px: f64,
+    /// Scale (σ) of the features that matter, pixels of those images. An assumption: report
+    /// results with it varied.
+    pub feature_scale_px: f64,
+    /// Typical distance to the scene, metres (the culvert's wall: about its radius to its
+    /// diameter away).
+    pub scene_depth_m: f64,
+    /// Walking frames the RMS motion is taken over.
+    pub window_frames: usize,
+}
+
+impl Default for MotionBlurParams {
+    fn default() -> Self {
+        Self {
+            hfov_deg: 63.7,
+            image_width_px: 640.0,
+            feature_scale_px: 1.0,
+            scene_depth_m: 1.0,
+            window_frames: 60,
+        }
+    }
+}
+
+/// The blur model and what it has measured of the walk.
+struct MotionAware {
+    model: BlurModel,
+    estimate: MotionEstimate,
+    refused: u64,
+}
+
+impl MotionAware {
+    /// The discount for an exposure at the walk's RMS motion (none before any motion arrived).
+    fn retained(&self, exposure_us: f64) -> f64 {
+        let rate = self.estimate.rms_px_s().unwrap_or(0.0);
+        self.model.retained(self.model.blur_px(rate, exposure_us))
     }
 }
 
@@ -136,6 +192,9 @@ struct Episode {
     evaluation: Evaluation,
     frames: u32,
     last: Option<(Point, f64)>,
+    /// Every evaluation's score before the motion discount: the optimum's value is the score
+    /// the trigger will see.
+    raw: Vec<(Point, f64)>,
 }
 
 pub struct EpisodeDriver {
@@ -145,6 +204,7 @@ pub struct EpisodeDriver {
     optimum: Option<Output<OptimizerStatus>>,
     status: Option<Output<OptimizerStatus>>,
     robot: Option<Output<RobotCommand>>,
+    motion: Option<MotionAware>,
     current: Point,
     best_value: f64,
     episode: Option<Episode>,
@@ -263,6 +323,7 @@ impl EpisodeDriver {
             evaluation: Evaluation::new(point, self.params.settle_frames),
             frames: 0,
             last: None,
+            raw: Vec::new(),
         });
         self.publish_status(OptimizerState::Optimizing)
     }
@@ -285,10 +346,19 @@ impl EpisodeDriver {
                         exposure_us = result.best.point.exposure_us,
                         value = result.best.value,
                         reason = result.stop_reason.map_or("stopped", |r| r.as_str()),
+                        walk_px_s = self.motion.as_ref().and_then(|m| m.estimate.rms_px_s()),
+                        blur_retained = self
+                            .motion
+                            .as_ref()
+                            .map(|m| m.retained(result.best.point.exposure_us)),
                         "optimisation episode done"
                     );
                     self.current = result.best.point;
-                    self.best_value = result.best.value;
+                    self.best_value = self
+                        .episode
+                        .as_ref()
+                        .and_then(|e| e.raw.iter().find(|(p, _)| *p == result.best.point))
+                        .map_or(result.best.value, |(_, raw)| *raw);
                 }
                 OptimizerState::Normal
             }
@@ -354,8 +424,13 @@ impl EpisodeDriver {
             let point = evaluation.point;
             return self.send_setpoint(point, score.frame_seq);
         }
-        let value = evaluation.values.iter().sum::<f64>() / evaluation.values.len() as f64;
+        let raw = evaluation.values.iter().sum::<f64>() / evaluation.values.len() as f64;
         let point = evaluation.point;
+        let value = match &self.motion {
+            Some(motion) => raw * motion.retained(point.exposure_us),
+            None => raw,
+        };
+        episode.raw.push((point, raw));
         episode
             .optimizer
             .tell(point, value)
@@ -384,6 +459,13 @@ impl Operator for EpisodeDriver {
     const NAME: &'static str = "optimize";
     const DOC: &'static str = "Episode driver: on a trigger, pauses the robot, runs Bayesian optimisation of LED power and exposure on live frames, applies the best and resumes.";
     const INPUTS: &'static [PortDecl] = &[
+        // First: inputs are drained in this order, and a frame's motion belongs before the
+        // trigger event that its score may cause.
+        PortDecl::optional(
+            "motion",
+            MessageKind::Motion,
+            "the camera's motion (gyro, odometry), for the motion-aware objective",
+        ),
         PortDecl::required("events", MessageKind::TriggerEvent, "requests to optimise"),
         PortDecl::required(
             "scores",
@@ -441,6 +523,30 @@ impl Operator for EpisodeDriver {
                 "frames_per_eval must be ≥ 1".to_owned(),
             ));
         }
+        let motion = match &params.motion_blur {
+            None => None,
+            Some(_) if !params.pause_robot => {
+                return Err(OperatorError::Config(
+                    "motion_blur needs pause_robot: true: walking frames already show their blur, and discounting them again would count it twice".to_owned(),
+                ))
+            }
+            Some(_) if !ctx.is_wired("motion") => {
+                return Err(OperatorError::Config(
+                    "motion_blur needs the motion input wired (capture/sim's motion output, or the robot's gyro and odometry)".to_owned(),
+                ))
+            }
+            Some(blur) => Some(MotionAware {
+                model: BlurModel::new(
+                    blur.hfov_deg,
+                    blur.image_width_px,
+                    blur.feature_scale_px,
+                    blur.scene_depth_m,
+                )
+                .map_err(config_error)?,
+                estimate: MotionEstimate::new(blur.window_frames),
+                refused: 0,
+            }),
+        };
         let current = Point {
             led_power: params
                 .initial_led_power
@@ -457,6 +563,7 @@ impl Operator for EpisodeDriver {
             optimum: ctx.output::<Output<OptimizerStatus>>("optimum")?,
             status: ctx.output::<Output<OptimizerStatus>>("status")?,
             robot: ctx.output::<Output<RobotCommand>>("robot")?,
+            motion,
             params,
             space,
             current,
@@ -487,6 +594,31 @@ impl Operator for EpisodeDriver {
             } => {
                 let score = expect_message::<Score>("scores", data)?;
                 self.on_score(score)
+            }
+            Event::Input {
+                input: "motion",
+                data,
+            } => {
+                let sample = expect_message::<Motion>("motion", data)?;
+                // Only the walk predicts the walk: a paused episode's frames stand still.
+                if self.episode.is_none() {
+                    if let Some(motion) = &mut self.motion {
+                        let rate = motion
+                            .model
+                            .image_rate_px_s(sample.angular_rate_rad_s, sample.velocity_m_s);
+                        if !motion.estimate.push(rate) {
+                            motion.refused += 1;
+                            if motion.refused.is_power_of_two() {
+                                warn!(
+                                    frame = sample.frame_seq,
+                                    refused = motion.refused,
+                                    "motion sample is not finite (a glitching gyro?); left out of the blur estimate"
+                                );
+                            }
+                        }
+                    }
+                }
+                Ok(())
             }
             Event::Input {
                 input: "params",

@@ -97,6 +97,7 @@ mod error;
 mod gp;
 mod kernel;
 mod landscape;
+mod motion;
 mod normal;
 mod optimizer;
 mod protocol;
@@ -108,11 +109,12 @@ mod tests;
 
 pub use acquisition::{expected_improvement, probability_of_improvement, Acquisition};
 #[cfg(feature = "operator")]
-pub use episode::{EpisodeDriver, EpisodeParams};
+pub use episode::{EpisodeDriver, EpisodeParams, MotionBlurParams};
 pub use error::Error;
 pub use gp::{FitOptions, GaussianProcess, Hyperparameters, Prediction};
 pub use kernel::Kernel;
 pub use landscape::GridLandscape;
+pub use motion::{BlurModel, MotionEstimate};
 pub use normal::{cdf as normal_cdf, pdf as normal_pdf};
 pub use optimizer::{
     DeltaMode, EarlyStop, Observation, OptimizationResult, Optimizer, OptimizerConfig,

@@ -82,7 +82,11 @@ impl Default for R2d2Config {
 /// SNR² / (SNR² + half²): 1 for a clean frame, ½ at `half`, → 0 for pure noise.
 pub fn snr_weight(snr: f64, half: f64) -> f64 {
     let snr2 = snr * snr;
-    if snr2 + half * half > 0.0 {
+    // A noiseless frame (a near-black one quantised to a few flat levels) has an infinite SNR:
+    // ∞/∞ would be a NaN that leaves the frame unscored.
+    if snr2.is_infinite() {
+        1.0
+    } else if snr2 + half * half > 0.0 {
         snr2 / (snr2 + half * half)
     } else {
         0.0
@@ -499,5 +503,10 @@ mod tests {
             "at SNR = guard_snr half the keypoints count"
         );
         assert!(maps.utility(&guarded, 0.0).value == 0.0);
+        assert_eq!(
+            maps.utility(&guarded, f64::INFINITY).value,
+            1e6 / 10.0,
+            "a noiseless frame keeps all its keypoints"
+        );
     }
 }

@@ -42,8 +42,11 @@ pub struct TriggerParams {
     pub cooldown_frames: u64,
     /// Fraction of the tolerance a score must recover by to break a streak (0: any non-violating frame).
     pub hysteresis: f64,
-    /// Fire once when the first score arrives.
+    /// Fire once when the first score arrives (after `startup_after_frames`).
     pub fire_at_startup: bool,
+    /// Scores to let pass before the start-up episode: a motion-aware optimiser needs some
+    /// walking to measure the motion by.
+    pub startup_after_frames: u32,
     /// Frames averaged after an episode to measure the reference M* at the applied setting
     /// (0: take the optimiser's best observed value). The best of 20 noisy evaluations sits
     /// above what the setting gives on average, and would fire the trigger again at once.
@@ -64,6 +67,7 @@ impl Default for TriggerParams {
             cooldown_frames: 15,
             hysteresis: 0.0,
             fire_at_startup: true,
+            startup_after_frames: 0,
             reference_frames: 5,
             noise_sigmas: 0.0,
             noise_window: 30,
@@ -120,6 +124,8 @@ pub struct TriggerLogic {
     waiting_for_episode: bool,
     quiet_until_seq: u64,
     started: bool,
+    /// Scores seen before the start-up episode.
+    before_start: u32,
     /// Scores collected for the reference after an episode.
     measuring: Option<Vec<f64>>,
     /// The last scores outside episodes, for the noise estimate.
@@ -135,6 +141,7 @@ impl TriggerLogic {
             waiting_for_episode: false,
             quiet_until_seq: 0,
             started: false,
+            before_start: 0,
             measuring: None,
             recent: std::collections::VecDeque::new(),
         }
@@ -226,6 +233,10 @@ impl TriggerLogic {
             return None;
         }
         if !self.started {
+            if self.before_start < self.params.startup_after_frames {
+                self.before_start += 1;
+                return None;
+            }
             self.started = true;
             if self.params.fire_at_startup {
                 self.waiting_for_episode = true;
@@ -544,6 +555,19 @@ mod tests {
         .validate()
         .expect_err("nothing enabled");
         assert!(none.contains("noise_sigmas"), "{none}");
+    }
+
+    #[test]
+    fn the_startup_episode_can_wait_for_some_walking() {
+        let mut logic = TriggerLogic::new(TriggerParams {
+            startup_after_frames: 3,
+            ..TriggerParams::default()
+        });
+        for seq in 0..3 {
+            assert_eq!(logic.on_score(seq, 1.0), None);
+        }
+        assert_eq!(logic.on_score(3, 1.0), Some(TriggerReason::Startup));
+        assert_eq!(logic.on_score(4, 1.0), None);
     }
 
     #[test]

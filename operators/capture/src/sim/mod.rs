@@ -71,6 +71,8 @@ pub struct FrameInfo {
     pub pose: Pose,
     /// Its angular velocity then, in the camera's frame (what a gyro on it reads), rad/s.
     pub angular_rate_rad_s: [f64; 3],
+    /// Its linear velocity then, in the camera's frame, m/s.
+    pub velocity_m_s: [f64; 3],
     /// Daylight's illuminance on the wall beside the camera (outside: on the ground), lx.
     pub ambient_lx: f32,
     /// Mean output value, 0..255.
@@ -525,6 +527,7 @@ impl Simulator {
             position_m: mid_z as f32,
             pose,
             angular_rate_rad_s: self.gait.angular_rate_rad_s(mid_t),
+            velocity_m_s: self.gait.velocity_m_s(mid_t),
             ambient_lx,
             mean_intensity,
             paused: !self.gait.walking(),

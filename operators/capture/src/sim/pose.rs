@@ -290,6 +290,16 @@ impl Gait {
             0.5 * (w(1, 0) - w(0, 1)),
         ]
     }
+
+    /// Linear velocity of the camera centre at `t_s` in the camera's frame (what odometry
+    /// rotated into the camera reports), m/s, by central differences.
+    pub fn velocity_m_s(&self, t_s: f64) -> [f64; 3] {
+        let h = 1e-4;
+        let (before, after, now) = (self.pose(t_s - h), self.pose(t_s + h), self.pose(t_s));
+        let world: [f64; 3] =
+            std::array::from_fn(|k| (after.position_m[k] - before.position_m[k]) / (2.0 * h));
+        std::array::from_fn(|i| (0..3).map(|k| now.axes[i][k] * world[k]).sum())
+    }
 }
 
 /// The angle of the rotation from one pose's orientation to another's, radians.
@@ -382,5 +392,23 @@ mod tests {
         assert_eq!(a.axes, b.axes);
         assert!((b.position_m[2] - a.position_m[2] - 0.2).abs() < 1e-9);
         assert_eq!(g.angular_rate_rad_s(1.2), [0.0; 3]);
+    }
+
+    #[test]
+    fn the_reported_velocity_is_the_walk_seen_from_the_camera() {
+        let g = gait(GaitConfig::default());
+        let pose = g.pose(2.0);
+        let v = g.velocity_m_s(2.0);
+        let speed = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        // 0.4 m/s forward, plus the bob and sway's few cm/s.
+        assert!((speed - 0.4).abs() < 0.08, "{speed}");
+        // Mostly along the optical axis, which points 8° down from the pipe's axis.
+        assert!(v[2] / speed > 0.95, "{v:?}");
+        let world_z: f64 = (0..3).map(|i| pose.axes[i][2] * v[i]).sum();
+        assert!((world_z - 0.4).abs() < 1e-6, "{world_z}");
+        let mut standing = gait(GaitConfig::default());
+        standing.command(false, 1.0);
+        let v = standing.velocity_m_s(3.0);
+        assert!(v.iter().all(|x| x.abs() < 1e-3), "{v:?}");
     }
 }
