@@ -106,6 +106,8 @@ fn registry() -> Registry {
         .register::<nighthawk_optimize::EpisodeDriver>()
         .register::<nighthawk_actuate::Actuate>()
         .register::<nighthawk_report::Console>()
+        .register::<nighthawk_foxglove::FoxgloveLive>()
+        .register::<nighthawk_foxglove::McapRecorder>()
         .register::<nighthawk_bridge::Bridge>();
     registry
 }

@@ -21,7 +21,9 @@ pub enum Metric {
 
 #[derive(clap::Args)]
 pub struct ScoreArgs {
-    /// Image files: PNG, JPEG or TIFF, 8- or 16-bit, grey or colour.
+    /// Image files (PNG, JPEG or TIFF, 8- or 16-bit, grey or colour), or recordings: an MCAP file
+    /// from record/mcap or a frames.csv, each of whose frames is scored (as `FILE#INDEX`, with
+    /// the exposure, gain and LED power it was taken with).
     #[arg(required = true)]
     images: Vec<PathBuf>,
     /// Metrics to compute (repeat or comma-separate); default: all.
@@ -54,10 +56,77 @@ fn parse_size(text: &str) -> Result<(usize, usize)> {
     }
 }
 
+/// One thing to score: an image file, or a recorded frame.
+enum Input {
+    File(PathBuf),
+    Recorded {
+        label: String,
+        entry: nighthawk_capture::replay::Entry,
+    },
+}
+
+impl Input {
+    fn label(&self) -> String {
+        match self {
+            Input::File(path) => path.display().to_string(),
+            Input::Recorded { label, .. } => label.clone(),
+        }
+    }
+
+    fn load(&self, size: Option<(usize, usize)>) -> Result<(usize, usize, Vec<u8>)> {
+        match self {
+            Input::File(path) => load_grey(path, size),
+            Input::Recorded { label, entry } => {
+                let grey = entry
+                    .image
+                    .load()
+                    .with_context(|| format!("cannot read frame {label}"))?;
+                resize_grey(image::DynamicImage::ImageLuma8(grey), size, label)
+            }
+        }
+    }
+}
+
+fn is_recording(path: &std::path::Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap") || e.eq_ignore_ascii_case("csv"))
+}
+
+/// The arguments with every recording expanded into its frames.
+fn inputs(paths: &[PathBuf]) -> Result<Vec<Input>> {
+    let mut inputs = Vec::new();
+    for path in paths {
+        if !is_recording(path) {
+            inputs.push(Input::File(path.clone()));
+            continue;
+        }
+        let entries = nighthawk_capture::replay::list(path)
+            .with_context(|| format!("cannot read the recording {}", path.display()))?;
+        inputs.extend(
+            entries
+                .into_iter()
+                .enumerate()
+                .map(|(index, entry)| Input::Recorded {
+                    label: format!("{}#{index}", path.display()),
+                    entry,
+                }),
+        );
+    }
+    Ok(inputs)
+}
+
 /// Loads any supported image as 8-bit grey at `size` (or its own size).
 fn load_grey(path: &PathBuf, size: Option<(usize, usize)>) -> Result<(usize, usize, Vec<u8>)> {
     let image =
         image::open(path).with_context(|| format!("cannot read image {}", path.display()))?;
+    resize_grey(image, size, &path.display().to_string())
+}
+
+fn resize_grey(
+    image: image::DynamicImage,
+    size: Option<(usize, usize)>,
+    label: &str,
+) -> Result<(usize, usize, Vec<u8>)> {
     let (width, height) = (image.width() as usize, image.height() as usize);
     // 16-bit inputs keep their precision until the resize; everything else goes through 8-bit.
     let (bytes, format) = match &image {
@@ -75,12 +144,8 @@ fn load_grey(path: &PathBuf, size: Option<(usize, usize)>) -> Result<(usize, usi
         other => (other.to_rgb8().into_raw(), PixelFormat::Rgb8),
     };
     let (out_width, out_height) = size.unwrap_or((width, height));
-    let resizer = Resizer::new(width, height, out_width, out_height).with_context(|| {
-        format!(
-            "cannot resize {} to {out_width}x{out_height}",
-            path.display()
-        )
-    })?;
+    let resizer = Resizer::new(width, height, out_width, out_height)
+        .with_context(|| format!("cannot resize {label} to {out_width}x{out_height}"))?;
     let mut grey = vec![0u8; out_width * out_height];
     resizer.gray(&bytes, width * format.bytes_per_pixel(), format, &mut grey)?;
     Ok((out_width, out_height, grey))
@@ -148,22 +213,24 @@ pub fn run(args: ScoreArgs) -> Result<()> {
         }
         println!("{header}");
     }
-    for path in &args.images {
-        let (width, height, grey) = load_grey(path, size)?;
+    for input in inputs(&args.images)? {
+        let (width, height, grey) = input.load(size)?;
         let image = GrayImage::new(width, height, width, &grey)?;
+        let label = input.label();
         let mut json = serde_json::Map::new();
-        json.insert("image".into(), path.display().to_string().into());
+        json.insert("image".into(), label.clone().into());
         json.insert("width".into(), width.into());
         json.insert("height".into(), height.into());
-        let mut row = format!(
-            "{:<40} {:>9}",
-            path.display().to_string(),
-            format!("{width}x{height}")
-        );
+        if let Input::Recorded { entry, .. } = &input {
+            json.insert("exposure_us".into(), entry.exposure_us.into());
+            json.insert("gain_db".into(), entry.gain_db.into());
+            json.insert("led_power".into(), entry.led_power.into());
+        }
+        let mut row = format!("{label:<40} {:>9}", format!("{width}x{height}"));
         if let Some(r2d2) = &mut r2d2 {
             let all = r2d2
                 .objectives(&image)
-                .with_context(|| format!("R2D2 on {}", path.display()))?;
+                .with_context(|| format!("R2D2 on {label}"))?;
             let values = [
                 all.m_feat.value,
                 all.m_feat.mean_repeatability,
@@ -180,7 +247,7 @@ pub fn run(args: ScoreArgs) -> Result<()> {
         for (label, scorer) in &mut scorers {
             let utility = scorer
                 .score(&image)
-                .with_context(|| format!("{} on {}", scorer.name(), path.display()))?;
+                .with_context(|| format!("{} on {label}", scorer.name()))?;
             json.insert((*label).into(), utility.value.into());
             row.push_str(&format!(" {:>14.6}", utility.value));
         }

@@ -7,6 +7,7 @@
 //! must never be trusted to be a valid Rust enum discriminant.
 
 use iceoryx2::prelude::ZeroCopySend;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Largest frame the transport is sized for: 1920x1200 RGB8.
@@ -94,7 +95,7 @@ impl TryFrom<u32> for PixelFormat {
 ///
 /// `exposure_us`, `gain_db` and `led_power` are the values *in effect while the frame was
 /// exposed*, not the last ones requested: the optimiser matches scores to its asks by them.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, JsonSchema)]
 #[repr(C)]
 pub struct FrameHeader {
     pub seq: u64,
@@ -146,7 +147,7 @@ impl FrameHeader {
 }
 
 /// The image utility of one frame, with the settings that frame was exposed with.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default, JsonSchema)]
 #[repr(C)]
 pub struct Score {
     /// Sequence number of the scored frame.
@@ -169,7 +170,7 @@ pub struct Score {
 /// How the camera moved while a frame was exposed: what a gyro on the camera reads, and the body's
 /// velocity (Spot's odometry, or the simulator's ground truth). The optimiser predicts from it
 /// the motion blur an exposure would cause.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default, JsonSchema)]
 #[repr(C)]
 pub struct Motion {
     /// Sequence number of the frame this sample belongs to.
@@ -182,7 +183,7 @@ pub struct Motion {
 }
 
 /// Exposure and gain for a camera to apply from its next possible frame on.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default, JsonSchema)]
 #[repr(C)]
 pub struct CameraControl {
     pub seq: u64,
@@ -197,7 +198,7 @@ pub struct CameraControl {
 }
 
 /// A joint LED + camera setting asked for by the optimiser.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default, JsonSchema)]
 #[repr(C)]
 pub struct Setpoint {
     pub seq: u64,
@@ -210,7 +211,7 @@ pub struct Setpoint {
 }
 
 /// LED power for a light driver that listens on a port (the simulated LED, a Zenoh LED node).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default, JsonSchema)]
 #[repr(C)]
 pub struct LedCommand {
     pub seq: u64,
@@ -230,7 +231,7 @@ pub enum RobotAction {
 
 code_enum!(RobotAction, Pause, Resume);
 
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default, JsonSchema)]
 #[repr(C)]
 pub struct RobotCommand {
     pub seq: u64,
@@ -253,7 +254,7 @@ pub enum TriggerReason {
 code_enum!(TriggerReason, Startup, Degraded, Command);
 
 /// A request to (re-)optimise.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default, JsonSchema)]
 #[repr(C)]
 pub struct TriggerEvent {
     pub seq: u64,
@@ -280,7 +281,7 @@ pub enum OptimizerState {
 code_enum!(OptimizerState, Normal, Optimizing, Aborted);
 
 /// Progress of an optimisation episode, or the optimum it settled on.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default, JsonSchema)]
 #[repr(C)]
 pub struct OptimizerStatus {
     pub episode: u64,
@@ -303,7 +304,7 @@ pub struct OptimizerStatus {
 
 /// A change of the loop's tuning at run time (the Zenoh bridge's `cmd/params`). Fields left
 /// as they are: NaN for the tolerances, 0 for the counts.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, JsonSchema)]
 #[repr(C)]
 pub struct ParamUpdate {
     pub seq: u64,
@@ -371,6 +372,16 @@ impl ParamUpdate {
         }
         Ok(())
     }
+}
+
+/// Topics of a NightHawk MCAP recording that its replay reads back (`record/mcap` writes them,
+/// `capture/replay` plays them).
+pub mod recording {
+    /// The frames, as `foxglove.RawImage` (or `foxglove.CompressedImage`, PNG).
+    pub const IMAGE_TOPIC: &str = "/camera/image";
+    /// Each frame's [`FrameHeader`](crate::FrameHeader) as JSON, logged at the same time as its
+    /// image: the exposure, gain and LED power the frame was taken with.
+    pub const HEADER_TOPIC: &str = "/camera/header";
 }
 
 /// Every fixed-size message kind an operator port can carry, so a graph can be type-checked

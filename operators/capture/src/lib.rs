@@ -2,6 +2,7 @@
 //! recorded frames; hardware cameras live in `hw-bridge/`.
 
 mod lockstep;
+mod mcap_recording;
 pub mod replay;
 mod replay_operator;
 pub mod sim;

@@ -1,6 +1,6 @@
 //! What `capture/replay` plays: a folder of images in name order, or a NightHawk recording — the
 //! `frames.csv` that `capture/sim`'s `trace` + `record_frames` (or `nighthawk sim --out`) write,
-//! whose rows say how each saved frame was exposed and lit.
+//! whose rows say how each saved frame was exposed and lit, or an MCAP file from `record/mcap`.
 
 use std::path::{Path, PathBuf};
 
@@ -11,8 +11,8 @@ const IMAGE_EXTENSIONS: &[&str] = &["png", "jpg", "jpeg", "tif", "tiff"];
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
     #[error(
-        "replay path {0} does not exist: set `path` to a folder of PNG/JPEG/TIFF images or to a \
-         recording's frames.csv"
+        "replay path {0} does not exist: set `path` to a folder of PNG/JPEG/TIFF images, a \
+         recording's frames.csv or an MCAP file from record/mcap"
     )]
     Missing(PathBuf),
     #[error("cannot read {path}: {source}")]
@@ -44,24 +44,48 @@ pub enum ReplayError {
     },
     #[error("cannot decode image {path}: {reason}")]
     Decode { path: PathBuf, reason: String },
+    #[error("MCAP recording {path}: {reason}")]
+    Mcap { path: PathBuf, reason: String },
+}
+
+/// Where a frame's pixels are.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Image {
+    /// An image file, decoded when played.
+    File(PathBuf),
+    /// Pixels read from a recording already.
+    Pixels(std::sync::Arc<image::GrayImage>),
+}
+
+impl Image {
+    /// The frame as 8-bit grey.
+    pub fn load(&self) -> Result<image::GrayImage, ReplayError> {
+        match self {
+            Image::File(path) => decode_mono8(path),
+            Image::Pixels(pixels) => Ok(pixels.as_ref().clone()),
+        }
+    }
 }
 
 /// One frame to play, with what the recording says about how it was taken (`None`: not recorded).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Entry {
-    pub image: PathBuf,
+    pub image: Image,
     pub exposure_us: Option<f64>,
     pub gain_db: Option<f32>,
     pub led_power: Option<f32>,
+    /// When the frame was captured, on the recording's clock, ns.
+    pub capture_time_ns: Option<u64>,
 }
 
 impl Entry {
     fn image_only(image: PathBuf) -> Self {
         Self {
-            image,
+            image: Image::File(image),
             exposure_us: None,
             gain_db: None,
             led_power: None,
+            capture_time_ns: None,
         }
     }
 }
@@ -71,6 +95,12 @@ impl Entry {
 pub fn list(path: &Path) -> Result<Vec<Entry>, ReplayError> {
     if !path.exists() {
         return Err(ReplayError::Missing(path.to_path_buf()));
+    }
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
+    {
+        return crate::mcap_recording::read(path);
     }
     let csv = if path.is_dir() {
         let csv = path.join(RECORDING);
@@ -181,10 +211,11 @@ pub fn read_recording(csv: &Path, text: &str) -> Result<Vec<Entry>, ReplayError>
             });
         }
         entries.push(Entry {
-            image,
+            image: Image::File(image),
             exposure_us: number(exposure)?,
             gain_db: number(gain)?.map(|v| v as f32),
             led_power: number(led)?.map(|v| v as f32),
+            capture_time_ns: None,
         });
     }
     if entries.is_empty() {
@@ -236,9 +267,10 @@ mod tests {
             .into_iter()
             .map(|entry| {
                 assert_eq!(entry.exposure_us, None);
-                entry
-                    .image
-                    .file_name()
+                let Image::File(path) = entry.image else {
+                    panic!("a folder lists files")
+                };
+                path.file_name()
                     .expect("name")
                     .to_string_lossy()
                     .into_owned()
@@ -337,10 +369,7 @@ mod tests {
                 f64::from(header.gain_db),
                 0.05
             ));
-            assert_eq!(
-                decode_mono8(&entry.image).expect("decodes").as_raw(),
-                pixels
-            );
+            assert_eq!(entry.image.load().expect("decodes").as_raw(), pixels);
         }
     }
 

@@ -28,11 +28,16 @@ fn default_lockstep_timeout_ms() -> u64 {
 #[serde(deny_unknown_fields)]
 pub struct ReplayParams {
     /// A folder of PNG/JPEG/TIFF images, played in name order; or a recording: the frames.csv
-    /// written by capture/sim's `trace` + `record_frames` or `nighthawk sim --out`, or its folder.
+    /// written by capture/sim's `trace` + `record_frames` or `nighthawk sim --out`, or its folder;
+    /// or an `.mcap` file written by record/mcap.
     pub path: PathBuf,
     /// Frames per second on the wall clock, when `advance` is not wired.
     #[serde(default = "default_fps")]
     pub fps: f32,
+    /// Play at the rate the frames were captured (their recorded capture times, as an MCAP
+    /// recording has them) instead of `fps`, when `advance` is not wired.
+    #[serde(default)]
+    pub recorded_rate: bool,
     /// Start again after the last frame instead of stopping the graph.
     #[serde(default, rename = "loop")]
     pub repeat: bool,
@@ -59,9 +64,25 @@ pub struct ReplayCamera {
     /// Set when `advance` is wired.
     lockstep: Option<LockstepClock>,
     finished: bool,
+    /// Wall time and recorded time of the first frame of this pass, for `recorded_rate`.
+    pass_start: Option<(std::time::Instant, u64)>,
 }
 
 impl ReplayCamera {
+    /// Whether the next frame's recorded time has come (`recorded_rate`).
+    fn due(&mut self) -> bool {
+        let Some(recorded_ns) = self.entries.get(self.next).and_then(|e| e.capture_time_ns) else {
+            return true;
+        };
+        if self.next == 0 {
+            self.pass_start = None;
+        }
+        let (wall, first_ns) = *self
+            .pass_start
+            .get_or_insert((std::time::Instant::now(), recorded_ns));
+        wall.elapsed().as_nanos() as u64 >= recorded_ns.saturating_sub(first_ns)
+    }
+
     fn publish(&mut self, ctx: &mut Context) -> Result<(), OperatorError> {
         if self.finished {
             return Ok(());
@@ -76,11 +97,14 @@ impl ReplayCamera {
             self.next = 0;
         }
         let entry = &self.entries[self.next];
-        let image = replay::decode_mono8(&entry.image)
+        let image = entry
+            .image
+            .load()
             .map_err(|error| OperatorError::Failed(error.to_string()))?;
         let header = FrameHeader {
             seq: self.seq,
-            capture_time_ns: monotonic_ns(),
+            // The recorded time where there is one: a replayed mission keeps its timeline.
+            capture_time_ns: entry.capture_time_ns.unwrap_or_else(monotonic_ns),
             width: image.width(),
             height: image.height(),
             stride_bytes: image.width(),
@@ -109,7 +133,7 @@ impl ReplayCamera {
 
 impl Operator for ReplayCamera {
     const NAME: &'static str = "capture/replay";
-    const DOC: &'static str = "Plays a folder of images or a NightHawk recording (frames.csv with per-frame exposure, gain and LED power) as a mono8 camera.";
+    const DOC: &'static str = "Plays a folder of images, a NightHawk recording (frames.csv with per-frame exposure, gain and LED power) or an MCAP file from record/mcap as a mono8 camera, in lockstep, at `fps` or at the recorded rate.";
     const INPUTS: &'static [PortDecl] = &[PortDecl::optional(
         "advance",
         MessageKind::Score,
@@ -132,7 +156,7 @@ impl Operator for ReplayCamera {
         let config = |error: replay::ReplayError| OperatorError::Config(error.to_string());
         let entries = replay::list(&params.path).map_err(config)?;
         // An unreadable first frame is found now, not when the graph is already running.
-        replay::decode_mono8(&entries[0].image).map_err(config)?;
+        entries[0].image.load().map_err(config)?;
         let output = ctx.output::<FrameOutput>("frames")?.ok_or_else(|| {
             OperatorError::Config("list `frames` in the node's `outputs:`".to_owned())
         })?;
@@ -140,6 +164,8 @@ impl Operator for ReplayCamera {
         let timeout = Duration::from_millis(params.lockstep_timeout_ms.max(1));
         ctx.set_timer(Some(if lockstep {
             timeout / 4
+        } else if params.recorded_rate {
+            Duration::from_millis(1)
         } else {
             nighthawk_runtime::period_of("fps", f64::from(params.fps))?
         }));
@@ -158,6 +184,7 @@ impl Operator for ReplayCamera {
             output,
             lockstep: lockstep.then(|| LockstepClock::new(timeout)),
             finished: false,
+            pass_start: None,
         })
     }
 
@@ -165,6 +192,9 @@ impl Operator for ReplayCamera {
         match event {
             Event::Timer => {
                 let Some(clock) = &mut self.lockstep else {
+                    if self.params.recorded_rate && !self.due() {
+                        return Ok(());
+                    }
                     return self.publish(ctx);
                 };
                 if self.seq == 0 {
