@@ -9,6 +9,11 @@
 # on this machine), and takes `cmd/optimize` / `cmd/params` (`nighthawk command`) into the trigger
 # and the optimiser. To reach it from another machine, use mutual TLS: examples/culvert-secure.yaml.
 #
+# Foxglove: `live` serves the loop on ws://127.0.0.1:8765 (Foxglove: Open connection → Foxglove
+# WebSocket; layout docs/foxglove-layout.json), and `record` writes the mission to
+# results/missions/mission-<unix seconds>.mcap (Foxglove: Open local file), which capture/replay
+# plays and `nighthawk score` re-scores. Both take the 160x120 frames the score sees.
+#
 # Lockstep: the simulator renders the next frame once actuate has answered the last one, so the
 # same seed gives the same mission, frame for frame. `nighthawk operators` documents every param.
 name: culvert
@@ -31,7 +36,7 @@ nodes:
     # guarded: R2D2 keypoints discounted by the frame's SNR (README, "Choosing the objective");
     # `objective: mfeat` reproduces the paper.
     params: { model: faster2d2, objective: guarded, threads: 1 }
-    inputs: { frames: small/frames }
+    inputs: { frames: { source: small/frames, queue: lossless } }
     outputs: [scores]
   - id: trigger
     operator: trigger
@@ -61,5 +66,28 @@ nodes:
       status: optimize/status
       optimum: optimize/optimum
       applied: actuate/applied
-      preview: small/frames
+      preview: { source: small/frames, queue: lossless }
     outputs: [optimize, params]
+  - id: record
+    operator: record/mcap
+    # Every frame the score sees, lossless; zstd chunks of 1 MiB, a new file past 1 GiB.
+    params: { path: results/missions/, max_file_bytes: 1073741824 }
+    inputs:
+      frames: { source: small/frames, queue: lossless }
+      scores: score/scores
+      status: optimize/status
+      optimum: optimize/optimum
+      setpoints: optimize/setpoints
+      events: trigger/events
+      robot: optimize/robot
+  - id: live
+    operator: report/foxglove
+    params: { port: 8765 }
+    inputs:
+      frames: { source: small/frames, queue: lossless }
+      scores: score/scores
+      status: optimize/status
+      optimum: optimize/optimum
+      setpoints: optimize/setpoints
+      events: trigger/events
+      robot: optimize/robot

@@ -23,6 +23,13 @@ pub enum Which {
         #[arg(long, default_value_t = 500)]
         frames: usize,
     },
+    /// What record/mcap and report/foxglove (with a slow client) add to a live 640x480 mono8
+    /// camera at 30 fps: CPU, frames recorded, late frames.
+    Record {
+        /// Seconds per graph.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+    },
     /// Simulator render speed at 640x480 Mono8, with and without motion blur.
     Sim {
         /// Frames per measurement.
@@ -1199,6 +1206,7 @@ pub fn run(which: Which) -> Result<()> {
         }
         Which::ScorePeer { model, threads } => serve_score(&model, threads),
         Which::Sim { frames } => bench_sim(frames),
+        Which::Record { seconds } => crate::bench_record::bench_record(seconds),
         Which::TransportPeer {
             service,
             frames,

@@ -11,6 +11,7 @@ use nighthawk_runtime::{
 };
 
 mod bench;
+mod bench_record;
 mod experiment_cmd;
 mod remote_cmd;
 mod score_cmd;

@@ -96,8 +96,10 @@ impl Operator for FoxgloveLive {
                     messages = counts.messages,
                     "Foxglove server stopping"
                 );
+                // Dropping the shutdown handle aborts the client tasks at once: a slow client
+                // must not hold the graph's shutdown either.
                 if let Some(server) = self.server.take() {
-                    server.stop().wait_blocking();
+                    drop(server.stop());
                 }
                 Ok(())
             }
