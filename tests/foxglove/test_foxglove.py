@@ -138,6 +138,23 @@ def test_a_recording_reads_back_replays_and_rescores_to_the_live_scores(tmp_path
     assert counts["/nighthawk/optimum"] >= 1 and counts["/nighthawk/robot"] >= 2
     assert summary.statistics.chunk_count > 3, "small chunks, many of them"
 
+    # The shipped layout names only topics and fields the recording has.
+    layout = json.loads((ROOT / "docs" / "foxglove-layout.json").read_text())
+    with open(recording, "rb") as f:
+        first = {}
+        for schema, channel, message in make_reader(f).iter_messages():
+            if channel.message_encoding == "json":
+                first.setdefault(channel.topic, json.loads(message.data))
+    for panel, config in layout["configById"].items():
+        paths = [p["value"] for p in config.get("paths", [])]
+        paths += [config[k] for k in ("topicPath",) if k in config]
+        paths += [config["imageMode"]["imageTopic"]] if "imageMode" in config else []
+        for path in paths:
+            topic, _, field = path.partition(".")
+            assert topic in schemas, f"{panel}: {topic} is not recorded"
+            if field:
+                assert field in first[topic], f"{panel}: {topic} has no field {field}"
+
     # Replayed in lockstep through the same scorer: the same scores, frame for frame.
     replay = tmp_path / "replay.yaml"
     replay.write_text(f"""name: replay-{os.getpid()}
