@@ -19,6 +19,8 @@ use nighthawk_optimize::{
 const SEEDS: u64 = 20;
 /// Evaluation budget of the evaluations-to-1 % runs (the same in skopt_compare.py).
 const BUDGET: usize = 30;
+/// The default graph's evaluations per episode (dataflow.yaml's max_evaluations).
+const EPISODE_BUDGET: usize = 15;
 const TOLERANCE: f64 = 0.01;
 const SIZES: [usize; 5] = [5, 10, 20, 40, 80];
 const LANDSCAPE: &str = concat!(
@@ -266,8 +268,8 @@ fn main() {
     let mut objectives = vec![branin_objective("branin", [0.0, 0.0], 1.0, 0.0)];
     objectives.extend(landscape_objective());
     println!("\n## Evaluations to within 1 % of the optimum ({SEEDS} seeds, budget {BUDGET}, misses count as {})", BUDGET + 1);
-    println!("| objective | median | IQR | reached | skopt median | skopt IQR | skopt reached |");
-    println!("|---|---|---|---|---|---|---|");
+    println!("| objective | median | IQR | reached | within {EPISODE_BUDGET} | skopt median | skopt IQR | skopt reached |");
+    println!("|---|---|---|---|---|---|---|---|");
     for objective in &objectives {
         let hits: Vec<Option<usize>> = (0..SEEDS)
             .map(|seed| run(objective, config(objective, seed, BUDGET)).0)
@@ -281,8 +283,12 @@ fn main() {
             ),
             _ => "– | – | –".to_string(),
         };
+        let within_episode = hits
+            .iter()
+            .filter(|h| h.is_some_and(|h| h <= EPISODE_BUDGET))
+            .count();
         println!(
-            "| {} | {} | {}–{} | {}/{SEEDS} | {other} |",
+            "| {} | {} | {}–{} | {}/{SEEDS} | {within_episode}/{SEEDS} | {other} |",
             objective.name, s.median, s.q1, s.q3, s.reached
         );
     }

@@ -68,15 +68,18 @@
 //!    ```json
 //!    {"space": {"led_power": [0, 1], "exposure_us": [100, 16000]}, "max_evaluations": 20, "seed": 1}
 //!    ```
-//!    Required: `space` with `led_power` and `exposure_us` as `[min, max]`. Optional:
-//!    `space.gain_db` `[min, max]` (adds the gain axis), `max_evaluations` (20), `seed` (0),
+//!    Required: `space`, axis name → `[min, max]`. Exactly `led_power` and `exposure_us` (and
+//!    optionally `gain_db`, adding the gain axis) are camera settings: LED power within [0, 1],
+//!    exposure log-scaled. Any other names, 2 or 3 of them, are plain linear axes, asked and
+//!    answered by those names in name order: `{"space": {"x0": [0, 1], "x1": [0, 1]}}`.
+//!    Optional: `max_evaluations` (20), `seed` (0),
 //!    `n_initial` (5), `log_scale` (true: exposure log-scaled), `acquisition` (`"ei"`,
 //!    `"pi"` or `"lcb"`), `early_stop` (`true`, `false` or `{"k": 5, "delta": 0.01, "mode":
 //!    "relative" | "absolute"}`, each key optional; default on), `current`
 //!    (`{"led_power": …, "exposure_us": …}`, the camera's present setting, evaluated first).
 //!    Unknown keys are errors.
 //! 2. The optimiser asks: `{"ask": {"led_power": 0.42, "exposure_us": 3100.5}}` (with
-//!    `"gain_db"` when the space has it).
+//!    `"gain_db"` when the space has it; a named space's own names otherwise).
 //! 3. The caller replies with the score to maximise: `{"tell": 0.731}`. Steps 2–3 repeat.
 //! 4. When a stop criterion holds the optimiser prints
 //!    `{"done": {"best": {…}, "value": …, "evaluations": n, "reason": "…", "predicted":

@@ -11,6 +11,9 @@ use crate::error::Error;
 use crate::optimizer::{DeltaMode, EarlyStop, Optimizer, OptimizerConfig};
 use crate::space::{Bounds, Point, SearchSpace};
 
+/// The camera's own axes; a space of exactly these (gain optional) is searched as camera settings.
+const CAMERA_AXES: [&str; 3] = ["led_power", "exposure_us", "gain_db"];
+
 /// Exit codes of [`run_ask_tell`].
 pub const EXIT_DONE: i32 = 0;
 /// The input was wrong: bad configuration, malformed or non-finite tell, early end of input.
@@ -26,23 +29,128 @@ const TELL_EXAMPLE: &str = r#"{"tell": <finite number>}"#;
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SessionConfig {
-    space: SpaceConfig,
+    /// Axis name → [min, max].
+    space: std::collections::BTreeMap<String, [f64; 2]>,
     max_evaluations: Option<usize>,
     seed: Option<u64>,
     n_initial: Option<usize>,
     log_scale: Option<bool>,
     acquisition: Option<AcquisitionName>,
     early_stop: Option<EarlyStopSetting>,
-    /// The camera's present setting, evaluated first.
-    current: Option<Point>,
+    /// The present setting (axis name → value), evaluated first.
+    current: Option<serde_json::Map<String, serde_json::Value>>,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct SpaceConfig {
-    led_power: [f64; 2],
-    exposure_us: [f64; 2],
-    gain_db: Option<[f64; 2]>,
+/// How the caller's axes map onto the optimiser's [`Point`].
+///
+/// A space of exactly `led_power` and `exposure_us` (and optionally `gain_db`) is searched as
+/// camera settings: LED power in [0, 1], exposure log-scaled unless `log_scale: false`. Any other
+/// names are 2 or 3 plain axes, in name order, each mapped linearly onto one of the optimiser's
+/// internal axes (led_power ∈ [0, 1], a linear exposure_us ∈ [1, 2], gain_db ∈ [0, 1]): the GP
+/// sees the unit box either way, so the search is the same as for any box of that shape.
+enum Axes {
+    Camera,
+    Named(Vec<(String, Bounds)>),
+}
+
+impl Axes {
+    fn from_names(space: &std::collections::BTreeMap<String, [f64; 2]>) -> Result<Self, String> {
+        let camera = space.contains_key("led_power")
+            && space.contains_key("exposure_us")
+            && space.keys().all(|k| CAMERA_AXES.contains(&k.as_str()));
+        if camera {
+            return Ok(Axes::Camera);
+        }
+        if !(2..=3).contains(&space.len()) {
+            return Err(format!(
+                "the space has {} axes ({}); the optimiser searches 2 or 3",
+                space.len(),
+                space.keys().cloned().collect::<Vec<_>>().join(", ")
+            ));
+        }
+        let mut axes = Vec::new();
+        for (name, [min, max]) in space {
+            if !(min.is_finite() && max.is_finite()) {
+                return Err(format!("axis {name} range [{min}, {max}] is not finite"));
+            }
+            if min >= max {
+                return Err(format!(
+                    "axis {name} range [{min}, {max}] is empty or inverted: min must be less than max"
+                ));
+            }
+            axes.push((name.clone(), Bounds::new(*min, *max)));
+        }
+        Ok(Axes::Named(axes))
+    }
+
+    /// The internal coordinates of a named axis, in [0, 1].
+    fn internal(point: &Point, index: usize) -> f64 {
+        match index {
+            0 => point.led_power,
+            1 => point.exposure_us - 1.0,
+            _ => point.gain_db.unwrap_or(0.0),
+        }
+    }
+
+    fn to_json(&self, point: &Point) -> serde_json::Value {
+        match self {
+            Axes::Camera => json!(point),
+            Axes::Named(axes) => serde_json::Value::Object(
+                axes.iter()
+                    .enumerate()
+                    .map(|(i, (name, b))| {
+                        (name.clone(), json!(b.min + Self::internal(point, i) * (b.max - b.min)))
+                    })
+                    .collect(),
+            ),
+        }
+    }
+
+    fn from_json(&self, values: serde_json::Map<String, serde_json::Value>) -> Result<Point, String> {
+        match self {
+            Axes::Camera => serde_json::from_value(serde_json::Value::Object(values))
+                .map_err(|e| format!("current: {e}")),
+            Axes::Named(axes) => {
+                let mut unit = Vec::new();
+                for (name, b) in axes {
+                    let value = values.get(name).and_then(serde_json::Value::as_f64).ok_or_else(
+                        || format!("current has no number for axis {name}"),
+                    )?;
+                    unit.push((value - b.min) / (b.max - b.min));
+                }
+                if let Some(extra) = values.keys().find(|k| !axes.iter().any(|(n, _)| n == *k)) {
+                    return Err(format!("current names {extra}, which is not an axis of the space"));
+                }
+                Ok(Point {
+                    led_power: unit[0],
+                    exposure_us: 1.0 + unit[1],
+                    gain_db: unit.get(2).copied(),
+                })
+            }
+        }
+    }
+
+    fn space(&self, parsed: &SessionConfig) -> Result<SearchSpace, Error> {
+        match self {
+            Axes::Camera => {
+                let [lo, hi] = parsed.space["led_power"];
+                let [elo, ehi] = parsed.space["exposure_us"];
+                let mut space = SearchSpace::new(Bounds::new(lo, hi), Bounds::new(elo, ehi))?;
+                if let Some([min, max]) = parsed.space.get("gain_db") {
+                    space = space.with_gain_db(Bounds::new(*min, *max))?;
+                }
+                Ok(space.with_log_exposure(parsed.log_scale.unwrap_or(true)))
+            }
+            Axes::Named(axes) => {
+                let mut space = SearchSpace::new(Bounds::new(0.0, 1.0), Bounds::new(1.0, 2.0))?
+                    .with_log_exposure(false);
+                if axes.len() == 3 {
+                    space = space.with_gain_db(Bounds::new(0.0, 1.0))?;
+                }
+                Ok(space)
+            }
+        }
+    }
 }
 
 #[derive(Deserialize)]
@@ -81,16 +189,21 @@ struct TellLine {
 enum ProtocolError {
     #[error("input ended before the configuration line; expected a line like {CONFIG_EXAMPLE}")]
     NoConfiguration,
-    #[error("configuration line is not valid: {0}; expected a line like {CONFIG_EXAMPLE} (optional keys: n_initial, log_scale, acquisition \"ei\"|\"pi\"|\"lcb\", early_stop, current, space.gain_db)")]
+    #[error("configuration line is not valid: {0}; expected a line like {CONFIG_EXAMPLE} (space: axis name → [min, max], led_power + exposure_us [+ gain_db] for camera settings or 2–3 axes of any names; optional keys: n_initial, log_scale, acquisition \"ei\"|\"pi\"|\"lcb\", early_stop, current)")]
     MalformedConfiguration(serde_json::Error),
     #[error("invalid configuration: {0}")]
     InvalidConfiguration(Error),
+    #[error("invalid configuration: {0}")]
+    InvalidAxes(String),
     #[error("line {line}: {detail}; expected {TELL_EXAMPLE}")]
     MalformedTell { line: usize, detail: String },
     #[error(
         "input ended after ask {evaluation} ({point}) without its tell; expected {TELL_EXAMPLE}"
     )]
-    EndOfInput { evaluation: usize, point: Point },
+    EndOfInput {
+        evaluation: usize,
+        point: serde_json::Value,
+    },
     #[error("could not read line {line}: {source}")]
     Read { line: usize, source: io::Error },
     #[error("optimiser failed: {0}")]
@@ -149,7 +262,8 @@ fn session<R: BufRead, W: Write>(input: R, output: &mut W) -> Result<(), Failure
     })?;
     let parsed: SessionConfig =
         serde_json::from_str(&config_line).map_err(ProtocolError::MalformedConfiguration)?;
-    let config = build_config(parsed).map_err(ProtocolError::InvalidConfiguration)?;
+    let axes = Axes::from_names(&parsed.space).map_err(ProtocolError::InvalidAxes)?;
+    let config = build_config(&axes, parsed)?;
     let mut optimizer = Optimizer::new(config).map_err(ProtocolError::InvalidConfiguration)?;
 
     loop {
@@ -157,19 +271,24 @@ fn session<R: BufRead, W: Write>(input: R, output: &mut W) -> Result<(), Failure
             let result = optimizer.result().map_err(ProtocolError::Optimizer)?;
             let done = json!({
                 "done": {
-                    "best": result.best.point,
+                    "best": axes.to_json(&result.best.point),
                     "value": result.best.value,
                     "evaluations": result.evaluations,
                     "reason": reason.as_str(),
-                    "predicted": result.predicted_best,
+                    "predicted": {
+                        "point": axes.to_json(&result.predicted_best.point),
+                        "mean": result.predicted_best.mean,
+                        "std": result.predicted_best.std,
+                    },
                 }
             });
             return write_line(output, &done);
         }
         let point = optimizer.ask().map_err(ProtocolError::Optimizer)?;
-        write_line(output, &json!({ "ask": point }))?;
+        write_line(output, &json!({ "ask": axes.to_json(&point) }))?;
         let evaluation = optimizer.observations().len() + 1;
         let Some((line, text)) = lines.next() else {
+            let point = axes.to_json(&point);
             return Err(ProtocolError::EndOfInput { evaluation, point }.into());
         };
         let text = text.map_err(|source| ProtocolError::Read { line, source })?;
@@ -213,18 +332,15 @@ fn tells_non_finite(text: &str) -> bool {
     value.starts_with("nan") || value.starts_with("inf")
 }
 
-fn build_config(parsed: SessionConfig) -> Result<OptimizerConfig, Error> {
-    let space_config = parsed.space;
-    let mut space = SearchSpace::new(
-        Bounds::new(space_config.led_power[0], space_config.led_power[1]),
-        Bounds::new(space_config.exposure_us[0], space_config.exposure_us[1]),
-    )?;
-    if let Some([min, max]) = space_config.gain_db {
-        space = space.with_gain_db(Bounds::new(min, max))?;
+fn build_config(axes: &Axes, parsed: SessionConfig) -> Result<OptimizerConfig, ProtocolError> {
+    if matches!(axes, Axes::Named(_)) && parsed.log_scale.is_some() {
+        return Err(ProtocolError::InvalidAxes(
+            "log_scale applies to exposure_us of a camera space (led_power, exposure_us[, gain_db]); named axes are linear".to_owned(),
+        ));
     }
-    if let Some(log) = parsed.log_scale {
-        space = space.with_log_exposure(log);
-    }
+    let space = axes
+        .space(&parsed)
+        .map_err(ProtocolError::InvalidConfiguration)?;
     let mut config = OptimizerConfig::new(space);
     if let Some(max) = parsed.max_evaluations {
         config.max_evaluations = max;
@@ -255,7 +371,11 @@ fn build_config(parsed: SessionConfig) -> Result<OptimizerConfig, Error> {
             });
         }
     }
-    config.current_setting = parsed.current;
+    config.current_setting = parsed
+        .current
+        .map(|current| axes.from_json(current))
+        .transpose()
+        .map_err(ProtocolError::InvalidAxes)?;
     Ok(config)
 }
 
@@ -453,11 +573,76 @@ mod tests {
         assert!(e.contains("unknown field") && !e.contains("NaN"), "{e}");
     }
 
+    /// Answers every ask with `f` of its named coordinates until done; returns the lines.
+    fn drive(config: &str, f: impl Fn(&serde_json::Value) -> f64) -> Vec<serde_json::Value> {
+        let mut input = format!("{config}\n");
+        loop {
+            let (code, lines) = run(&input);
+            if lines.last().is_some_and(|l| l.get("done").is_some()) {
+                assert_eq!(code, EXIT_DONE);
+                return lines;
+            }
+            // Input runs out after the newest ask: an error line follows it.
+            let ask = lines
+                .iter()
+                .rev()
+                .find_map(|l| l.get("ask"))
+                .unwrap_or_else(|| panic!("no ask: {lines:?}"));
+            input.push_str(&format!("{{\"tell\": {}}}\n", f(ask)));
+        }
+    }
+
+    #[test]
+    fn any_axis_names_work_and_come_back_in_the_callers_ranges() {
+        let lines = drive(
+            r#"{"space": {"x0": [0, 1], "x1": [-5, 5]}, "max_evaluations": 15, "seed": 3, "early_stop": false, "current": {"x0": 0.5, "x1": 0}}"#,
+            |ask| {
+                let (a, b) = (ask["x0"].as_f64().unwrap(), ask["x1"].as_f64().unwrap());
+                -(a - 0.3).powi(2) - ((b - 2.0) / 10.0).powi(2)
+            },
+        );
+        assert_eq!(lines[0]["ask"], json!({"x0": 0.5, "x1": 0.0}), "current first");
+        for line in &lines[..lines.len() - 1] {
+            let ask = &line["ask"];
+            assert_eq!(ask.as_object().unwrap().len(), 2, "{ask}");
+            let (a, b) = (ask["x0"].as_f64().unwrap(), ask["x1"].as_f64().unwrap());
+            assert!((0.0..=1.0).contains(&a) && (-5.0..=5.0).contains(&b), "{ask}");
+        }
+        let best = &lines.last().unwrap()["done"]["best"];
+        assert!((best["x0"].as_f64().unwrap() - 0.3).abs() < 0.1, "{best}");
+        assert!((best["x1"].as_f64().unwrap() - 2.0).abs() < 1.0, "{best}");
+        let predicted = &lines.last().unwrap()["done"]["predicted"]["point"];
+        assert!(predicted.get("x1").is_some(), "{predicted}");
+        // Three axes too.
+        let lines = drive(
+            r#"{"space": {"a": [0, 2], "b": [0, 2], "c": [10, 20]}, "max_evaluations": 8, "early_stop": false}"#,
+            |ask| -ask["c"].as_f64().unwrap(),
+        );
+        assert_eq!(lines.len(), 9);
+        assert!(lines[0]["ask"].get("c").is_some());
+    }
+
+    #[test]
+    fn named_spaces_are_checked() {
+        for (input, expected) in [
+            (r#"{"space": {"x0": [0, 1]}}"#, "2 or 3"),
+            (r#"{"space": {"a": [0, 1], "b": [0, 1], "c": [0, 1], "d": [0, 1]}}"#, "2 or 3"),
+            (r#"{"space": {"x0": [1, 0], "x1": [0, 1]}}"#, "axis x0 range [1, 0]"),
+            (r#"{"space": {"x0": [0, 1], "x1": [0, 1]}, "log_scale": true}"#, "named axes are linear"),
+            (r#"{"space": {"x0": [0, 1], "x1": [0, 1]}, "current": {"x0": 0.5}}"#, "no number for axis x1"),
+            (r#"{"space": {"x0": [0, 1], "x1": [0, 1]}, "current": {"x0": 0.5, "x1": 0.5, "y": 1}}"#, "not an axis"),
+        ] {
+            let (code, lines) = run(&format!("{input}\n"));
+            assert_eq!(code, EXIT_BAD_INPUT, "{input}");
+            let e = error_of(&lines);
+            assert!(e.contains(expected), "{input}: {e}");
+        }
+    }
+
     #[test]
     fn unknown_keys_are_errors() {
         for input in [
             r#"{"space": {"led_power": [0, 1], "exposure_us": [100, 16000]}, "budget": 5}"#,
-            r#"{"space": {"led_power": [0, 1], "exposure_us": [100, 16000], "iso": [1, 2]}}"#,
             r#"{"space": {"led_power": [0, 1], "exposure_us": [100, 16000]}, "early_stop": {"k": 3, "patience": 2}}"#,
         ] {
             let (code, lines) = run(&format!("{input}\n"));
