@@ -267,6 +267,9 @@ pub struct TriggerEvent {
     pub score_value: f64,
     /// The optimum the trigger was holding (NaN before the first episode).
     pub optimum_value: f64,
+    /// The score's frame-to-frame noise σ̂ the trigger measured at the setting it left (NaN
+    /// when it has too few scores): what the optimiser's noise-aware early stop compares with.
+    pub noise_sigma: f64,
 }
 
 /// State of the optimiser's episode driver.

@@ -550,6 +550,7 @@ impl Bridge {
                 _reserved: 0,
                 score_value: f64::NAN,
                 optimum_value: f64::NAN,
+                noise_sigma: f64::NAN,
             })
             .map_err(|e| format!("cannot reach the trigger: {e}"))?;
         Ok(format!(

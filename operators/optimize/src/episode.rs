@@ -20,8 +20,8 @@ use serde::Deserialize;
 use tracing::{info, info_span, warn};
 
 use crate::{
-    Acquisition, BlurModel, Bounds, EarlyStop, MotionEstimate, Optimizer, OptimizerConfig, Point,
-    SearchSpace,
+    Acquisition, BlurModel, Bounds, DeltaMode, EarlyStop, MotionEstimate, Optimizer,
+    OptimizerConfig, Point, SearchSpace,
 };
 
 #[derive(Debug, Clone, Copy, Deserialize, JsonSchema, PartialEq, Eq)]
@@ -68,6 +68,10 @@ pub struct EpisodeParams {
     pub early_stop: bool,
     pub early_stop_k: usize,
     pub early_stop_delta: f64,
+    /// Noise-aware early stop (0: off): stop once the best `early_stop_k` values lie within this
+    /// many σ̂ of each other, σ̂ the frame-to-frame noise the trigger measured and sent with its
+    /// event; such values are indistinguishable. Events without σ̂ use `early_stop_delta`.
+    pub early_stop_noise_sigmas: f64,
     /// Ask the robot to stand still during an episode (the paused mode); false: candidates are
     /// evaluated on walking frames (the walking mode), whose blur the scores then show, and the
     /// GP's noise term absorbs the scene drifting past during the episode.
@@ -103,6 +107,7 @@ impl Default for EpisodeParams {
             early_stop: true,
             early_stop_k: 5,
             early_stop_delta: 0.01,
+            early_stop_noise_sigmas: 0.0,
             pause_robot: true,
             motion_blur: None,
             initial_led_power: 0.0,
@@ -285,7 +290,7 @@ impl EpisodeDriver {
         Ok(())
     }
 
-    fn config(&self, number: u64) -> OptimizerConfig {
+    fn config(&self, number: u64, noise_sigma: f64) -> OptimizerConfig {
         let mut config = OptimizerConfig::new(self.space.clone());
         config.max_evaluations = self.params.max_evaluations;
         // A budget cut below the initial design (a run-time update) shrinks the design.
@@ -297,25 +302,39 @@ impl EpisodeDriver {
             AcquisitionName::Pi => Acquisition::ProbabilityOfImprovement { xi: 0.01 },
             AcquisitionName::Lcb => Acquisition::LowerConfidenceBound { kappa: 1.96 },
         };
-        config.early_stop = self.params.early_stop.then(|| EarlyStop {
-            best_count: self.params.early_stop_k,
-            delta: self.params.early_stop_delta,
-            ..EarlyStop::default()
+        let k = self.params.early_stop_noise_sigmas;
+        config.early_stop = self.params.early_stop.then(|| {
+            if k > 0.0 && noise_sigma.is_finite() && noise_sigma > 0.0 {
+                EarlyStop {
+                    best_count: self.params.early_stop_k,
+                    delta: k * noise_sigma,
+                    mode: DeltaMode::Absolute,
+                }
+            } else {
+                EarlyStop {
+                    best_count: self.params.early_stop_k,
+                    delta: self.params.early_stop_delta,
+                    ..EarlyStop::default()
+                }
+            }
         });
         config.current_setting = Some(self.current);
         config
     }
 
     /// Sets up an episode; the first setpoint goes out in answer to the next score.
-    fn start(&mut self) -> Result<(), OperatorError> {
+    fn start(&mut self, noise_sigma: f64) -> Result<(), OperatorError> {
         self.episodes += 1;
         let number = self.episodes;
-        let mut optimizer = Optimizer::new(self.config(number))
+        let mut optimizer = Optimizer::new(self.config(number, noise_sigma))
             .map_err(|e| OperatorError::Failed(e.to_string()))?;
         let point = optimizer
             .ask()
             .map_err(|e| OperatorError::Failed(e.to_string()))?;
-        info!(episode = number, "optimisation episode started");
+        info!(
+            episode = number,
+            noise_sigma, "optimisation episode started"
+        );
         self.robot(RobotAction::Pause)?;
         self.episode = Some(Episode {
             number,
@@ -518,6 +537,12 @@ impl Operator for EpisodeDriver {
                 .with_gain_db(Bounds::new(low, high))
                 .map_err(config_error)?;
         }
+        if !(params.early_stop_noise_sigmas.is_finite() && params.early_stop_noise_sigmas >= 0.0) {
+            return Err(OperatorError::Config(format!(
+                "early_stop_noise_sigmas {} must be a number ≥ 0 (0: off)",
+                params.early_stop_noise_sigmas
+            )));
+        }
         if params.frames_per_eval == 0 {
             return Err(OperatorError::Config(
                 "frames_per_eval must be ≥ 1".to_owned(),
@@ -586,7 +611,7 @@ impl Operator for EpisodeDriver {
                     return Ok(());
                 }
                 let _span = info_span!("episode", number = self.episodes + 1).entered();
-                self.start()
+                self.start(event.noise_sigma)
             }
             Event::Input {
                 input: "scores",

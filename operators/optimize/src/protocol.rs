@@ -99,27 +99,36 @@ impl Axes {
                 axes.iter()
                     .enumerate()
                     .map(|(i, (name, b))| {
-                        (name.clone(), json!(b.min + Self::internal(point, i) * (b.max - b.min)))
+                        (
+                            name.clone(),
+                            json!(b.min + Self::internal(point, i) * (b.max - b.min)),
+                        )
                     })
                     .collect(),
             ),
         }
     }
 
-    fn from_json(&self, values: serde_json::Map<String, serde_json::Value>) -> Result<Point, String> {
+    fn from_json(
+        &self,
+        values: serde_json::Map<String, serde_json::Value>,
+    ) -> Result<Point, String> {
         match self {
             Axes::Camera => serde_json::from_value(serde_json::Value::Object(values))
                 .map_err(|e| format!("current: {e}")),
             Axes::Named(axes) => {
                 let mut unit = Vec::new();
                 for (name, b) in axes {
-                    let value = values.get(name).and_then(serde_json::Value::as_f64).ok_or_else(
-                        || format!("current has no number for axis {name}"),
-                    )?;
+                    let value = values
+                        .get(name)
+                        .and_then(serde_json::Value::as_f64)
+                        .ok_or_else(|| format!("current has no number for axis {name}"))?;
                     unit.push((value - b.min) / (b.max - b.min));
                 }
                 if let Some(extra) = values.keys().find(|k| !axes.iter().any(|(n, _)| n == *k)) {
-                    return Err(format!("current names {extra}, which is not an axis of the space"));
+                    return Err(format!(
+                        "current names {extra}, which is not an axis of the space"
+                    ));
                 }
                 Ok(Point {
                     led_power: unit[0],
@@ -601,12 +610,19 @@ mod tests {
                 -(a - 0.3).powi(2) - ((b - 2.0) / 10.0).powi(2)
             },
         );
-        assert_eq!(lines[0]["ask"], json!({"x0": 0.5, "x1": 0.0}), "current first");
+        assert_eq!(
+            lines[0]["ask"],
+            json!({"x0": 0.5, "x1": 0.0}),
+            "current first"
+        );
         for line in &lines[..lines.len() - 1] {
             let ask = &line["ask"];
             assert_eq!(ask.as_object().unwrap().len(), 2, "{ask}");
             let (a, b) = (ask["x0"].as_f64().unwrap(), ask["x1"].as_f64().unwrap());
-            assert!((0.0..=1.0).contains(&a) && (-5.0..=5.0).contains(&b), "{ask}");
+            assert!(
+                (0.0..=1.0).contains(&a) && (-5.0..=5.0).contains(&b),
+                "{ask}"
+            );
         }
         let best = &lines.last().unwrap()["done"]["best"];
         assert!((best["x0"].as_f64().unwrap() - 0.3).abs() < 0.1, "{best}");
@@ -626,11 +642,26 @@ mod tests {
     fn named_spaces_are_checked() {
         for (input, expected) in [
             (r#"{"space": {"x0": [0, 1]}}"#, "2 or 3"),
-            (r#"{"space": {"a": [0, 1], "b": [0, 1], "c": [0, 1], "d": [0, 1]}}"#, "2 or 3"),
-            (r#"{"space": {"x0": [1, 0], "x1": [0, 1]}}"#, "axis x0 range [1, 0]"),
-            (r#"{"space": {"x0": [0, 1], "x1": [0, 1]}, "log_scale": true}"#, "named axes are linear"),
-            (r#"{"space": {"x0": [0, 1], "x1": [0, 1]}, "current": {"x0": 0.5}}"#, "no number for axis x1"),
-            (r#"{"space": {"x0": [0, 1], "x1": [0, 1]}, "current": {"x0": 0.5, "x1": 0.5, "y": 1}}"#, "not an axis"),
+            (
+                r#"{"space": {"a": [0, 1], "b": [0, 1], "c": [0, 1], "d": [0, 1]}}"#,
+                "2 or 3",
+            ),
+            (
+                r#"{"space": {"x0": [1, 0], "x1": [0, 1]}}"#,
+                "axis x0 range [1, 0]",
+            ),
+            (
+                r#"{"space": {"x0": [0, 1], "x1": [0, 1]}, "log_scale": true}"#,
+                "named axes are linear",
+            ),
+            (
+                r#"{"space": {"x0": [0, 1], "x1": [0, 1]}, "current": {"x0": 0.5}}"#,
+                "no number for axis x1",
+            ),
+            (
+                r#"{"space": {"x0": [0, 1], "x1": [0, 1]}, "current": {"x0": 0.5, "x1": 0.5, "y": 1}}"#,
+                "not an axis",
+            ),
         ] {
             let (code, lines) = run(&format!("{input}\n"));
             assert_eq!(code, EXIT_BAD_INPUT, "{input}");

@@ -235,6 +235,8 @@ impl TriggerLogic {
         if !self.started {
             if self.before_start < self.params.startup_after_frames {
                 self.before_start += 1;
+                // The walk before the first episode measures the noise too.
+                self.remember(value);
                 return None;
             }
             self.started = true;
@@ -261,10 +263,7 @@ impl TriggerLogic {
             return None;
         }
         let tolerance = self.tolerance(optimum);
-        self.recent.push_back(value);
-        while self.recent.len() > self.params.noise_window.max(5) as usize {
-            self.recent.pop_front();
-        }
+        self.remember(value);
         let drop = optimum - value;
         if drop > tolerance {
             self.streak += 1;
@@ -277,6 +276,13 @@ impl TriggerLogic {
             self.streak = 0;
         }
         None
+    }
+
+    fn remember(&mut self, value: f64) {
+        self.recent.push_back(value);
+        while self.recent.len() > self.params.noise_window.max(5) as usize {
+            self.recent.pop_front();
+        }
     }
 
     /// An optimiser status: a settled optimum re-arms the trigger, an abort releases it.
@@ -336,6 +342,7 @@ impl Trigger {
                     f64::NAN
                 },
                 optimum_value: self.logic.optimum().unwrap_or(f64::NAN),
+                noise_sigma: self.logic.noise_sigma().unwrap_or(f64::NAN),
             })?;
         }
         Ok(())

@@ -1,22 +1,46 @@
-//! The motion-aware objective, end to end: a night-time culvert where the LED may give at most
-//! 20 %, so the brightest frame needs the longest exposure. A paused episode sees no blur and
-//! picks the frame-rate limit; told the blur the walk will cause (the simulator's `motion`
-//! output, measured over 20 walking frames before the start-up episode), it picks a shorter one.
-//! And a graph that asks for the objective without the motion it needs, or in the walking mode
-//! where frames show their blur already, is refused with the reason.
+//! The episode driver's options, end to end on short simulated missions.
+//!
+//! * The motion-aware objective: a night-time culvert where the LED may give at most 20 %, so
+//!   the brightest frame needs the longest exposure. A paused episode sees no blur and picks the
+//!   frame-rate limit; told the blur the walk will cause (the simulator's `motion` output,
+//!   measured over 20 walking frames before the start-up episode), it picks a shorter one. A graph
+//!   that asks for the objective without the motion it needs, or in the walking mode where frames
+//!   show their blur already, is refused with the reason.
+//! * The noise-aware early stop: with the trigger's σ̂ in its events, episodes end once the best
+//!   values are within 2σ̂ of each other, and use fewer evaluations than the budget.
 
 mod common;
 
 use common::nighthawk;
 use std::path::Path;
 
+/// A night mission (`outdoor_lx: 1`, LED ≤ 20 %) or a daylight one, with extra optimize params
+/// and inputs.
 fn graph(dir: &Path, name: &str, motion_blur: &str, motion_input: &str) -> String {
+    mission(
+        dir,
+        name,
+        "outdoor_lx: 1, ",
+        "led_power: [0, 0.2], max_evaluations: 10, n_initial: 4",
+        motion_blur,
+        motion_input,
+    )
+}
+
+fn mission(
+    dir: &Path,
+    name: &str,
+    camera: &str,
+    budget: &str,
+    optimize: &str,
+    optimize_inputs: &str,
+) -> String {
     format!(
         "name: {name}
 nodes:
   - id: camera
     operator: capture/sim
-    params: {{ mode: lockstep, width: 160, height: 120, fps: 30, seed: 3, pipe_length_m: 2, start_before_m: 0.2, end_after_m: 0.2, outdoor_lx: 1, exposure_us: 2000 }}
+    params: {{ mode: lockstep, width: 160, height: 120, fps: 30, seed: 3, pipe_length_m: 2, start_before_m: 0.2, end_after_m: 0.2, {camera}exposure_us: 2000 }}
     inputs: {{ led: actuate/led, control: actuate/camera_control, robot: optimize/robot }}
     outputs: [frames, motion]
   - id: score
@@ -31,8 +55,8 @@ nodes:
     outputs: [events, scores]
   - id: optimize
     operator: optimize
-    params: {{ max_evaluations: 10, n_initial: 4, fps: 30, led_power: [0, 0.2], exposure_us: [100, 30000], initial_exposure_us: 2000{motion_blur} }}
-    inputs: {{ events: trigger/events, scores: trigger/scores{motion_input} }}
+    params: {{ {budget}, fps: 30, exposure_us: [100, 30000], initial_exposure_us: 2000{optimize} }}
+    inputs: {{ events: trigger/events, scores: trigger/scores{optimize_inputs} }}
     outputs: [setpoints, optimum, status, robot]
   - id: actuate
     operator: actuate
@@ -63,11 +87,15 @@ fn run(dir: &Path, name: &str, yaml: &str) -> (bool, String) {
     )
 }
 
-/// The start frame and chosen exposure of the start-up episode.
-fn first_episode(dir: &Path, name: &str) -> (u64, f64) {
+fn episodes(dir: &Path, name: &str) -> Vec<serde_json::Value> {
     let text = std::fs::read_to_string(dir.join(format!("{name}.json"))).expect("summary");
     let summary: serde_json::Value = serde_json::from_str(&text).expect("summary JSON");
-    let episode = &summary["episodes"][0];
+    summary["episodes"].as_array().expect("episodes").clone()
+}
+
+/// The start frame and chosen exposure of the start-up episode.
+fn first_episode(dir: &Path, name: &str) -> (u64, f64) {
+    let episode = &episodes(dir, name)[0];
     (
         episode["start_frame"].as_u64().expect("start_frame"),
         episode["exposure_us"].as_f64().expect("exposure_us"),
@@ -138,4 +166,39 @@ fn the_motion_aware_objective_is_refused_without_motion_or_while_walking() {
         assert!(!ok, "{name} ran");
         assert!(log.contains(expected), "{name}: {log}");
     }
+}
+
+#[test]
+fn the_noise_aware_early_stop_ends_episodes_before_the_budget() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let budget = "max_evaluations: 15, n_initial: 5";
+    let mut evaluations = Vec::new();
+    for (name, k) in [("full", 0), ("noise", 2)] {
+        let optimize = format!(", early_stop_noise_sigmas: {k}");
+        let (ok, log) = run(
+            dir.path(),
+            name,
+            &mission(dir.path(), name, "", budget, &optimize, ""),
+        );
+        assert!(ok, "{name}: {log}");
+        let used: Vec<u64> = episodes(dir.path(), name)
+            .iter()
+            .map(|e| e["evaluations"].as_u64().expect("evaluations"))
+            .collect();
+        assert!(
+            used.len() >= 2,
+            "{name}: a start-up and a degraded episode: {used:?}"
+        );
+        evaluations.push(used);
+    }
+    assert!(
+        evaluations[0].iter().all(|&n| n == 15),
+        "the relative 1 % stop never fires on these noisy scores: {:?}",
+        evaluations[0]
+    );
+    assert!(
+        evaluations[1].iter().any(|&n| n < 15),
+        "2σ̂ ends episodes early: {:?}",
+        evaluations[1]
+    );
 }
