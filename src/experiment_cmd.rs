@@ -46,6 +46,10 @@ pub enum Which {
     Culvert,
     /// The metric study on the project's real reference images (tools/experiment/real_images.py).
     RealImages,
+    /// A recorded mission (`--recording`: an MCAP from record/mcap, or a frames.csv) re-scored
+    /// with every objective: DIR/scores.csv and DIR/report.md (means, rank correlations, and the
+    /// setting of each objective's best frame).
+    Recording,
 }
 
 #[derive(clap::Args)]
@@ -89,6 +93,9 @@ pub struct ExperimentArgs {
     /// Configurations of the sensitivity sweep.
     #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Config::Nighthawk, Config::AeP1])]
     sensitivity_configs: Vec<Config>,
+    /// The recording to re-score (`experiment recording`).
+    #[arg(long)]
+    recording: Option<PathBuf>,
     /// Record and sweep only; do not run the Python evaluation.
     #[arg(long)]
     no_evaluate: bool,
@@ -466,6 +473,12 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
             &args.out,
             &["--nighthawk", &binary, "--jobs", "2"],
         );
+    }
+    if args.which == Which::Recording {
+        let Some(recording) = &args.recording else {
+            bail!("experiment recording needs --recording FILE (an .mcap from record/mcap, or a frames.csv)");
+        };
+        return crate::rescore::rescore(recording, &args.model, SCORE_SIZE, &args.out);
     }
     if args.configs.is_empty() {
         bail!("--configs is empty; choose from ae-p0, ae-p1, nighthawk, nighthawk-walking, nighthawk-motion");

@@ -14,6 +14,7 @@ mod bench;
 mod bench_record;
 mod experiment_cmd;
 mod remote_cmd;
+mod rescore;
 mod score_cmd;
 mod security_cmd;
 mod sim_cmd;

@@ -25,22 +25,22 @@ pub struct ScoreArgs {
     /// from record/mcap or a frames.csv, each of whose frames is scored (as `FILE#INDEX`, with
     /// the exposure, gain and LED power it was taken with).
     #[arg(required = true)]
-    images: Vec<PathBuf>,
+    pub(crate) images: Vec<PathBuf>,
     /// Metrics to compute (repeat or comma-separate); default: all.
     #[arg(long, value_enum, value_delimiter = ',')]
-    metric: Vec<Metric>,
+    pub(crate) metric: Vec<Metric>,
     /// R2D2 model: r2d2, faster2d2, faster2d2-int8 (checked against fp32 on this CPU at load), or a path to an .onnx file.
     #[arg(long, default_value = "r2d2")]
-    model: String,
+    pub(crate) model: String,
     /// Score at this size (area-average resize), e.g. 160x120; default: the image's own size.
     #[arg(long)]
-    size: Option<String>,
+    pub(crate) size: Option<String>,
     /// ONNX Runtime threads.
     #[arg(long, default_value_t = 1)]
-    threads: usize,
+    pub(crate) threads: usize,
     /// One JSON object per image instead of a table.
     #[arg(long)]
-    json: bool,
+    pub(crate) json: bool,
 }
 
 fn parse_size(text: &str) -> Result<(usize, usize)> {
@@ -152,6 +152,22 @@ fn resize_grey(
 }
 
 pub fn run(args: ScoreArgs) -> Result<()> {
+    each_score(&args, |json, row| {
+        if args.json {
+            println!("{}", serde_json::Value::Object(json));
+        } else {
+            println!("{row}");
+        }
+        Ok(())
+    })
+}
+
+/// Scores every input (every frame of a recording), handing each one's numbers as JSON and as
+/// a table row (the table's header is printed first unless `json`).
+pub fn each_score(
+    args: &ScoreArgs,
+    mut on_score: impl FnMut(serde_json::Map<String, serde_json::Value>, String) -> Result<()>,
+) -> Result<()> {
     let size = args.size.as_deref().map(parse_size).transpose()?;
     let metrics = if args.metric.is_empty() {
         vec![
@@ -251,11 +267,7 @@ pub fn run(args: ScoreArgs) -> Result<()> {
             json.insert((*label).into(), utility.value.into());
             row.push_str(&format!(" {:>14.6}", utility.value));
         }
-        if args.json {
-            println!("{}", serde_json::Value::Object(json));
-        } else {
-            println!("{row}");
-        }
+        on_score(json, row)?;
     }
     Ok(())
 }

@@ -3,7 +3,8 @@
 
 What must hold: the file has the channels and schema names, one image and one header per frame the
 simulator rendered, one message per message published, and log times that never go backwards; a
-replay of it through the scorer gives the live run's scores, and so does `nighthawk score` on it; a
+replay of it through the scorer gives the live run's scores, and so do `nighthawk score` and
+`nighthawk experiment recording` on it; a
 recording killed with SIGKILL mid-mission still gives up its complete chunks; a websocket client
 subscribed to a running graph receives images and scores."""
 
@@ -191,6 +192,18 @@ nodes:
     for live, row in zip(scores, offline):
         assert row["guarded"] == pytest.approx(float(live["value"]), rel=1e-9, abs=1e-9)
         assert row["exposure_us"] == pytest.approx(float(live["exposure_us"]), rel=1e-6)
+
+    # `nighthawk experiment recording` re-scores it with every objective into a report.
+    study = tmp_path / "rescored"
+    done = subprocess.run([str(NIGHTHAWK), "experiment", "recording", "--recording", str(recording), "--out",
+                           str(study)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    table = rows(study / "scores.csv")
+    assert len(table) == len(scores)
+    for live, row in zip(scores, table):
+        assert float(row["guarded"]) == pytest.approx(float(live["value"]), rel=1e-9, abs=1e-9)
+    report = (study / "report.md").read_text()
+    assert "Spearman" in report and "| guarded |" in report
 
 
 def test_a_recording_killed_mid_mission_gives_up_its_complete_chunks(tmp_path):
