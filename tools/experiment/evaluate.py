@@ -868,7 +868,9 @@ def reusable_results(directory, run, settings, inputs):
     # A run that adds configurations (or is evaluated at a later commit) keeps the numbers of the
     # missions it did not re-record: each mission's inputs are fingerprinted below.
     def world(r):
-        return {k: v for k, v in (r or {}).items() if k not in ("configs", "commit", "command")}
+        # hfov_deg as a number: runs before 6c558d3 wrote the f32's binary tail (63.70000076293945).
+        return {k: round(v, 5) if k == "hfov_deg" else v for k, v in (r or {}).items()
+                if k not in ("configs", "commit", "command")}
     if world(earlier.get("run")) != world(run) or earlier.get("options") != settings:
         return {}
     return {c: r for c, r in earlier.get("configs", {}).items()
