@@ -306,3 +306,25 @@ def test_the_live_server_serves_images_and_scores_to_a_websocket_client(tmp_path
         process.wait(timeout=30)
     assert schemas == {"/camera/image": "foxglove.RawImage", "/nighthawk/score": "nighthawk.Score"}
     assert received["/camera/image"] >= 5 and received["/nighthawk/score"] >= 5
+
+
+def test_a_capped_recording_rotates_into_files_that_each_read_whole(tmp_path):
+    recording = tmp_path / "capped.mcap"
+    run(mission(tmp_path, 1.0, record=f"path: {recording}, chunk_bytes: 65536, max_file_bytes: 300000"))
+    frames = rows(tmp_path / "frames.csv")
+    files = [recording] + sorted(tmp_path.glob("capped-*.mcap"), key=lambda p: int(p.stem.split("-")[1]))
+    assert len(files) >= 3, files
+    images = 0
+    for path in files:
+        assert path.stat().st_size < 300000 + 2 * 65536, f"{path} overran its cap by more than a chunk"
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()  # each file is finished: it has its summary
+        images += sum(n for cid, n in summary.statistics.channel_message_counts.items()
+                      if summary.channels[cid].topic == "/camera/image")
+    assert images == len(frames), "rotation loses no frame"
+
+    stopped = tmp_path / "stopped.mcap"
+    (tmp_path / "frames.csv").unlink()
+    log = run(mission(tmp_path, 1.0, record=f"path: {stopped}, chunk_bytes: 65536, max_file_bytes: 300000, "
+                                            f"rotate: false"))
+    assert not list(tmp_path.glob("stopped-*.mcap")) and "stopped (rotate: false)" in log
