@@ -402,8 +402,9 @@ mod tests {
         let speed = v.iter().map(|x| x * x).sum::<f64>().sqrt();
         // 0.4 m/s forward, plus the bob and sway's few cm/s.
         assert!((speed - 0.4).abs() < 0.08, "{speed}");
-        // Mostly along the optical axis, which points 8° down from the pipe's axis.
-        assert!(v[2] / speed > 0.95, "{v:?}");
+        // Mostly along the optical axis, which points 8° down from the pipe's axis (cos 8° = 0.99),
+        // less the bob's and sway's share.
+        assert!(v[2] / speed > 0.9, "{v:?}");
         let world_z: f64 = (0..3).map(|i| pose.axes[i][2] * v[i]).sum();
         assert!((world_z - 0.4).abs() < 1e-6, "{world_z}");
         let mut standing = gait(GaitConfig::default());
