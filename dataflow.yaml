@@ -25,7 +25,7 @@ nodes:
       led: actuate/led
       control: actuate/camera_control
       robot: optimize/robot
-    outputs: [frames]
+    outputs: [frames, motion]
   - id: small
     operator: downsample
     params: { width: 160, height: 120 }
@@ -40,14 +40,20 @@ nodes:
     outputs: [scores]
   - id: trigger
     operator: trigger
-    params: { epsilon_rel: 0.15, consecutive: 3, cooldown_frames: 15 }
+    # Half a second of walking before the first episode, for the motion-aware objective to measure.
+    params: { epsilon_rel: 0.15, consecutive: 3, cooldown_frames: 15, startup_after_frames: 15 }
     inputs: { scores: score/scores, optimum: optimize/optimum, command: bridge/optimize, params: bridge/params }
     outputs: [events, scores]
   - id: optimize
     operator: optimize
     # 15 evaluations × 2 frames (the camera's one-frame latency + settle_frames) = 30 frames, 1 s at 30 fps.
-    params: { max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: 30, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000 }
-    inputs: { events: trigger/events, scores: trigger/scores, params: bridge/params }
+    # Paused episodes with the motion-aware objective: each candidate discounted by the blur its
+    # exposure would cause at the walk's measured motion, on the camera's 640 px frames. Of the
+    # modes measured (docs/experiments/culvert/report.md: paused, walking, motion-aware), it has the
+    # lowest VO failure (ORB 13.9 ± 1.3 %, KLT 7.7 ± 4.5 % against 19.2 and 25.7 % for the plain paused
+    # mode) at 96 % of AE & P=1's LED energy.
+    params: { max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: 30, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000, motion_blur: { image_width_px: 640 } }
+    inputs: { events: trigger/events, scores: trigger/scores, params: bridge/params, motion: camera/motion }
     outputs: [setpoints, optimum, status, robot]
   - id: actuate
     operator: actuate
@@ -80,6 +86,7 @@ nodes:
       setpoints: optimize/setpoints
       events: trigger/events
       robot: optimize/robot
+      motion: camera/motion
   - id: live
     operator: report/foxglove
     params: { port: 8765 }
@@ -91,3 +98,4 @@ nodes:
       setpoints: optimize/setpoints
       events: trigger/events
       robot: optimize/robot
+      motion: camera/motion

@@ -251,10 +251,11 @@ fn run_config(
     config: Config,
     registry: &Registry,
     dir: &Path,
+    source: &str,
 ) -> Result<bool> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let yaml = graph(args, world, config, dir);
-    let stamp = serde_json::json!({ "source": source_stamp(), "graph": yaml });
+    let stamp = serde_json::json!({ "source": source, "graph": yaml });
     let stamp_path = dir.join("recording.json");
     let recorded = std::fs::read_to_string(&stamp_path)
         .ok()
@@ -523,6 +524,8 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
     for (world, configs, dir) in &experiments {
         write_run_json(&args, *world, configs, dir)?;
     }
+    // Taken once: commits made while the run goes on do not change the binary recording it.
+    let source = source_stamp();
     let started = std::time::Instant::now();
     let mut recorded = 0u32;
     for (index, (world, config, dir)) in missions.iter().enumerate() {
@@ -543,8 +546,15 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
             world.gait_scale,
             config.name()
         );
-        let reused = run_config(&args, *world, *config, registry, &dir.join(config.name()))
-            .with_context(|| format!("seed {}, configuration {}", world.seed, config.name()))?;
+        let reused = run_config(
+            &args,
+            *world,
+            *config,
+            registry,
+            &dir.join(config.name()),
+            &source,
+        )
+        .with_context(|| format!("seed {}, configuration {}", world.seed, config.name()))?;
         if reused {
             eprintln!("  reused the recording made from the same graph");
         } else {
