@@ -93,6 +93,10 @@ pub struct ExperimentArgs {
     /// Configurations of the sensitivity sweep.
     #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Config::Nighthawk, Config::AeP1])]
     sensitivity_configs: Vec<Config>,
+    /// The motion-aware objective's feature scale σ, pixels (an assumption: vary it to see what
+    /// it does).
+    #[arg(long, default_value_t = 1.0)]
+    motion_feature_scale_px: f64,
     /// The recording to re-score (`experiment recording`).
     #[arg(long)]
     recording: Option<PathBuf>,
@@ -201,10 +205,19 @@ fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> Str
                     trigger.push_str(", startup_after_frames: 15");
                     let _ = write!(
                         optimize,
-                        ", motion_blur: {{ hfov_deg: {}, image_width_px: {} }}",
+                        ", motion_blur: {{ hfov_deg: {}, image_width_px: {}",
                         SimConfig::default().hfov_deg,
                         args.width
                     );
+                    // The default leaves the graph (and so the reuse of recordings) as it was.
+                    if args.motion_feature_scale_px != 1.0 {
+                        let _ = write!(
+                            optimize,
+                            ", feature_scale_px: {}",
+                            args.motion_feature_scale_px
+                        );
+                    }
+                    optimize.push_str(" }");
                     optimize_inputs.push_str(", motion: camera/motion");
                 }
                 _ => {}
