@@ -90,6 +90,9 @@ pub struct ExperimentArgs {
     /// sensitivity sweep: one mission of each --sensitivity-configs per scale, first seed only.
     #[arg(long, value_delimiter = ',', default_values_t = [0.5, 2.0])]
     gait_scales: Vec<f32>,
+    /// Skip the gait sensitivity sweep.
+    #[arg(long)]
+    no_sensitivity: bool,
     /// Configurations of the sensitivity sweep.
     #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Config::Nighthawk, Config::AeP1])]
     sensitivity_configs: Vec<Config>,
@@ -521,7 +524,12 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
         missions.extend(args.configs.iter().map(|c| (world, *c, dir.clone())));
         experiments.push((world, args.configs.clone(), dir));
     }
-    for &gait_scale in &args.gait_scales {
+    let gait_scales = if args.no_sensitivity {
+        &[][..]
+    } else {
+        &args.gait_scales[..]
+    };
+    for &gait_scale in gait_scales {
         let world = World {
             seed: args.seeds[0],
             gait_scale,
