@@ -567,14 +567,17 @@ mod tests {
     #[test]
     fn the_startup_episode_can_wait_for_some_walking() {
         let mut logic = TriggerLogic::new(TriggerParams {
-            startup_after_frames: 3,
+            startup_after_frames: 6,
             ..TriggerParams::default()
         });
-        for seq in 0..3 {
-            assert_eq!(logic.on_score(seq, 1.0), None);
+        for (seq, value) in [1.0, 1.1, 0.9, 1.0, 1.1, 0.9].into_iter().enumerate() {
+            assert_eq!(logic.on_score(seq as u64, value), None);
         }
-        assert_eq!(logic.on_score(3, 1.0), Some(TriggerReason::Startup));
-        assert_eq!(logic.on_score(4, 1.0), None);
+        assert_eq!(logic.on_score(6, 1.0), Some(TriggerReason::Startup));
+        // The walk before it measured the noise the start-up event carries.
+        let sigma = logic.noise_sigma().expect("σ̂ from the walk");
+        assert!(sigma > 0.05 && sigma < 0.2, "σ̂ {sigma}");
+        assert_eq!(logic.on_score(7, 1.0), None);
     }
 
     #[test]
