@@ -99,7 +99,8 @@ nodes:
 def run(graph: Path, timeout: float = 300) -> str:
     if not NIGHTHAWK.is_file():
         pytest.fail(f"{NIGHTHAWK} is missing: build it with `cargo build` (tools/test-all does)")
-    done = subprocess.run([str(NIGHTHAWK), "run", str(graph)], capture_output=True, text=True, timeout=timeout)
+    done = subprocess.run([str(NIGHTHAWK), "run", str(graph)], capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, "NO_COLOR": "1"})
     assert done.returncode == 0, done.stderr[-3000:]
     return done.stderr
 
@@ -133,8 +134,7 @@ def test_a_recording_reads_back_replays_and_rescores_to_the_live_scores(tmp_path
     assert counts["/camera/image"] == counts["/camera/header"] == len(frames)
     assert counts["/nighthawk/score"] == counts["/nighthawk/motion"] == counts["/nighthawk/setpoint"] == len(frames)
     # The recorder's own count of messages is what the file holds.
-    plain = re.sub(r"\x1b\[[0-9;]*m", "", log)
-    published = int(re.search(r"recording finished frames=\d+ messages=(\d+)", plain).group(1))
+    published = int(re.search(r"recording finished frames=\d+ messages=(\d+)", log).group(1))
     assert sum(counts[t] for t in JSON_TOPICS if t != "/camera/header") == published
     assert counts["/nighthawk/optimum"] >= 1 and counts["/nighthawk/robot"] >= 2
     assert summary.statistics.chunk_count > 3, "small chunks, many of them"

@@ -197,9 +197,6 @@ struct Episode {
     evaluation: Evaluation,
     frames: u32,
     last: Option<(Point, f64)>,
-    /// Every evaluation's score before the motion discount: the optimum's value is the score
-    /// the trigger will see.
-    raw: Vec<(Point, f64)>,
 }
 
 pub struct EpisodeDriver {
@@ -303,20 +300,19 @@ impl EpisodeDriver {
             AcquisitionName::Lcb => Acquisition::LowerConfidenceBound { kappa: 1.96 },
         };
         let k = self.params.early_stop_noise_sigmas;
-        config.early_stop = self.params.early_stop.then(|| {
-            if k > 0.0 && noise_sigma.is_finite() && noise_sigma > 0.0 {
-                EarlyStop {
-                    best_count: self.params.early_stop_k,
-                    delta: k * noise_sigma,
-                    mode: DeltaMode::Absolute,
-                }
+        let noise_aware = k > 0.0 && noise_sigma.is_finite() && noise_sigma > 0.0;
+        config.early_stop = self.params.early_stop.then(|| EarlyStop {
+            best_count: self.params.early_stop_k,
+            delta: if noise_aware {
+                k * noise_sigma
             } else {
-                EarlyStop {
-                    best_count: self.params.early_stop_k,
-                    delta: self.params.early_stop_delta,
-                    ..EarlyStop::default()
-                }
-            }
+                self.params.early_stop_delta
+            },
+            mode: if noise_aware {
+                DeltaMode::Absolute
+            } else {
+                EarlyStop::default().mode
+            },
         });
         config.current_setting = Some(self.current);
         config
@@ -342,7 +338,6 @@ impl EpisodeDriver {
             evaluation: Evaluation::new(point, self.params.settle_frames),
             frames: 0,
             last: None,
-            raw: Vec::new(),
         });
         self.publish_status(OptimizerState::Optimizing)
     }
@@ -373,11 +368,14 @@ impl EpisodeDriver {
                         "optimisation episode done"
                     );
                     self.current = result.best.point;
-                    self.best_value = self
-                        .episode
-                        .as_ref()
-                        .and_then(|e| e.raw.iter().find(|(p, _)| *p == result.best.point))
-                        .map_or(result.best.value, |(_, raw)| *raw);
+                    // The optimum's value is the score the trigger will see, before the motion
+                    // discount (the walk's estimate stands still during an episode).
+                    self.best_value = match &self.motion {
+                        Some(motion) => {
+                            result.best.value / motion.retained(result.best.point.exposure_us)
+                        }
+                        None => result.best.value,
+                    };
                 }
                 OptimizerState::Normal
             }
@@ -449,7 +447,6 @@ impl EpisodeDriver {
             Some(motion) => raw * motion.retained(point.exposure_us),
             None => raw,
         };
-        episode.raw.push((point, raw));
         episode
             .optimizer
             .tell(point, value)
