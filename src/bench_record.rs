@@ -26,8 +26,9 @@ struct Run {
 }
 
 fn camera(dir: &Path, seconds: f64) -> String {
-    // A pipe walked in `seconds` at 0.4 m/s: the camera ends the graph itself.
-    let length = (seconds * 0.4 - 1.0).max(0.5);
+    // A pipe walked in `seconds` at 0.4 m/s (at least capture/sim's 1 m pipe): the camera ends
+    // the graph itself.
+    let length = (seconds * 0.4 - 1.0).max(1.0);
     format!(
         "  - id: camera
     operator: capture/sim
@@ -52,6 +53,8 @@ fn run_graph(dir: &Path, name: &str, nodes: &str, slow_client: Option<u16>) -> R
         .arg("run")
         .arg(&graph)
         .env("RUST_LOG", "info")
+        // Plain log lines, for the late-frame count below.
+        .env("NO_COLOR", "1")
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&log)?)
         .spawn()
@@ -86,9 +89,7 @@ fn run_graph(dir: &Path, name: &str, nodes: &str, slow_client: Option<u16>) -> R
         .lines()
         .count()
         .saturating_sub(1);
-    let text = std::fs::read_to_string(&log)?;
-    let plain: String = strip_ansi(&text);
-    let late = plain
+    let late = std::fs::read_to_string(&log)?
         .lines()
         .filter(|l| l.contains("the robot walked out of the culvert"))
         .find_map(|l| l.split("late=").nth(1))
@@ -107,23 +108,6 @@ fn run_graph(dir: &Path, name: &str, nodes: &str, slow_client: Option<u16>) -> R
         recorded,
         late,
     })
-}
-
-fn strip_ansi(text: &str) -> String {
-    let mut out = String::with_capacity(text.len());
-    let mut chars = text.chars();
-    while let Some(c) = chars.next() {
-        if c == '\u{1b}' {
-            for c in chars.by_ref() {
-                if c.is_ascii_alphabetic() {
-                    break;
-                }
-            }
-        } else {
-            out.push(c);
-        }
-    }
-    out
 }
 
 pub fn bench_record(seconds: f64) -> Result<()> {
