@@ -30,16 +30,34 @@ struct RecordedHeader {
 }
 
 pub fn read(path: &Path) -> Result<Vec<Entry>, ReplayError> {
-    let error = |reason: String| ReplayError::Mcap {
-        path: path.to_path_buf(),
-        reason,
-    };
     let bytes = std::fs::read(path).map_err(|source| ReplayError::Read {
         path: path.to_path_buf(),
         source,
     })?;
+    let recording = decode(path, &bytes)?;
+    if let Some(reason) = recording.incomplete {
+        warn!(
+            path = %path.display(),
+            frames = recording.entries.len(),
+            "the recording ends in an incomplete record ({reason}): a killed writer; playing the frames of its complete chunks"
+        );
+    }
+    Ok(recording.entries)
+}
+
+/// The frames of a recording and, when its writer did not finish it, why it is incomplete.
+struct Recording {
+    entries: Vec<Entry>,
+    incomplete: Option<String>,
+}
+
+fn decode(path: &Path, bytes: &[u8]) -> Result<Recording, ReplayError> {
+    let error = |reason: String| ReplayError::Mcap {
+        path: path.to_path_buf(),
+        reason,
+    };
     let stream =
-        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+        mcap::MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
             .map_err(|e| error(format!("not an MCAP file ({e})")))?;
     let mut images = Vec::new();
     let mut headers: HashMap<u64, RecordedHeader> = HashMap::new();
@@ -88,17 +106,15 @@ pub fn read(path: &Path) -> Result<Vec<Entry>, ReplayError> {
             _ => {}
         }
     }
+    // A writer killed between two records leaves a file that streams without error but has
+    // no footer or closing magic; it is as incomplete as one cut inside a chunk.
+    if truncated.is_none() && !bytes.ends_with(mcap::MAGIC) {
+        truncated = Some("no footer or closing magic".to_string());
+    }
     if images.is_empty() {
         return Err(error(format!(
             "no frames on {IMAGE_TOPIC}: record with record/mcap's `frames` input wired"
         )));
-    }
-    if let Some(reason) = truncated {
-        warn!(
-            path = %path.display(),
-            frames = images.len(),
-            "the recording ends in an incomplete record ({reason}): a killed writer; playing the frames of its complete chunks"
-        );
     }
     let mut entries = Vec::with_capacity(images.len());
     let mut previous_seq = None;
@@ -119,7 +135,10 @@ pub fn read(path: &Path) -> Result<Vec<Entry>, ReplayError> {
             capture_time_ns: header.as_ref().map(|h| h.capture_time_ns).or(time_ns),
         });
     }
-    Ok(entries)
+    Ok(Recording {
+        entries,
+        incomplete: truncated,
+    })
 }
 
 /// A raw image as 8-bit grey: colour to luma, 16-bit to its high byte.
@@ -165,4 +184,98 @@ fn raw_to_grey(raw: &RawImage) -> Result<image::GrayImage, String> {
     }
     image::GrayImage::from_raw(raw.width, raw.height, grey)
         .ok_or_else(|| "frame size does not match its pixels".to_owned())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use foxglove::messages::Timestamp;
+    use foxglove::Encode;
+    use std::collections::BTreeMap;
+
+    /// A finished recording of `frames` 4x2 mono8 frames, one chunk each, and the start
+    /// offsets of the chunks that hold them.
+    fn recording(frames: u64) -> (Vec<u8>, Vec<u64>) {
+        let options = mcap::WriteOptions::new().chunk_size(Some(1));
+        let mut writer =
+            mcap::Writer::with_options(std::io::Cursor::new(Vec::new()), options).unwrap();
+        let schema = writer
+            .add_schema("foxglove.RawImage", "protobuf", &[])
+            .unwrap();
+        let channel = writer
+            .add_channel(schema, IMAGE_TOPIC, "protobuf", &BTreeMap::new())
+            .unwrap();
+        for frame in 0..frames {
+            let time_ns = 1_000_000 * (frame + 1);
+            let image = RawImage {
+                timestamp: Some(Timestamp::new(0, time_ns as u32)),
+                frame_id: String::new(),
+                width: 4,
+                height: 2,
+                encoding: "mono8".into(),
+                step: 4,
+                data: vec![frame as u8; 8].into(),
+            };
+            let mut data = Vec::new();
+            image.encode(&mut data).unwrap();
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: frame as u32,
+                log_time: time_ns,
+                publish_time: time_ns,
+            };
+            writer.write_to_known_channel(&header, &data).unwrap();
+        }
+        let summary = writer.finish().unwrap();
+        let chunks = summary
+            .chunk_indexes
+            .iter()
+            .filter(|c| !c.message_index_offsets.is_empty())
+            .map(|c| c.chunk_start_offset)
+            .collect();
+        (writer.into_inner().into_inner(), chunks)
+    }
+
+    fn frames_of(recording: &Recording) -> Vec<u8> {
+        recording
+            .entries
+            .iter()
+            .map(|e| match &e.image {
+                Image::Pixels(grey) => grey.as_raw()[0],
+                Image::File(_) => panic!("a recording decodes to pixels"),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_finished_recording_is_complete() {
+        let (bytes, chunks) = recording(4);
+        assert_eq!(chunks.len(), 4);
+        let decoded = decode(Path::new("whole.mcap"), &bytes).unwrap();
+        assert_eq!(frames_of(&decoded), vec![0, 1, 2, 3]);
+        assert_eq!(decoded.incomplete, None);
+    }
+
+    #[test]
+    fn a_recording_cut_inside_a_chunk_keeps_the_chunks_before_and_says_so() {
+        let (bytes, chunks) = recording(4);
+        let cut = &bytes[..chunks[2] as usize + 20];
+        let decoded = decode(Path::new("cut.mcap"), cut).unwrap();
+        assert_eq!(frames_of(&decoded), vec![0, 1]);
+        assert!(decoded.incomplete.is_some());
+    }
+
+    #[test]
+    fn a_recording_cut_between_records_is_incomplete_too() {
+        // A writer killed right after flushing a chunk leaves a file that streams cleanly
+        // but has no footer.
+        let (bytes, chunks) = recording(4);
+        let cut = &bytes[..chunks[3] as usize];
+        let decoded = decode(Path::new("cut.mcap"), cut).unwrap();
+        assert_eq!(frames_of(&decoded), vec![0, 1, 2]);
+        assert_eq!(
+            decoded.incomplete.as_deref(),
+            Some("no footer or closing magic")
+        );
+    }
 }
