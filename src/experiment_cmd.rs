@@ -26,6 +26,10 @@ pub enum Config {
     NighthawkWalking,
     /// NightHawk pausing, with the motion-aware objective (blur predicted from the gyro).
     NighthawkMotion,
+    /// The motion-aware mode with the score's noise counted: the trigger's tolerance at least
+    /// 3 σ̂ of the frame-to-frame spread, and episodes that stop once their best values lie
+    /// within 2 σ̂.
+    NighthawkNoiseAware,
 }
 
 impl Config {
@@ -36,6 +40,7 @@ impl Config {
             Config::Nighthawk => "nighthawk",
             Config::NighthawkWalking => "nighthawk-walking",
             Config::NighthawkMotion => "nighthawk-motion",
+            Config::NighthawkNoiseAware => "nighthawk-noise-aware",
         }
     }
 }
@@ -193,7 +198,10 @@ fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> Str
                 score(&args.objective, &args.model)
             );
         }
-        Config::Nighthawk | Config::NighthawkWalking | Config::NighthawkMotion => {
+        Config::Nighthawk
+        | Config::NighthawkWalking
+        | Config::NighthawkMotion
+        | Config::NighthawkNoiseAware => {
             let (mut camera_outputs, mut trigger, mut optimize, mut optimize_inputs) = (
                 "frames".to_owned(),
                 String::new(),
@@ -202,7 +210,7 @@ fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> Str
             );
             match config {
                 Config::NighthawkWalking => optimize.push_str(", pause_robot: false"),
-                Config::NighthawkMotion => {
+                Config::NighthawkMotion | Config::NighthawkNoiseAware => {
                     camera_outputs.push_str(", motion");
                     // Half a second of walking to measure the gait by before the first episode.
                     trigger.push_str(", startup_after_frames: 15");
@@ -222,6 +230,10 @@ fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> Str
                     }
                     optimize.push_str(" }");
                     optimize_inputs.push_str(", motion: camera/motion");
+                    if config == Config::NighthawkNoiseAware {
+                        trigger.push_str(", noise_sigmas: 3");
+                        optimize.push_str(", early_stop_noise_sigmas: 2");
+                    }
                 }
                 _ => {}
             }
@@ -498,7 +510,7 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
         return crate::rescore::rescore(recording, &args.model, SCORE_SIZE, &args.out);
     }
     if args.configs.is_empty() {
-        bail!("--configs is empty; choose from ae-p0, ae-p1, nighthawk, nighthawk-walking, nighthawk-motion");
+        bail!("--configs is empty; choose from ae-p0, ae-p1, nighthawk, nighthawk-walking, nighthawk-motion, nighthawk-noise-aware");
     }
     if args.seeds.is_empty() {
         bail!("--seeds is empty; give at least one (the report's intervals need three)");

@@ -454,7 +454,8 @@ def evaluate_study(directory, name, options):
 # --- findings: sentences computed from the numbers ----------------------------------------------------------
 
 # NightHawk's own variants, which the paper did not run.
-LABELS = {"nighthawk-walking": "NightHawk, walking mode", "nighthawk-motion": "NightHawk, motion-aware"}
+LABELS = {"nighthawk-walking": "NightHawk, walking mode", "nighthawk-motion": "NightHawk, motion-aware",
+          "nighthawk-noise-aware": "NightHawk, motion- and noise-aware"}
 
 
 def label(config):
