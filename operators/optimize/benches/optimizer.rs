@@ -2,8 +2,9 @@
 //!
 //! 1. Time per iteration (model fit + acquisition maximisation) at n observations.
 //! 2. Evaluations needed to come within 1 % (of the function's range) of the optimum, over 20
-//!    seeds: Branin, and the image-utility landscape in `fixtures/utility_landscape.json` when
-//!    that file exists.
+//!    seeds: Branin, the image-utility landscape in `fixtures/utility_landscape.json`, and the
+//!    held-out landscapes in `fixtures/held-out/`; then, per landscape, the seeds within 1 % by
+//!    the episode's budget under a few optimiser settings.
 //! 3. Warm start on a shifted, rescaled Branin: evaluations to 1 % with and without the
 //!    previous run's observations.
 //! 4. Ratios against scikit-optimize when `tools/bench-optimizer/skopt_results.json` exists
@@ -13,7 +14,8 @@
 use std::time::Instant;
 
 use nighthawk_optimize::{
-    Bounds, GridLandscape, Observation, Optimizer, OptimizerConfig, Point, SearchSpace, WarmStart,
+    Acquisition, Bounds, GridLandscape, Kernel, Observation, Optimizer, OptimizerConfig, Point,
+    SearchSpace, WarmStart,
 };
 
 const SEEDS: u64 = 20;
@@ -27,6 +29,12 @@ const LANDSCAPE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/fixtures/utility_landscape.json"
 );
+/// Landscapes recorded by `nighthawk sim --landscape --config seed2.yaml --start-m M` (seed 2).
+const HELD_OUT: [(&str, &str); 3] = [
+    ("held-out, entrance (2 m)", "seed2-at-2m.json"),
+    ("held-out, 15 m", "seed2-at-15m.json"),
+    ("held-out, mid-pipe (33 m)", "seed2-at-33m.json"),
+];
 const SKOPT_RESULTS: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/../../tools/bench-optimizer/skopt_results.json"
@@ -95,27 +103,40 @@ fn branin_objective(name: &'static str, shift: [f64; 2], scale: f64, offset: f64
     }
 }
 
-fn landscape_objective() -> Option<Objective> {
-    let text = match std::fs::read_to_string(LANDSCAPE) {
+/// The fixture's landscape (recorded at 8 m) and the held-out ones (another seed, at the
+/// entrance, 15 m and mid-pipe), which no optimiser setting was chosen on.
+fn landscape_objectives() -> Vec<Objective> {
+    let mut objectives: Vec<Objective> = landscape_objective("utility landscape", LANDSCAPE)
+        .into_iter()
+        .collect();
+    for (name, file) in HELD_OUT {
+        let path = format!("{}/fixtures/held-out/{file}", env!("CARGO_MANIFEST_DIR"));
+        objectives.extend(landscape_objective(name, &path));
+    }
+    objectives
+}
+
+fn landscape_objective(name: &'static str, path: &str) -> Option<Objective> {
+    let text = match std::fs::read_to_string(path) {
         Ok(text) => text,
         Err(_) => {
-            println!("note: {LANDSCAPE} not found; skipping the image-utility landscape (to be recorded from the simulator)");
+            println!(
+                "note: {path} not found; skipping {name} (`nighthawk sim --landscape` records one)"
+            );
             return None;
         }
     };
     let grid = match GridLandscape::from_json(&text) {
         Ok(grid) => grid,
         Err(e) => {
-            println!("note: skipping the image-utility landscape: {e}");
+            println!("note: skipping {name}: {e}");
             return None;
         }
     };
     let space = match SearchSpace::new(grid.led_power_range(), grid.exposure_range()) {
         Ok(space) => space,
         Err(e) => {
-            println!(
-                "note: skipping the image-utility landscape: its grid is no search space: {e}"
-            );
+            println!("note: skipping {name}: its grid is no search space: {e}");
             return None;
         }
     };
@@ -123,7 +144,7 @@ fn landscape_objective() -> Option<Objective> {
     let minimum = grid.minimum_value();
     let mapping = space.clone();
     Some(Objective {
-        name: "utility landscape",
+        name,
         space,
         value: Box::new(move |u: &[f64]| {
             let p = mapping.from_unit(u);
@@ -266,7 +287,7 @@ fn main() {
     }
 
     let mut objectives = vec![branin_objective("branin", [0.0, 0.0], 1.0, 0.0)];
-    objectives.extend(landscape_objective());
+    objectives.extend(landscape_objectives());
     println!("\n## Evaluations to within 1 % of the optimum ({SEEDS} seeds, budget {BUDGET}, misses count as {})", BUDGET + 1);
     println!("| objective | median | IQR | reached | within {EPISODE_BUDGET} | skopt median | skopt IQR | skopt reached |");
     println!("|---|---|---|---|---|---|---|---|");
@@ -293,7 +314,56 @@ fn main() {
         );
     }
 
+    variants_table(&objectives[1..]);
     warm_start_table();
+}
+
+/// Each landscape under a few settings of the optimiser, at the episode's budget: does any
+/// knob bring more seeds within 1 %, on the held-out landscapes as well as the fixture?
+fn variants_table(landscapes: &[Objective]) {
+    if landscapes.is_empty() {
+        return;
+    }
+    type Variant = (&'static str, fn(&mut OptimizerConfig));
+    let variants: [Variant; 6] = [
+        (
+            "default (5 initial, Matérn 5/2, EI ξ 0.01, 2 fit starts)",
+            |_| {},
+        ),
+        ("4 initial", |c| c.n_initial = 4),
+        ("Matérn 3/2", |c| c.kernel = Kernel::Matern32),
+        ("EI ξ 0", |c| {
+            c.acquisition = Acquisition::ExpectedImprovement { xi: 0.0 }
+        }),
+        ("EI ξ 0.1", |c| {
+            c.acquisition = Acquisition::ExpectedImprovement { xi: 0.1 }
+        }),
+        ("5 fit starts", |c| c.hyperparameter_restarts = 5),
+    ];
+    println!("\n## Seeds within 1 % by evaluation {EPISODE_BUDGET}, per optimiser setting ({SEEDS} seeds)");
+    let names: Vec<&str> = landscapes.iter().map(|o| o.name).collect();
+    println!("| setting | {} | all |", names.join(" | "));
+    println!("|---|{}---|", "---|".repeat(names.len()));
+    for (label, apply) in variants {
+        let mut cells = Vec::new();
+        let mut total = 0;
+        for objective in landscapes {
+            let reached = (0..SEEDS)
+                .filter(|&seed| {
+                    let mut c = config(objective, seed, EPISODE_BUDGET);
+                    apply(&mut c);
+                    run(objective, c).0.is_some()
+                })
+                .count();
+            total += reached;
+            cells.push(format!("{reached}/{SEEDS}"));
+        }
+        println!(
+            "| {label} | {} | {total}/{} |",
+            cells.join(" | "),
+            SEEDS as usize * landscapes.len()
+        );
+    }
 }
 
 /// Does seeding with the previous scene's observations save evaluations after the scene moved?
