@@ -109,7 +109,7 @@ impl Axes {
         }
     }
 
-    fn from_json(
+    fn point_from_json(
         &self,
         values: serde_json::Map<String, serde_json::Value>,
     ) -> Result<Point, String> {
@@ -382,7 +382,7 @@ fn build_config(axes: &Axes, parsed: SessionConfig) -> Result<OptimizerConfig, P
     }
     config.current_setting = parsed
         .current
-        .map(|current| axes.from_json(current))
+        .map(|current| axes.point_from_json(current))
         .transpose()
         .map_err(ProtocolError::InvalidAxes)?;
     Ok(config)
