@@ -80,6 +80,8 @@ DEFINITIONS = {
     "mean_exposure_ms, mean_led_power, mean_intensity": "means over all frames of frames.csv",
     "led_energy_wh": "sum over all frames of led_power * led_watts / fps / 3600",
     "episodes": "distinct episode ids among the OPTIMIZING rows of scores.csv",
+    "episodes triggered": "episodes after the first (the start-up one), by the segment of the position "
+                          "where their first OPTIMIZING frame was taken",
     "paused_s": "frames with paused = true, divided by fps",
     "surface tracks": "tracks every observation of which lies on a pixel the simulator's mask marks as a "
                       "surface (pipe wall or floor, headwall, ground outside), not the sky or the exit disc",
@@ -717,6 +719,10 @@ def summary_table(configs, results, detectors):
         ["mean LED power (%)"] + [fmt(results[c]["mean_led_power"] * 100, 1) for c in configs],
         ["LED energy (Wh)"] + [fmt(results[c]["led_energy_wh"], 4) for c in configs],
         ["episodes"] + [results[c]["episodes"] for c in configs],
+    ] + [
+        [f"episodes triggered {segment}" + (" (after the start-up one)" if segment == "outside" else "")]
+        + [results[c][f"episodes_{segment}"] for c in configs] for segment in tracking.SEGMENTS
+    ] + [
         ["time paused (s)"] + [fmt(results[c]["paused_s"], 1) for c in configs],
         ["time paused (% of mission)"] + [fmt(100 * results[c]["paused_fraction"], 1) for c in configs],
         ["evaluations per episode"] + [fmt(results[c]["evaluations_per_episode"], 1)
@@ -836,12 +842,28 @@ def mission_fingerprint(directory, config):
     return {"frames_csv_bytes": stat.st_size, "frames_csv_mtime_ns": stat.st_mtime_ns}
 
 
-def mission_facts(directory, config, result):
+def episode_starts(mission, pipe_length_m):
+    """Where each optimisation episode began: the segment of its first OPTIMIZING frame. The first
+    episode is the start-up one; the rest are the trigger's."""
+    first_seq = {}
+    for seq, score in sorted(mission.scores.items()):
+        if score["state"] == "OPTIMIZING":
+            first_seq.setdefault(score["episode"], seq)
+    position = {f["seq"]: f["position_m"] for f in mission.frames}
+    starts = [position[seq] for _, seq in sorted(first_seq.items()) if seq in position]
+    counts = {f"episodes_{segment}": 0 for segment in tracking.SEGMENTS}
+    for position_m in starts[1:]:
+        counts[f"episodes_{tracking.segment(position_m, pipe_length_m)}"] += 1
+    return {"episode_start_m": starts, **counts}
+
+
+def mission_facts(directory, config, result, mission, pipe_length_m):
     """Cheap facts read afresh even when the tracking numbers are reused: the optimiser's evaluations
-    per episode (from the console's summary.json), the fraction of the mission paused, and the commit
-    that recorded the mission (its recording.json)."""
+    per episode (from the console's summary.json), where episodes began, the fraction of the mission
+    paused, and the commit that recorded the mission (its recording.json)."""
     facts = {"paused_fraction": result["paused_s"] / result["duration_s"] if result["duration_s"] else 0.0,
-             "evaluations_per_episode": None, "episode_evaluations": [], "recorded_by": None}
+             "evaluations_per_episode": None, "episode_evaluations": [], "recorded_by": None,
+             **episode_starts(mission, pipe_length_m)}
     try:
         with open(os.path.join(directory, config, "summary.json")) as f:
             episodes = json.load(f).get("episodes", [])
@@ -892,7 +914,8 @@ def evaluate(directory, options):
     todo = [c for c in configs if c not in results]
     task = functools.partial(evaluate_mission, directory, run=run, options=options)
     results.update(zip(todo, in_parallel(task, options.jobs, todo, [missions[c] for c in todo])))
-    results = {c: {**results[c], **mission_facts(directory, c, results[c])} for c in configs}
+    results = {c: {**results[c], **mission_facts(directory, c, results[c], missions[c], run["pipe_length_m"])}
+               for c in configs}
     studies = {name: evaluate_study(directory, name, options) for name, (folder, _, _) in STUDIES.items()
                if os.path.exists(os.path.join(directory, folder, "frames.csv"))}
     findings = (ranking_findings(configs, results, options.detectors, "mean_track_length", "l̄")

@@ -170,9 +170,12 @@ def make_experiment(root, frames=14):
                 write_png(os.path.join(folder, name), img)
             frame_rows.append(f"{seq},{seq / run['fps']:.4f},{position:.4f},{led:.4f},{exposure:.1f},0.0,"
                               f"{img.mean():.2f},0.5,{str(paused).lower()},{str(ae).lower()},{name}")
+            # NightHawk's episodes: the start-up one paused (2, 3), then two on walking frames, inside
+            # the pipe (7, 8) and at its exit (11).
+            episode = {2: 1, 3: 1, 7: 2, 8: 2, 11: 3}.get(seq) if config == "nighthawk" else None
             if seq != 9:
-                state = "OPTIMIZING" if paused else "NORMAL"
-                score_rows.append(f"{seq},{0.1 * gain + 0.01 * seq:.4f},0.3,0.9,{state},{1 if paused else ''}")
+                state = "OPTIMIZING" if episode else "NORMAL"
+                score_rows.append(f"{seq},{0.1 * gain + 0.01 * seq:.4f},0.3,0.9,{state},{episode or ''}")
         with open(os.path.join(folder, "frames.csv"), "w") as f:
             f.write(",".join(evaluate.FRAME_COLUMNS) + "\n" + "\n".join(frame_rows) + "\n")
         with open(os.path.join(folder, "scores.csv"), "w") as f:
@@ -223,7 +226,10 @@ def test_end_to_end_report_and_results(experiment):
             assert set(d["segments"]) == set(tracking.SEGMENTS)
     ae_p1, nh = results["configs"]["ae-p1"], results["configs"]["nighthawk"]
     assert ae_p1["led_energy_wh"] == pytest.approx(14 * 1.0 * 20.0 / 10.0 / 3600)
-    assert nh["episodes"] == 1 and nh["paused_s"] == pytest.approx(0.2)
+    assert nh["episodes"] == 3 and nh["paused_s"] == pytest.approx(0.2)
+    assert nh["episode_start_m"] == pytest.approx([0.2, 5.7, 10.1])
+    assert [nh[f"episodes_{s}"] for s in tracking.SEGMENTS] == [0, 0, 1, 1]
+    assert ae_p1["episodes_inside"] == 0
     assert ae_p1["mean_exposure_ms"] == pytest.approx(15.0)
     assert ae_p1["detectors"]["klt"]["mean_track_length"] > results["configs"]["ae-p0"]["detectors"]["klt"][
         "mean_track_length"]
