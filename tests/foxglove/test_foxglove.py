@@ -206,6 +206,32 @@ nodes:
     assert "Spearman" in report and "| guarded |" in report
 
 
+def test_a_png_recording_replays_to_the_live_scores(tmp_path):
+    recording = tmp_path / "png.mcap"
+    run(mission(tmp_path, 1.0, record=f"path: {recording}, image: png"))
+    scores = rows(tmp_path / "scores.csv")
+    with open(recording, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        images = [c for c in summary.channels.values() if c.topic == "/camera/image"]
+        assert [summary.schemas[c.schema_id].name for c in images] == ["foxglove.CompressedImage"]
+        formats = Counter()
+        for schema, channel, message in reader.iter_messages(topics=["/camera/image"]):
+            # foxglove.CompressedImage: field 4 is `format`; PNG data starts with its signature.
+            assert b"\x89PNG\r\n\x1a\n" in message.data
+            formats["png" if b"png" in message.data else "other"] += 1
+    assert formats == {"png": len(scores)}
+    # PNG is lossless: re-scoring the recording gives the live scores exactly.
+    scored = subprocess.run([str(NIGHTHAWK), "score", str(recording), "--metric", "r2d2", "--model", "faster2d2",
+                             "--json"], capture_output=True, text=True, timeout=300)
+    assert scored.returncode == 0, scored.stderr[-2000:]
+    offline = [json.loads(line) for line in scored.stdout.splitlines()]
+    assert len(offline) == len(scores)
+    for live, row in zip(scores, offline):
+        assert row["guarded"] == pytest.approx(float(live["value"]), rel=1e-9, abs=1e-9)
+        assert row["led_power"] == pytest.approx(float(live["led_power"]), abs=1e-6)
+
+
 def test_a_recording_killed_mid_mission_gives_up_its_complete_chunks(tmp_path):
     recording = tmp_path / "killed.mcap"
     graph = mission(tmp_path, 30.0, record=f"path: {recording}, chunk_bytes: 32768, flush_ms: 200")
