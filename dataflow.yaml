@@ -51,7 +51,10 @@ nodes:
     # exposure would cause at the walk's measured motion, on the camera's 640 px frames. Of the
     # modes measured (docs/experiments/culvert/report.md: paused, walking, motion-aware), it has the
     # lowest VO failure (ORB 13.9 ± 1.3 %, KLT 7.7 ± 4.5 % against 19.2 and 25.7 % for the plain paused
-    # mode) at 96 % of AE & P=1's LED energy.
+    # mode) at 96 % of AE & P=1's LED energy. Adding the noise-aware early stop
+    # (`early_stop_noise_sigmas: 2`, trigger `noise_sigmas: 3`) saves evaluations (13.1 ± 3.0 per
+    # episode, 2.7 % of the mission paused against 3.1 %) but not VO failure (ORB 16.5 ± 2.1 %), so it
+    # stays off here.
     params: { max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: 30, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000, motion_blur: { image_width_px: 640 } }
     inputs: { events: trigger/events, scores: trigger/scores, params: bridge/params, motion: camera/motion }
     outputs: [setpoints, optimum, status, robot]
