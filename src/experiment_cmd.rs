@@ -30,6 +30,9 @@ pub enum Config {
     /// 3 σ̂ of the frame-to-frame spread, and episodes that stop once their best values lie
     /// within 2 σ̂.
     NighthawkNoiseAware,
+    /// The motion-aware mode with the battery-aware objective M·q − λ·P, λ = 1200: a fifth of
+    /// the guarded score inside the pipe (about 6000) for the full LED.
+    NighthawkPower,
 }
 
 impl Config {
@@ -41,6 +44,7 @@ impl Config {
             Config::NighthawkWalking => "nighthawk-walking",
             Config::NighthawkMotion => "nighthawk-motion",
             Config::NighthawkNoiseAware => "nighthawk-noise-aware",
+            Config::NighthawkPower => "nighthawk-power",
         }
     }
 }
@@ -201,7 +205,8 @@ fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> Str
         Config::Nighthawk
         | Config::NighthawkWalking
         | Config::NighthawkMotion
-        | Config::NighthawkNoiseAware => {
+        | Config::NighthawkNoiseAware
+        | Config::NighthawkPower => {
             let (mut camera_outputs, mut trigger, mut optimize, mut optimize_inputs) = (
                 "frames".to_owned(),
                 String::new(),
@@ -210,7 +215,7 @@ fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> Str
             );
             match config {
                 Config::NighthawkWalking => optimize.push_str(", pause_robot: false"),
-                Config::NighthawkMotion | Config::NighthawkNoiseAware => {
+                Config::NighthawkMotion | Config::NighthawkNoiseAware | Config::NighthawkPower => {
                     camera_outputs.push_str(", motion");
                     // Half a second of walking to measure the gait by before the first episode.
                     trigger.push_str(", startup_after_frames: 15");
@@ -230,9 +235,13 @@ fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> Str
                     }
                     optimize.push_str(" }");
                     optimize_inputs.push_str(", motion: camera/motion");
-                    if config == Config::NighthawkNoiseAware {
-                        trigger.push_str(", noise_sigmas: 3");
-                        optimize.push_str(", early_stop_noise_sigmas: 2");
+                    match config {
+                        Config::NighthawkNoiseAware => {
+                            trigger.push_str(", noise_sigmas: 3");
+                            optimize.push_str(", early_stop_noise_sigmas: 2");
+                        }
+                        Config::NighthawkPower => optimize.push_str(", power_penalty: 1200"),
+                        _ => {}
                     }
                 }
                 _ => {}
@@ -510,7 +519,7 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
         return crate::rescore::rescore(recording, &args.model, SCORE_SIZE, &args.out);
     }
     if args.configs.is_empty() {
-        bail!("--configs is empty; choose from ae-p0, ae-p1, nighthawk, nighthawk-walking, nighthawk-motion, nighthawk-noise-aware");
+        bail!("--configs is empty; choose from ae-p0, ae-p1, nighthawk, nighthawk-walking, nighthawk-motion, nighthawk-noise-aware, nighthawk-power");
     }
     if args.seeds.is_empty() {
         bail!("--seeds is empty; give at least one (the report's intervals need three)");

@@ -457,7 +457,8 @@ def evaluate_study(directory, name, options):
 
 # NightHawk's own variants, which the paper did not run.
 LABELS = {"nighthawk-walking": "NightHawk, walking mode", "nighthawk-motion": "NightHawk, motion-aware",
-          "nighthawk-noise-aware": "NightHawk, motion- and noise-aware"}
+          "nighthawk-noise-aware": "NightHawk, motion- and noise-aware",
+          "nighthawk-power": "NightHawk, motion-aware, LED power penalised"}
 
 
 def label(config):
