@@ -11,7 +11,6 @@ use nighthawk_runtime::{
 };
 
 mod bench;
-mod bench_record;
 mod experiment_cmd;
 mod remote_cmd;
 mod rescore;
