@@ -27,6 +27,8 @@ fn text(output: &Output) -> String {
     )
 }
 
+/// iceoryx2's files: its `iox2_` segments in /dev/shm and everything under /tmp/iceoryx2. Other
+/// programs' shared memory (Python multiprocessing's `sem.mp-*`, Zenoh's) comes and goes on its own.
 fn shm_entries() -> BTreeSet<PathBuf> {
     let mut entries = BTreeSet::new();
     for root in ["/dev/shm", "/tmp/iceoryx2"] {
@@ -39,7 +41,9 @@ fn shm_entries() -> BTreeSet<PathBuf> {
                 let path = entry.path();
                 if path.is_dir() {
                     stack.push(path);
-                } else {
+                } else if !path.starts_with("/dev/shm")
+                    || entry.file_name().to_string_lossy().starts_with("iox2_")
+                {
                     entries.insert(path);
                 }
             }
