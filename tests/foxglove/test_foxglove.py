@@ -110,6 +110,19 @@ def rows(path: Path):
         return list(csv.DictReader(f))
 
 
+def assert_rescores_to(recording: Path, scores):
+    """`nighthawk score` on the recording gives every live score, with the frame's setting."""
+    scored = subprocess.run([str(NIGHTHAWK), "score", str(recording), "--metric", "r2d2", "--model", "faster2d2",
+                             "--json"], capture_output=True, text=True, timeout=300)
+    assert scored.returncode == 0, scored.stderr[-2000:]
+    offline = [json.loads(line) for line in scored.stdout.splitlines()]
+    assert len(offline) == len(scores)
+    for live, row in zip(scores, offline):
+        assert row["guarded"] == pytest.approx(float(live["value"]), rel=1e-9, abs=1e-9)
+        assert row["exposure_us"] == pytest.approx(float(live["exposure_us"]), rel=1e-6)
+        assert row["led_power"] == pytest.approx(float(live["led_power"]), abs=1e-6)
+
+
 def test_a_recording_reads_back_replays_and_rescores_to_the_live_scores(tmp_path):
     recording = tmp_path / "mission.mcap"
     log = run(mission(tmp_path, 1.0, record=f"path: {recording}, chunk_bytes: 65536"))
@@ -184,14 +197,7 @@ nodes:
         assert float(again["led_power"]) == pytest.approx(float(live["led_power"]), abs=1e-6)
 
     # And `nighthawk score` re-scores the recording offline.
-    scored = subprocess.run([str(NIGHTHAWK), "score", str(recording), "--metric", "r2d2", "--model", "faster2d2",
-                             "--json"], capture_output=True, text=True, timeout=300)
-    assert scored.returncode == 0, scored.stderr[-2000:]
-    offline = [json.loads(line) for line in scored.stdout.splitlines()]
-    assert len(offline) == len(scores)
-    for live, row in zip(scores, offline):
-        assert row["guarded"] == pytest.approx(float(live["value"]), rel=1e-9, abs=1e-9)
-        assert row["exposure_us"] == pytest.approx(float(live["exposure_us"]), rel=1e-6)
+    assert_rescores_to(recording, scores)
 
     # `nighthawk experiment recording` re-scores it with every objective into a report.
     study = tmp_path / "rescored"
@@ -222,14 +228,7 @@ def test_a_png_recording_replays_to_the_live_scores(tmp_path):
             formats["png" if b"png" in message.data else "other"] += 1
     assert formats == {"png": len(scores)}
     # PNG is lossless: re-scoring the recording gives the live scores exactly.
-    scored = subprocess.run([str(NIGHTHAWK), "score", str(recording), "--metric", "r2d2", "--model", "faster2d2",
-                             "--json"], capture_output=True, text=True, timeout=300)
-    assert scored.returncode == 0, scored.stderr[-2000:]
-    offline = [json.loads(line) for line in scored.stdout.splitlines()]
-    assert len(offline) == len(scores)
-    for live, row in zip(scores, offline):
-        assert row["guarded"] == pytest.approx(float(live["value"]), rel=1e-9, abs=1e-9)
-        assert row["led_power"] == pytest.approx(float(live["led_power"]), abs=1e-6)
+    assert_rescores_to(recording, scores)
 
 
 def test_a_recording_killed_mid_mission_gives_up_its_complete_chunks(tmp_path):
