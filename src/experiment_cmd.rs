@@ -30,8 +30,7 @@ pub enum Config {
     /// 3 σ̂ of the frame-to-frame spread, and episodes that stop once their best values lie
     /// within 2 σ̂.
     NighthawkNoiseAware,
-    /// The motion-aware mode with the battery-aware objective M·q − λ·P, λ = 1200: a fifth of
-    /// the guarded score inside the pipe (about 6000) for the full LED.
+    /// The motion-aware mode with the battery-aware objective M·q − λ·P (`--power-penalty`).
     NighthawkPower,
 }
 
@@ -109,6 +108,10 @@ pub struct ExperimentArgs {
     /// it does).
     #[arg(long, default_value_t = 1.0)]
     motion_feature_scale_px: f64,
+    /// λ of `nighthawk-power`'s objective M·q − λ·P. The default, 1200, is a fifth of the guarded
+    /// score inside the pipe (about 6000) for the full LED.
+    #[arg(long, default_value_t = 1200.0)]
+    power_penalty: f64,
     /// The recording to re-score (`experiment recording`).
     #[arg(long)]
     recording: Option<PathBuf>,
@@ -240,7 +243,9 @@ fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> Str
                             trigger.push_str(", noise_sigmas: 3");
                             optimize.push_str(", early_stop_noise_sigmas: 2");
                         }
-                        Config::NighthawkPower => optimize.push_str(", power_penalty: 1200"),
+                        Config::NighthawkPower => {
+                            let _ = write!(optimize, ", power_penalty: {}", args.power_penalty);
+                        }
                         _ => {}
                     }
                 }
