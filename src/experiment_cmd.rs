@@ -668,3 +668,69 @@ fn write_run_json(
     std::fs::write(&path, serde_json::to_string_pretty(&run)?)
         .with_context(|| format!("cannot write {}", path.display()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: ExperimentArgs,
+    }
+
+    fn args(extra: &[&str]) -> ExperimentArgs {
+        let argv = ["experiment", "culvert"].iter().chain(extra);
+        Cli::parse_from(argv).args
+    }
+
+    /// Every configuration's graph passes the runtime's validation, with its own parameters.
+    #[test]
+    fn every_configuration_builds_a_valid_graph_with_its_parameters() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let world = World {
+            seed: 1,
+            gait_scale: 1.0,
+        };
+        let registry = crate::registry();
+        let args = args(&["--power-penalty", "3000"]);
+        let configs = [
+            Config::AeP0,
+            Config::AeP1,
+            Config::Nighthawk,
+            Config::NighthawkWalking,
+            Config::NighthawkMotion,
+            Config::NighthawkNoiseAware,
+            Config::NighthawkPower,
+        ];
+        for config in configs {
+            let yaml = graph(&args, world, config, dir.path());
+            let path = dir.path().join(format!("{}.yaml", config.name()));
+            std::fs::write(&path, &yaml).expect("write graph");
+            if let Err(e) = nighthawk_runtime::load_and_validate(&path, &registry) {
+                panic!("{}: {e}\n{yaml}", config.name());
+            }
+            let has = |text: &str| yaml.contains(text);
+            assert_eq!(
+                has("early_stop_noise_sigmas: 2"),
+                config == Config::NighthawkNoiseAware
+            );
+            assert_eq!(
+                has("noise_sigmas: 3"),
+                config == Config::NighthawkNoiseAware
+            );
+            assert_eq!(has("power_penalty: 3000"), config == Config::NighthawkPower);
+            assert_eq!(
+                has("motion_blur"),
+                matches!(
+                    config,
+                    Config::NighthawkMotion | Config::NighthawkNoiseAware | Config::NighthawkPower
+                )
+            );
+        }
+        // The default λ writes the graph the λ = 1200 recordings were made from.
+        let default = graph(&self::args(&[]), world, Config::NighthawkPower, dir.path());
+        assert!(default.contains("power_penalty: 1200 "), "{default}");
+    }
+}
