@@ -6,6 +6,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context as _, Result};
+use clap::ValueEnum as _;
 use nighthawk_capture::sim::{save_png, SimConfig, Simulator};
 use nighthawk_downsample::resize::Resizer;
 use nighthawk_messages::PixelFormat;
@@ -524,7 +525,8 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
         return crate::rescore::rescore(recording, &args.model, SCORE_SIZE, &args.out);
     }
     if args.configs.is_empty() {
-        bail!("--configs is empty; choose from ae-p0, ae-p1, nighthawk, nighthawk-walking, nighthawk-motion, nighthawk-noise-aware, nighthawk-power");
+        let names: Vec<&str> = Config::value_variants().iter().map(|c| c.name()).collect();
+        bail!("--configs is empty; choose from {}", names.join(", "));
     }
     if args.seeds.is_empty() {
         bail!("--seeds is empty; give at least one (the report's intervals need three)");
@@ -695,16 +697,7 @@ mod tests {
         };
         let registry = crate::registry();
         let args = args(&["--power-penalty", "3000"]);
-        let configs = [
-            Config::AeP0,
-            Config::AeP1,
-            Config::Nighthawk,
-            Config::NighthawkWalking,
-            Config::NighthawkMotion,
-            Config::NighthawkNoiseAware,
-            Config::NighthawkPower,
-        ];
-        for config in configs {
+        for &config in Config::value_variants() {
             let yaml = graph(&args, world, config, dir.path());
             let path = dir.path().join(format!("{}.yaml", config.name()));
             std::fs::write(&path, &yaml).expect("write graph");
