@@ -3,8 +3,10 @@
 //! 1. Time per iteration (model fit + acquisition maximisation) at n observations.
 //! 2. Evaluations needed to come within 1 % (of the function's range) of the optimum, over 20
 //!    seeds: Branin, the image-utility landscape in `fixtures/utility_landscape.json`, and the
-//!    held-out landscapes in `fixtures/held-out/`; then, per landscape, the seeds within 1 % by
-//!    the episode's budget under a few optimiser settings.
+//!    held-out landscapes in `fixtures/held-out/`. Then, at the episode's budget: how much of
+//!    each landscape lies within 1 / 2 / 3 % against how close the runs get; the runs within
+//!    1 % under a few optimiser settings; and the true gap of the setting a run ends on when
+//!    every told score carries the live loop's frame-to-frame noise.
 //! 3. Warm start on a shifted, rescaled Branin: evaluations to 1 % with and without the
 //!    previous run's observations.
 //! 4. Ratios against scikit-optimize when `tools/bench-optimizer/skopt_results.json` exists
@@ -29,12 +31,22 @@ const LANDSCAPE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/fixtures/utility_landscape.json"
 );
-/// Landscapes recorded by `nighthawk sim --landscape --config seed2.yaml --start-m M` (seed 2).
-const HELD_OUT: [(&str, &str); 3] = [
-    ("held-out, entrance (2 m)", "seed2-at-2m.json"),
-    ("held-out, 15 m", "seed2-at-15m.json"),
-    ("held-out, mid-pipe (33 m)", "seed2-at-33m.json"),
+/// Held-out landscapes, `seed{S}-at-{M}m.json` (M may be `minus3` and so on), recorded by
+/// `nighthawk sim --landscape --config seedS.yaml --start-m M` (`fixtures/held-out/README.md`).
+const HELD_OUT_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/held-out");
+/// The held-out landscapes by the order they were used in, so the variants table keeps apart
+/// the ones settings were compared on and the ones recorded afterwards to check the comparison.
+const HELD_OUT_GROUPS: [(&str, u64, u64); 3] = [
+    ("seed 2, looked at while comparing", 2, 2),
+    ("seeds 3–6, recorded to check the comparison", 3, 6),
+    ("seeds 7–9, recorded to check it again", 7, 9),
 ];
+/// Gaps (fractions of each landscape's range) of the difficulty table.
+const GAPS: [f64; 3] = [0.01, 0.02, 0.03];
+/// Relative frame-to-frame noise of the score in the noisy table. 2.8 % is what the 66 m
+/// missions' walking frames inside the pipe show at a fixed setting (the spread of consecutive
+/// scores, divided by √2, in `results/culvert-3seeds/seed-*/nighthawk-motion/scores.csv`).
+const SCORE_NOISE: [f64; 4] = [0.0, 0.01, 0.028, 0.05];
 const SKOPT_RESULTS: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/../../tools/bench-optimizer/skopt_results.json"
@@ -52,7 +64,7 @@ type UnitBoxFunction = Box<dyn Fn(&[f64]) -> f64>;
 
 /// An objective on the unit box of the model (the Python side optimises the same box).
 struct Objective {
-    name: &'static str,
+    name: String,
     space: SearchSpace,
     value: UnitBoxFunction,
     maximum: f64,
@@ -65,7 +77,12 @@ impl Objective {
     }
 
     fn within_tolerance(&self, value: f64) -> bool {
-        self.maximum - value <= TOLERANCE * (self.maximum - self.minimum)
+        self.gap(value) <= TOLERANCE
+    }
+
+    /// How far `value` is below the maximum, as a fraction of the range.
+    fn gap(&self, value: f64) -> f64 {
+        (self.maximum - value) / (self.maximum - self.minimum)
     }
 }
 
@@ -78,7 +95,7 @@ fn camera_space() -> SearchSpace {
 
 /// −Branin on its domain [−5, 10] × [0, 15], mapped onto the unit box, optionally shifted by
 /// `shift` (unit-box units) and rescaled, as a scene that moved between two runs.
-fn branin_objective(name: &'static str, shift: [f64; 2], scale: f64, offset: f64) -> Objective {
+fn branin_objective(name: &str, shift: [f64; 2], scale: f64, offset: f64) -> Objective {
     let value = move |u: &[f64]| {
         let x1 = -5.0 + 15.0 * (u[0] - shift[0]);
         let x2 = 15.0 * (u[1] - shift[1]);
@@ -95,7 +112,7 @@ fn branin_objective(name: &'static str, shift: [f64; 2], scale: f64, offset: f64
         }
     }
     Objective {
-        name,
+        name: name.to_string(),
         space: camera_space(),
         value: Box::new(value),
         maximum,
@@ -103,20 +120,56 @@ fn branin_objective(name: &'static str, shift: [f64; 2], scale: f64, offset: f64
     }
 }
 
-/// The fixture's landscape (recorded at 8 m) and the held-out ones (another seed, at the
-/// entrance, 15 m and mid-pipe), which no optimiser setting was chosen on.
-fn landscape_objectives() -> Vec<Objective> {
-    let mut objectives: Vec<Objective> = landscape_objective("utility landscape", LANDSCAPE)
-        .into_iter()
-        .collect();
-    for (name, file) in HELD_OUT {
-        let path = format!("{}/fixtures/held-out/{file}", env!("CARGO_MANIFEST_DIR"));
-        objectives.extend(landscape_objective(name, &path));
-    }
-    objectives
+/// A held-out landscape: its seed, position and objective.
+struct HeldOut {
+    seed: u64,
+    position_m: f64,
+    objective: Objective,
 }
 
-fn landscape_objective(name: &'static str, path: &str) -> Option<Objective> {
+/// Seed and position from a held-out file name, `seed{S}-at-{M}m.json`.
+fn parse_held_out_name(file: &str) -> Option<(u64, f64)> {
+    let rest = file.strip_prefix("seed")?.strip_suffix("m.json")?;
+    let (seed, position) = rest.split_once("-at-")?;
+    let position_m = match position.strip_prefix("minus") {
+        Some(magnitude) => -magnitude.parse::<f64>().ok()?,
+        None => position.parse().ok()?,
+    };
+    Some((seed.parse().ok()?, position_m))
+}
+
+/// The held-out landscapes (other seeds, from outside the portal to the exit), which the
+/// fixture's settings were not chosen on, by seed and position.
+fn held_out_landscapes() -> Vec<HeldOut> {
+    let entries = match std::fs::read_dir(HELD_OUT_DIR) {
+        Ok(entries) => entries,
+        Err(e) => {
+            println!("note: {HELD_OUT_DIR} unreadable ({e}); no held-out landscapes");
+            return Vec::new();
+        }
+    };
+    let mut held_out: Vec<HeldOut> = entries
+        .filter_map(|entry| {
+            let file = entry.ok()?.file_name().into_string().ok()?;
+            let (seed, position_m) = parse_held_out_name(&file)?;
+            let path = format!("{HELD_OUT_DIR}/{file}");
+            let objective = landscape_objective(&format!("seed {seed}, {position_m} m"), &path)?;
+            Some(HeldOut {
+                seed,
+                position_m,
+                objective,
+            })
+        })
+        .collect();
+    held_out.sort_by(|a, b| {
+        a.seed
+            .cmp(&b.seed)
+            .then(a.position_m.total_cmp(&b.position_m))
+    });
+    held_out
+}
+
+fn landscape_objective(name: &str, path: &str) -> Option<Objective> {
     let text = match std::fs::read_to_string(path) {
         Ok(text) => text,
         Err(_) => {
@@ -144,7 +197,7 @@ fn landscape_objective(name: &'static str, path: &str) -> Option<Objective> {
     let minimum = grid.minimum_value();
     let mapping = space.clone();
     Some(Objective {
-        name,
+        name: name.to_string(),
         space,
         value: Box::new(move |u: &[f64]| {
             let p = mapping.from_unit(u);
@@ -286,17 +339,27 @@ fn main() {
         }
     }
 
-    let mut objectives = vec![branin_objective("branin", [0.0, 0.0], 1.0, 0.0)];
-    objectives.extend(landscape_objectives());
+    let fixture = landscape_objective("utility landscape (fixture, 8 m)", LANDSCAPE);
+    let held_out = held_out_landscapes();
+    let branin = branin_objective("branin", [0.0, 0.0], 1.0, 0.0);
+    let landscapes: Vec<&Objective> = fixture
+        .iter()
+        .chain(held_out.iter().map(|h| &h.objective))
+        .collect();
+    let objectives: Vec<&Objective> = std::iter::once(&branin)
+        .chain(landscapes.iter().copied())
+        .collect();
     println!("\n## Evaluations to within 1 % of the optimum ({SEEDS} seeds, budget {BUDGET}, misses count as {})", BUDGET + 1);
     println!("| objective | median | IQR | reached | within {EPISODE_BUDGET} | skopt median | skopt IQR | skopt reached |");
     println!("|---|---|---|---|---|---|---|---|");
-    for objective in &objectives {
+    for objective in objectives {
         let hits: Vec<Option<usize>> = (0..SEEDS)
             .map(|seed| run(objective, config(objective, seed, BUDGET)).0)
             .collect();
         let s = summarise(&hits, BUDGET);
-        let theirs = skopt.as_ref().map(|v| &v["objectives"][objective.name]);
+        let theirs = skopt
+            .as_ref()
+            .map(|v| &v["objectives"][objective.name.as_str()]);
         let other = match theirs {
             Some(t) if t.is_object() => format!(
                 "{} | {}–{} | {}/{}",
@@ -314,18 +377,17 @@ fn main() {
         );
     }
 
-    variants_table(&objectives[1..]);
+    difficulty_table(&landscapes);
+    variants_table(fixture.as_ref(), &held_out);
+    noisy_table(&landscapes);
     warm_start_table();
 }
 
 /// Each landscape under a few settings of the optimiser, at the episode's budget: does any
 /// knob bring more seeds within 1 %, on the held-out landscapes as well as the fixture?
-fn variants_table(landscapes: &[Objective]) {
-    if landscapes.is_empty() {
-        return;
-    }
+fn variants_table(fixture: Option<&Objective>, held_out: &[HeldOut]) {
     type Variant = (&'static str, fn(&mut OptimizerConfig));
-    let variants: [Variant; 6] = [
+    let variants: [Variant; 8] = [
         (
             "default (5 initial, Matérn 5/2, EI ξ 0.01, 2 fit starts)",
             |_| {},
@@ -339,29 +401,216 @@ fn variants_table(landscapes: &[Objective]) {
             c.acquisition = Acquisition::ExpectedImprovement { xi: 0.1 }
         }),
         ("5 fit starts", |c| c.hyperparameter_restarts = 5),
+        ("PI ξ 0.01", |c| {
+            c.acquisition = Acquisition::ProbabilityOfImprovement { xi: 0.01 }
+        }),
+        ("exposure axis linear, not log", |c| {
+            c.space = c.space.clone().with_log_exposure(false)
+        }),
     ];
-    println!("\n## Seeds within 1 % by evaluation {EPISODE_BUDGET}, per optimiser setting ({SEEDS} seeds)");
-    let names: Vec<&str> = landscapes.iter().map(|o| o.name).collect();
-    println!("| setting | {} | all |", names.join(" | "));
-    println!("|---|{}---|", "---|".repeat(names.len()));
+    let mut groups: Vec<(&str, Vec<&Objective>)> = Vec::new();
+    if let Some(fixture) = fixture {
+        groups.push(("fixture (8 m)", vec![fixture]));
+    }
+    for (name, first_seed, last_seed) in HELD_OUT_GROUPS {
+        let group: Vec<&Objective> = held_out
+            .iter()
+            .filter(|h| (first_seed..=last_seed).contains(&h.seed))
+            .map(|h| &h.objective)
+            .collect();
+        if !group.is_empty() {
+            groups.push((name, group));
+        }
+    }
+    let landscapes: usize = groups.iter().map(|(_, group)| group.len()).sum();
+    if landscapes == 0 {
+        return;
+    }
+    println!("\n## Seeds within 1 % by evaluation {EPISODE_BUDGET}, per optimiser setting ({SEEDS} seeds per landscape)");
+    let header: Vec<String> = groups
+        .iter()
+        .map(|(name, group)| match group.len() {
+            1 => name.to_string(),
+            n => format!("{name} ({n} landscapes)"),
+        })
+        .collect();
+    println!("| setting | {} | all |", header.join(" | "));
+    println!("|---|{}---|", "---|".repeat(groups.len()));
     for (label, apply) in variants {
         let mut cells = Vec::new();
         let mut total = 0;
-        for objective in landscapes {
-            let reached = (0..SEEDS)
-                .filter(|&seed| {
-                    let mut c = config(objective, seed, EPISODE_BUDGET);
-                    apply(&mut c);
-                    run(objective, c).0.is_some()
+        for (_, group) in &groups {
+            let reached: usize = group
+                .iter()
+                .map(|objective| {
+                    (0..SEEDS)
+                        .filter(|&seed| {
+                            let mut c = config(objective, seed, EPISODE_BUDGET);
+                            apply(&mut c);
+                            run(objective, c).0.is_some()
+                        })
+                        .count()
                 })
-                .count();
+                .sum();
             total += reached;
-            cells.push(format!("{reached}/{SEEDS}"));
+            cells.push(format!("{reached}/{}", SEEDS as usize * group.len()));
         }
         println!(
             "| {label} | {} | {total}/{} |",
             cells.join(" | "),
-            SEEDS as usize * landscapes.len()
+            SEEDS as usize * landscapes
+        );
+    }
+}
+
+/// A small xorshift generator for the score noise: the benchmark's own stream, so the optimiser's
+/// seeds stay as they are in the other tables.
+struct Noise(u64);
+
+impl Noise {
+    fn new(seed: u64) -> Self {
+        Self(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xD1B5_4A32_D192_ED03)
+    }
+
+    fn uniform(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+
+    /// A standard normal draw (Box–Muller).
+    fn normal(&mut self) -> f64 {
+        let radius = (-2.0 * self.uniform().ln()).sqrt();
+        radius * (2.0 * std::f64::consts::PI * self.uniform()).cos()
+    }
+}
+
+/// The true gaps (fractions of the range) of the setting the episode applies (the best
+/// observation) and of the model's predicted best, after a run whose every told score carries
+/// relative noise `noise`.
+fn run_noisy(objective: &Objective, config: OptimizerConfig, noise: f64) -> (f64, f64) {
+    let mut draws = Noise::new(config.seed);
+    let mut optimizer = match Optimizer::new(config) {
+        Ok(o) => o,
+        Err(e) => panic!("benchmark configuration: {e}"),
+    };
+    while optimizer.should_stop().is_none() {
+        let point = match optimizer.ask() {
+            Ok(p) => p,
+            Err(e) => panic!("ask failed: {e}"),
+        };
+        let told = objective.at(&point) * (1.0 + noise * draws.normal());
+        if let Err(e) = optimizer.tell(point, told) {
+            panic!("tell failed: {e}");
+        }
+    }
+    let result = match optimizer.result() {
+        Ok(r) => r,
+        Err(e) => panic!("result failed: {e}"),
+    };
+    (
+        objective.gap(objective.at(&result.best.point)),
+        objective.gap(objective.at(&result.predicted_best.point)),
+    )
+}
+
+/// The live loop scores each setting once, on a noisy frame: how good is the setting an
+/// episode ends on, judged by the noise-free landscape, as the noise grows? Also whether the
+/// model's predicted best would be a better choice than the best observation, and whether the
+/// settings that win without noise still win with it.
+fn noisy_table(landscapes: &[&Objective]) {
+    if landscapes.is_empty() {
+        return;
+    }
+    type Variant = (&'static str, fn(&mut OptimizerConfig));
+    let variants: [Variant; 3] = [
+        ("default (EI ξ 0.01)", |_| {}),
+        ("PI ξ 0.01", |c| {
+            c.acquisition = Acquisition::ProbabilityOfImprovement { xi: 0.01 }
+        }),
+        ("4 initial", |c| c.n_initial = 4),
+    ];
+    let runs = SEEDS as usize * landscapes.len();
+    println!("\n## True gap of the chosen setting after {EPISODE_BUDGET} noisy evaluations ({} landscapes × {SEEDS} seeds; mean gap, and runs within 1 % / 3 %)", landscapes.len());
+    println!("| score noise | setting | best observation (applied) | within 1 / 3 % | predicted best | within 1 / 3 % |");
+    println!("|---|---|---|---|---|---|");
+    for noise in SCORE_NOISE {
+        for (label, apply) in variants {
+            let mut gaps = Vec::with_capacity(runs);
+            for objective in landscapes {
+                for seed in 0..SEEDS {
+                    let mut c = config(objective, seed, EPISODE_BUDGET);
+                    apply(&mut c);
+                    gaps.push(run_noisy(objective, c, noise));
+                }
+            }
+            let summary = |pick: fn(&(f64, f64)) -> f64| {
+                let mean = gaps.iter().map(pick).sum::<f64>() / runs as f64;
+                let within = |limit: f64| gaps.iter().filter(|g| pick(g) <= limit).count();
+                (
+                    format!("{:.2} %", 100.0 * mean),
+                    format!("{} / {} of {runs}", within(0.01), within(0.03)),
+                )
+            };
+            let (best_mean, best_within) = summary(|g| g.0);
+            let (predicted_mean, predicted_within) = summary(|g| g.1);
+            println!(
+                "| {:.1} % | {label} | {best_mean} | {best_within} | {predicted_mean} | {predicted_within} |",
+                100.0 * noise
+            );
+        }
+    }
+}
+
+/// Why some landscapes are hard at 1 %: the share of the box within 1, 2 and 3 % of the
+/// range (bilinear values on a 201 × 201 grid of the unit box), against how many default runs
+/// get that close by the episode's budget, and the median gap they leave.
+fn difficulty_table(landscapes: &[&Objective]) {
+    if landscapes.is_empty() {
+        return;
+    }
+    let steps = 200;
+    println!("\n## How much of each landscape is near its optimum, and how close the default gets by evaluation {EPISODE_BUDGET} ({SEEDS} seeds)");
+    println!("| landscape | box within 1 / 2 / 3 % | seeds within 1 / 2 / 3 % | median gap left | worst gap |");
+    println!("|---|---|---|---|---|");
+    for objective in landscapes {
+        let mut near = [0usize; GAPS.len()];
+        for i in 0..=steps {
+            for j in 0..=steps {
+                let u = [i as f64 / steps as f64, j as f64 / steps as f64];
+                let gap = objective.gap((objective.value)(&u));
+                for (count, limit) in near.iter_mut().zip(GAPS) {
+                    *count += usize::from(gap <= limit);
+                }
+            }
+        }
+        let cells = (steps + 1) * (steps + 1);
+        let mut gaps: Vec<f64> = (0..SEEDS)
+            .map(|seed| {
+                let observations = run(objective, config(objective, seed, EPISODE_BUDGET)).1;
+                observations
+                    .iter()
+                    .map(|o| objective.gap(o.value))
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect();
+        gaps.sort_by(f64::total_cmp);
+        let share: Vec<String> = near
+            .iter()
+            .map(|&n| format!("{:.1} %", 100.0 * n as f64 / cells as f64))
+            .collect();
+        let reached: Vec<String> = GAPS
+            .iter()
+            .map(|&limit| gaps.iter().filter(|&&g| g <= limit).count().to_string())
+            .collect();
+        println!(
+            "| {} | {} | {} | {:.2} % | {:.2} % |",
+            objective.name,
+            share.join(" / "),
+            reached.join(" / "),
+            100.0 * quantile(&gaps, 0.5),
+            100.0 * gaps[gaps.len() - 1],
         );
     }
 }

@@ -153,4 +153,34 @@ mod tests {
             assert!(GridLandscape::from_json(bad).is_err(), "{bad}");
         }
     }
+
+    /// The benchmark skips a landscape it cannot read with a note; this makes a broken or
+    /// re-gridded fixture fail instead.
+    #[test]
+    fn every_recorded_landscape_parses_on_the_fixture_grid() {
+        let root = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures");
+        let read = |path: &str| {
+            let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
+            GridLandscape::from_json(&text).unwrap_or_else(|e| panic!("{path}: {e}"))
+        };
+        let fixture = read(&format!("{root}/utility_landscape.json"));
+        let mut held_out = 0;
+        for entry in std::fs::read_dir(format!("{root}/held-out")).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().and_then(|e| e.to_str()) != Some("json") {
+                continue;
+            }
+            let grid = read(path.to_str().unwrap());
+            assert_eq!(grid.led_power, fixture.led_power, "{path:?}");
+            assert_eq!(grid.exposure_us, fixture.exposure_us, "{path:?}");
+            // M_feat = repeatability · reliability², each a mean of probabilities.
+            let (_, max) = grid.maximum();
+            assert!(max > 0.0 && max < 1.0, "{path:?}: maximum {max}");
+            held_out += 1;
+        }
+        assert_eq!(
+            held_out, 27,
+            "held-out landscapes (see fixtures/held-out/README.md)"
+        );
+    }
 }
