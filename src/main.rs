@@ -75,7 +75,8 @@ enum Command {
     /// Watch a running graph from another machine: state, M, P, Δt and episode progress, live.
     Monitor(remote_cmd::MonitorArgs),
     /// Send a command to a running graph (optimize, params) or ask for its status.
-    Command(remote_cmd::CommandArgs),
+    #[command(name = "command")]
+    Send(remote_cmd::CommandArgs),
     /// Certificates and Zenoh configs for mutual TLS with access control.
     Security {
         #[command(subcommand)]
@@ -310,7 +311,7 @@ fn main() -> ExitCode {
         }
         Command::Experiment(args) => experiment_cmd::run(args, &registry),
         Command::Monitor(args) => remote_cmd::monitor(args),
-        Command::Command(args) => remote_cmd::command(args),
+        Command::Send(args) => remote_cmd::command(args),
         Command::Security { command } => security_cmd::run(command),
         Command::Bench { which } => bench::run(which),
     };

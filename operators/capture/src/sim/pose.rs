@@ -376,8 +376,8 @@ mod tests {
                 2.0 * (y * z - w * x),
                 1.0 - 2.0 * (x * x + y * y),
             ];
-            for k in 0..3 {
-                assert!((forward[k] - pose.axes[2][k]).abs() < 1e-12);
+            for (from_quaternion, axis) in forward.iter().zip(pose.axes[2]) {
+                assert!((from_quaternion - axis).abs() < 1e-12);
             }
         }
     }
