@@ -49,6 +49,17 @@ fn a_short_experiment_runs_every_configuration_and_writes_the_report() {
             aggregate["vo_failure_rate_stride_1"]["mean"].is_number(),
             "{config}: no VO failure rate: {aggregate}"
         );
+        let walked = &aggregate["vo_failure_rate_walked"]["mean"];
+        assert!(
+            walked.is_number(),
+            "{config}: no walked-pair VO: {aggregate}"
+        );
+        if config != "nighthawk" {
+            assert_eq!(
+                walked, &aggregate["vo_failure_rate_stride_1"]["mean"],
+                "{config} never pauses, so its walked pairs are its consecutive ones"
+            );
+        }
         let masks = seed.join(config).join("frames/masks");
         assert!(
             std::fs::read_dir(&masks).map(|d| d.count()).unwrap_or(0) > 30,

@@ -60,11 +60,10 @@ def detector_value(result, detector, key, segment=None):
     return found[key] if segment is None else found["segments"][segment][key]
 
 
-def vo_value(result, detector, stride, key, segment=None):
-    found = result["detectors"][detector].get("vo")
-    if found is None:
+def vo_value(result, detector, pairing, key, segment=None):
+    part = (result["detectors"][detector].get("vo") or {}).get(pairing)
+    if part is None:
         return None
-    part = found[f"stride_{stride}"]
     return (part["all"] if segment is None else part["segments"][segment])[key]
 
 
@@ -99,11 +98,11 @@ def aggregate(seeds):
                 per[key] = interval([detector_value(r, d, key) for r in results])
                 per[key + "_segments"] = {seg: interval([detector_value(r, d, key, seg) for r in results])
                                           for seg in tracking.SEGMENTS}
-            for stride in evaluate.VO_STRIDES:
+            for pairing in evaluate.VO_PAIRINGS:
                 for key in ("failure_rate", "median_rotation_error_deg", "median_translation_error_deg"):
-                    name = f"vo_{key}_stride_{stride}"
-                    per[name] = interval([vo_value(r, d, stride, key) for r in results])
-                    per[name + "_segments"] = {seg: interval([vo_value(r, d, stride, key, seg) for r in results])
+                    name = f"vo_{key}_{pairing}"
+                    per[name] = interval([vo_value(r, d, pairing, key) for r in results])
+                    per[name + "_segments"] = {seg: interval([vo_value(r, d, pairing, key, seg) for r in results])
                                                for seg in tracking.SEGMENTS}
             entry["detectors"][d] = per
         out[c] = entry
@@ -135,18 +134,19 @@ def ratio_findings(configs, detectors, agg, seeds):
             if parts:
                 lines.append(f"Surface l̄ of {evaluate.label(c)} over {evaluate.label(b)}, per-seed ratio: "
                              f"{', '.join(parts)}{paper}.")
-            for seg in ("entrance", "inside"):
-                cells = []
-                for d in detectors:
-                    x = agg[c]["detectors"][d]["vo_failure_rate_stride_1_segments"][seg]
-                    y = agg[b]["detectors"][d]["vo_failure_rate_stride_1_segments"][seg]
-                    if x["mean"] is not None and y["mean"] is not None:
-                        verdict = "lower" if x["mean"] < y["mean"] else "not lower"
-                        cells.append(f"{evaluate.DETECTOR_LABELS[d]} {show(x, 100, 1)} % vs "
-                                     f"{show(y, 100, 1)} % ({verdict})")
-                if cells:
-                    lines.append(f"VO failure rate {seg}, stride 1, {evaluate.label(c)} vs {evaluate.label(b)}: "
-                                 f"{'; '.join(cells)}.")
+            for pairing in ("stride_1", "walked"):
+                for seg in ("entrance", "inside"):
+                    cells = []
+                    for d in detectors:
+                        x = agg[c]["detectors"][d][f"vo_failure_rate_{pairing}_segments"][seg]
+                        y = agg[b]["detectors"][d][f"vo_failure_rate_{pairing}_segments"][seg]
+                        if x["mean"] is not None and y["mean"] is not None:
+                            verdict = "lower" if x["mean"] < y["mean"] else "not lower"
+                            cells.append(f"{evaluate.DETECTOR_LABELS[d]} {show(x, 100, 1)} % vs "
+                                         f"{show(y, 100, 1)} % ({verdict})")
+                    if cells:
+                        lines.append(f"VO failure rate {seg}, {evaluate.PAIRING_LABELS[pairing]}, "
+                                     f"{evaluate.label(c)} vs {evaluate.label(b)}: {'; '.join(cells)}.")
         energy = [(agg[c]["cost"]["led_energy_wh"]["mean"], agg[b]["cost"]["led_energy_wh"]["mean"], b)
                   for b in baselines]
         for x, y, b in energy:
@@ -207,7 +207,9 @@ def write_report(path, directory, seeds, sensitivity, agg, findings):
         ["frames", f"{run['width']}x{run['height']} at {run['fps']} fps, every frame recorded and evaluated "
                    f"(paused frames left out)"],
         ["detectors", ", ".join(evaluate.DETECTOR_LABELS[d] for d in detectors)],
-        ["VO pairs", "consecutive evaluated frames (stride 1) and five apart (stride 5)"],
+        ["VO pairs", "consecutive evaluated frames (stride 1), five apart (stride 5), and walked pairs (each "
+                     "frame with the first later one 0.9 walking frames away: stride 1 for a mission that never "
+                     "pauses)"],
         ["recordings made by", "; ".join(f"{c}: {', '.join(f'`{x}`' for x in agg[c]['recorded_by'])}"
                                          for c in configs)],
     ]) + "\n\nEvery cell is the mean over seeds ± the half-width of its 95 % t interval. Simulator parameters: "
@@ -225,6 +227,7 @@ def write_report(path, directory, seeds, sensitivity, agg, findings):
                  [f"matches per frame, {name}"] + per("matches_per_frame", 1, 1),
                  [f"VO failure (%), stride 1, {name}"] + per("vo_failure_rate_stride_1", 100, 1),
                  [f"VO failure (%), stride 5, {name}"] + per("vo_failure_rate_stride_5", 100, 1),
+                 [f"VO failure (%), walked pairs, {name}"] + per("vo_failure_rate_walked", 100, 1),
                  [f"VO median rotation error (°), stride 1, {name}"]
                  + per("vo_median_rotation_error_deg_stride_1", 1, 3),
                  [f"VO median translation error (°), stride 5, {name}"]
@@ -238,6 +241,7 @@ def write_report(path, directory, seeds, sensitivity, agg, findings):
     for key, title, scale, digits in (("mean_surface_track_length", "Surface-track l̄ (frames)", 1, 2),
                                       ("vo_failure_rate_stride_1", "VO failure rate (%), stride 1", 100, 1),
                                       ("vo_failure_rate_stride_5", "VO failure rate (%), stride 5", 100, 1),
+                                      ("vo_failure_rate_walked", "VO failure rate (%), walked pairs", 100, 1),
                                       ("vo_median_rotation_error_deg_stride_1",
                                        "VO median rotation error (°), stride 1", 1, 3)):
         seg_rows = [[evaluate.label(c), evaluate.DETECTOR_LABELS[d]]
@@ -260,8 +264,8 @@ def write_report(path, directory, seeds, sensitivity, agg, findings):
             for c, r in result["configs"].items():
                 srows.append([name, evaluate.label(c)]
                              + [evaluate.fmt(detector_value(r, d, "mean_surface_track_length")) for d in detectors]
-                             + [evaluate.fmt(None if vo_value(r, d, 1, "failure_rate", "inside") is None
-                                             else 100 * vo_value(r, d, 1, "failure_rate", "inside"), 1)
+                             + [evaluate.fmt(None if vo_value(r, d, "stride_1", "failure_rate", "inside") is None
+                                             else 100 * vo_value(r, d, "stride_1", "failure_rate", "inside"), 1)
                                 for d in detectors])
         parts.append("## Sensitivity to the gait's amplitude (one seed)\n\nThe gait has no public source "
                      "(docs/simulator.md): bob, sway, roll, pitch, yaw and jitter are scaled together.\n\n"

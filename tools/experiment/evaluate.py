@@ -42,8 +42,11 @@ FRAME_COLUMNS = ("seq", "time_s", "position_m", "led_power", "exposure_us", "gai
                  "ambient_lx", "paused", "auto_exposure", "file")
 # The simulator's ground truth, for visual odometry (older recordings lack it: no VO then).
 POSE_COLUMNS = ("x_m", "y_m", "qw", "qx", "qy", "qz")
-# Frame pairs VO is measured on: consecutive evaluated frames, and five apart.
+# Frame pairs VO is measured on: consecutive evaluated frames, five apart, and "walked" pairs (each frame
+# with the first one a walking frame's travel on, vo.WalkedPairs), by their key in results.json.
 VO_STRIDES = (1, 5)
+VO_PAIRINGS = tuple(f"stride_{stride}" for stride in VO_STRIDES) + ("walked",)
+PAIRING_LABELS = {"stride_1": "stride 1", "stride_5": "stride 5", "walked": "walked pairs"}
 # The camera's field of view when run.json does not give it (capture/sim's default).
 DEFAULT_HFOV_DEG = 63.7
 SCORE_COLUMNS = ("frame_seq", "value", "mean_repeatability", "mean_reliability", "state", "episode")
@@ -89,7 +92,10 @@ DEFINITIONS = {
           "detector's matches (essential matrix by RANSAC with the known intrinsics, 1 px, then recoverPose) "
           "against the true one from frames.csv: rotation error = angle of R_est R_true^T, translation "
           "error = angle between the unit translations; a pair fails with fewer than 20 inliers or a rotation "
-          "error above 2 degrees; a pair belongs to the segment of its first frame",
+          "error above 2 degrees; a pair belongs to the segment of its first frame. Walked pairs: each frame with "
+          "the first later one the camera is at least 0.9 walking frames (speed / fps) away from, so that the "
+          "slow frames around a pause, whose consecutive pairs have no parallax, are paired further apart; a "
+          "mission that never pauses gets exactly its stride-1 pairs",
     "noise_sigma, median_snr": "Immerkaer's noise estimate of each evaluated frame, and the median of "
                                "frame mean / noise sigma over the evaluated frames",
     "spearman": "per position, Spearman rho between a metric (on the pair-0 frame) and the matches between "
@@ -197,6 +203,16 @@ class Cell:
 class Mission:
     frames: list
     scores: dict  # seq -> score row
+
+
+def walking_frame(run):
+    """How far the walking camera moves per frame (m): the commanded speed over the frame rate; None for a
+    run.json that does not give the speed (no walked pairs then)."""
+    try:
+        speed_m_s = float(run["sim"]["speed_m_s"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return speed_m_s / run["fps"] if speed_m_s > 0 else None
 
 
 def load_mission(directory, config, max_frames):
@@ -330,7 +346,9 @@ def evaluate_mission(directory, config, mission, run, options):
     k = vo.intrinsics(run["width"], run["height"], run.get("hfov_deg", DEFAULT_HFOV_DEG))
     # Per detector, the last frames (image, detections, pose, segment) for the VO pairs.
     history = {d: collections.deque(maxlen=max(VO_STRIDES) + 1) for d in options.detectors}
-    vo_pairs = {d: {stride: [] for stride in VO_STRIDES} for d in options.detectors}
+    vo_pairs = {d: {pairing: [] for pairing in VO_PAIRINGS} for d in options.detectors}
+    walking_frame_m = walking_frame(run)
+    walked = {d: vo.WalkedPairs(walking_frame_m) for d in options.detectors} if walking_frame_m else {}
     sigmas, snrs = [], []
     shape = (run["height"], run["width"])
     started = time.monotonic()
@@ -355,7 +373,17 @@ def evaluate_mission(directory, config, mission, run, options):
                     a, b = features.matched_points(img_a, img, d, options.settings, found_a, found_b)
                     pair = vo.evaluate_pair(a, b, k, vo.relative_pose(pose_a, pose_b), seed=i)
                     pair["segment"] = where_a
-                    vo_pairs[d][stride].append(pair)
+                    vo_pairs[d][f"stride_{stride}"].append(pair)
+            if d in walked:
+                for (img_a, found_a, where_a), pose_a, lag in walked[d].add((img, found, where), frame["pose"]):
+                    if lag == 1:
+                        # The stride-1 pair just computed: same frames, same RANSAC seed.
+                        vo_pairs[d]["walked"].append(vo_pairs[d]["stride_1"][-1])
+                        continue
+                    a, b = features.matched_points(img_a, img, d, options.settings, found_a, found)
+                    pair = vo.evaluate_pair(a, b, k, vo.relative_pose(pose_a, frame["pose"]), seed=i)
+                    pair["segment"] = where_a
+                    vo_pairs[d]["walked"].append(pair)
         if (i + 1) % 200 == 0 or i + 1 == len(sequence):
             elapsed = time.monotonic() - started
             eta = elapsed / (i + 1) * (len(sequence) - i - 1)
@@ -370,13 +398,15 @@ def evaluate_mission(directory, config, mission, run, options):
     }
     for d in options.detectors:
         summary["detectors"][d]["vo"] = {
-            f"stride_{stride}": {
+            pairing: {
                 "all": vo.summarise(pairs),
                 "segments": {name: vo.summarise([p for p in pairs if p["segment"] == name])
                              for name in tracking.SEGMENTS},
             }
-            for stride, pairs in vo_pairs[d].items()
+            for pairing, pairs in vo_pairs[d].items() if pairs
         } if any(vo_pairs[d].values()) else None
+        if d in walked and summary["detectors"][d]["vo"] and "walked" in summary["detectors"][d]["vo"]:
+            summary["detectors"][d]["vo"]["walked"]["given_up"] = walked[d].given_up
     return summary
 
 
@@ -700,16 +730,17 @@ def summary_table(configs, results, detectors):
     rows += [[f"tracks, {DETECTOR_LABELS[d]}"] + [results[c]["detectors"][d]["tracks"] for c in configs]
              for d in detectors]
 
-    def vo_cell(c, d, stride, key, scale=1.0, digits=2):
-        found = results[c]["detectors"][d].get("vo")
-        value = None if found is None else found[f"stride_{stride}"]["all"][key]
+    def vo_cell(c, d, pairing, key, scale=1.0, digits=2):
+        found = (results[c]["detectors"][d].get("vo") or {}).get(pairing)
+        value = None if found is None else found["all"][key]
         return fmt(None if value is None else value * scale, digits)
 
-    for stride in VO_STRIDES:
-        rows += [[f"VO failure rate (%), stride {stride}, {DETECTOR_LABELS[d]}"]
-                 + [vo_cell(c, d, stride, "failure_rate", 100, 1) for c in configs] for d in detectors]
-        rows += [[f"VO median rotation error (°), stride {stride}, {DETECTOR_LABELS[d]}"]
-                 + [vo_cell(c, d, stride, "median_rotation_error_deg", 1, 3) for c in configs]
+    for pairing in VO_PAIRINGS:
+        name = PAIRING_LABELS[pairing]
+        rows += [[f"VO failure rate (%), {name}, {DETECTOR_LABELS[d]}"]
+                 + [vo_cell(c, d, pairing, "failure_rate", 100, 1) for c in configs] for d in detectors]
+        rows += [[f"VO median rotation error (°), {name}, {DETECTOR_LABELS[d]}"]
+                 + [vo_cell(c, d, pairing, "median_rotation_error_deg", 1, 3) for c in configs]
                  for d in detectors]
     rows += [[f"matches per frame, {DETECTOR_LABELS[d]}"]
              + [fmt(results[c]["detectors"][d]["matches_per_frame"], 1) for c in configs] for d in detectors]
@@ -905,7 +936,9 @@ def evaluate(directory, options):
     run = load_run(directory)
     configs = run["configs"]
     missions = {c: load_mission(directory, c, options.max_frames) for c in configs}
+    # The pairings are in the settings so that numbers from before a pairing existed are not reused.
     settings = {"detectors": options.detectors, "study_detectors": options.study_detectors,
+                "vo_pairings": list(VO_PAIRINGS),
                 "max_frames": options.max_frames, "include_paused": options.include_paused,
                 "settings": dataclasses.asdict(options.settings)}
     inputs = {c: mission_fingerprint(directory, c) for c in configs}

@@ -81,3 +81,40 @@ def test_summaries_count_failures_and_take_medians():
     assert s["pairs"] == 2 and s["failure_rate"] == 0.5
     assert s["median_rotation_error_deg"] == 2.05 and s["median_translation_error_deg"] == 3.0
     assert vo.summarise([])["failure_rate"] is None
+
+
+def walk(positions_z):
+    """Poses along the pipe axis at the given z (m), looking along it."""
+    return [((0.0, 0.0, z), (1.0, 0.0, 0.0, 0.0)) for z in positions_z]
+
+
+def test_walked_pairs_of_a_steady_walk_are_the_consecutive_ones():
+    step = 0.4 / 30
+    pairs = vo.WalkedPairs(step)
+    completed = [pairs.add(i, pose) for i, pose in enumerate(walk(step * np.arange(20)))]
+    assert completed[0] == []
+    for i, done in enumerate(completed[1:], start=1):
+        assert [(item, lag) for item, _, lag in done] == [(i - 1, 1)]
+
+
+def test_walked_pairs_reach_past_the_slow_frames_of_a_pause():
+    step = 0.4 / 30
+    # Walking, slowing to a stop (0.5, 0.25, 0, 0 steps), then walking again.
+    z = np.cumsum([0, 1, 1, 0.5, 0.25, 0, 0, 1, 1, 1]) * step
+    pairs = vo.WalkedPairs(step)
+    partner = {}
+    for i, pose in enumerate(walk(z)):
+        for item, _, lag in pairs.add(i, pose):
+            partner[item] = (i, lag)
+    assert partner[0] == (1, 1) and partner[1] == (2, 1)
+    # Frame 2 is 0.5 steps from 3, 0.75 from 4 and 5: its first partner at least 0.9 steps on is 7.
+    assert partner[2] == (7, 5)
+    assert partner[3] == (7, 4) and partner[4] == (7, 3) and partner[6] == (7, 1)
+    assert 9 not in partner and pairs.given_up == 0
+
+
+def test_walked_pairs_give_up_on_a_camera_that_stays_put():
+    pairs = vo.WalkedPairs(0.01)
+    for i, pose in enumerate(walk([0.0] * (vo.WALKED_MAX_WAIT + 3))):
+        assert pairs.add(i, pose) == []
+    assert pairs.given_up == 3

@@ -11,6 +11,7 @@ are the camera's position in the pipe's frame and the quaternion (w, x, y, z) th
 the pipe's.
 """
 
+import collections
 import math
 
 import cv2
@@ -21,6 +22,15 @@ MAX_ROTATION_ERROR_DEG = 2.0
 # Below this much true motion (metres) a translation direction means nothing.
 MIN_BASELINE_M = 1e-3
 _FLIP_Y = np.diag([1.0, -1.0, 1.0])
+# "Walked" pairs: each frame with the first later one the camera is at least this fraction of one walking
+# frame (speed / fps) away from. A mission that never pauses gets its consecutive pairs (its camera always
+# moves about one walking frame). Around a pause the robot slows down and starts again, and consecutive
+# frames there have almost no parallax: an essential matrix cannot be found from them whatever the image.
+# Pairing them further apart judges every mode on the parallax of walking.
+WALKED_FRACTION = 0.9
+# A frame still waiting for its partner after this many evaluated frames is given up (a robot that
+# stands still while walking frames keep coming); the count of those is reported.
+WALKED_MAX_WAIT = 150
 
 
 def intrinsics(width, height, hfov_deg):
@@ -100,3 +110,31 @@ def summarise(pairs):
         "median_translation_error_deg": float(np.median(translation_errors)) if translation_errors else None,
         "median_inliers": float(np.median([p["inliers"] for p in pairs])),
     }
+
+
+class WalkedPairs:
+    """Pairs each frame with the first later frame its camera has moved ``WALKED_FRACTION`` of a walking
+    frame from. ``add`` takes every evaluated frame in order and returns the earlier frames it completes,
+    as ``(item, pose, lag)`` with lag the number of frames between them (1: consecutive)."""
+
+    def __init__(self, walking_frame_m):
+        self.min_baseline_m = WALKED_FRACTION * walking_frame_m
+        self.pending = collections.deque()
+        self.index = 0
+        self.given_up = 0
+
+    def add(self, item, pose):
+        position = np.asarray(pose[0], float)
+        done, waiting = [], collections.deque()
+        for entry in self.pending:
+            start, entry_pose, entry_item = entry
+            if np.linalg.norm(position - np.asarray(entry_pose[0], float)) >= self.min_baseline_m:
+                done.append((entry_item, entry_pose, self.index - start))
+            elif self.index - start < WALKED_MAX_WAIT:
+                waiting.append(entry)
+            else:
+                self.given_up += 1
+        waiting.append((self.index, pose, item))
+        self.pending = waiting
+        self.index += 1
+        return done
