@@ -109,6 +109,30 @@ def aggregate(seeds):
     return out
 
 
+def paired_difference(seeds, config, baseline, detector, pairing, segment):
+    """The interval of config − baseline VO failure rate across the seeds that have both (the same seed is
+    the same pipe and noise, so the pairing removes what the seeds share)."""
+    differences = []
+    for s in seeds:
+        if config in s["configs"] and baseline in s["configs"]:
+            x = vo_value(s["configs"][config], detector, pairing, "failure_rate", segment)
+            y = vo_value(s["configs"][baseline], detector, pairing, "failure_rate", segment)
+            if x is not None and y is not None:
+                differences.append(x - y)
+    return interval(differences)
+
+
+def verdict(difference):
+    """Lower or higher only when the 95 % interval of the difference excludes 0."""
+    if difference["mean"] is None or difference["ci95"] is None:
+        return "not resolved: one seed"
+    if difference["mean"] + difference["ci95"] < 0:
+        return "lower"
+    if difference["mean"] - difference["ci95"] > 0:
+        return "higher"
+    return "no difference resolved"
+
+
 def ratio_findings(configs, detectors, agg, seeds):
     """NightHawk's surface l̄ and VO failure against each baseline, per seed and as a mean ratio."""
     lines = []
@@ -141,9 +165,10 @@ def ratio_findings(configs, detectors, agg, seeds):
                         x = agg[c]["detectors"][d][f"vo_failure_rate_{pairing}_segments"][seg]
                         y = agg[b]["detectors"][d][f"vo_failure_rate_{pairing}_segments"][seg]
                         if x["mean"] is not None and y["mean"] is not None:
-                            verdict = "lower" if x["mean"] < y["mean"] else "not lower"
+                            difference = paired_difference(seeds, c, b, d, pairing, seg)
                             cells.append(f"{evaluate.DETECTOR_LABELS[d]} {show(x, 100, 1)} % vs "
-                                         f"{show(y, 100, 1)} % ({verdict})")
+                                         f"{show(y, 100, 1)} %, per-seed difference {show(difference, 100, 1)} "
+                                         f"pp ({verdict(difference)})")
                     if cells:
                         lines.append(f"VO failure rate {seg}, {evaluate.PAIRING_LABELS[pairing]}, "
                                      f"{evaluate.label(c)} vs {evaluate.label(b)}: {'; '.join(cells)}.")

@@ -345,6 +345,27 @@ def test_the_interval_across_seeds_is_students_t():
     assert aggregate.show(stat, 100, 1) == "200.0 ± 248.4"
 
 
+def test_vo_verdicts_come_from_the_per_seed_differences():
+    import aggregate
+
+    def seed(nighthawk, baseline):
+        vo = lambda rate: {"orb": {"vo": {"walked": {"all": {"failure_rate": rate},  # noqa: E731
+                                                     "segments": {"inside": {"failure_rate": rate}}}}}}
+        return {"configs": {"nh": {"detectors": vo(nighthawk)}, "ae": {"detectors": vo(baseline)}}}
+
+    # Seeds differ a lot from each other, but NightHawk is below the baseline on every one by 1–2 points:
+    # the means' intervals overlap, the paired difference does not reach 0.
+    seeds = [seed(0.10, 0.11), seed(0.30, 0.32), seed(0.50, 0.515)]
+    difference = aggregate.paired_difference(seeds, "nh", "ae", "orb", "walked", "inside")
+    assert difference["mean"] == pytest.approx(-0.015) and difference["n"] == 3
+    assert aggregate.verdict(difference) == "lower"
+    assert aggregate.verdict(aggregate.paired_difference([seed(0.1, 0.2), seed(0.3, 0.1)], "nh", "ae", "orb",
+                                                         "walked", "inside")) == "no difference resolved"
+    assert aggregate.verdict(aggregate.paired_difference(seeds[:1], "nh", "ae", "orb", "walked", None)) \
+        == "not resolved: one seed"
+    assert aggregate.verdict(aggregate.interval([0.02, 0.03, 0.025])) == "higher"
+
+
 def test_reuse_takes_unchanged_missions_from_results_json_and_redoes_changed_ones(experiment, monkeypatch):
     root, _ = experiment
     options = evaluate.parse_args([str(root), "--reuse", "--study-detectors", "orb"])
