@@ -54,7 +54,9 @@ nodes:
     # mode) at 96 % of AE & P=1's LED energy. Adding the noise-aware early stop
     # (`early_stop_noise_sigmas: 2`, trigger `noise_sigmas: 3`) saves evaluations (13.1 ± 3.0 per
     # episode, 2.7 % of the mission paused against 3.1 %) but not VO failure (ORB 16.5 ± 2.1 %), so it
-    # stays off here.
+    # stays off here. On five seeds (docs/experiments/culvert/five-seeds) its KLT VO fails less than
+    # AE & P=1's at the entrance and inside (−6.2 ± 4.2 and −4.5 ± 3.7 points per seed); ORB and AKAZE
+    # show no difference there that five seeds resolve.
     params: { max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: 30, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000, motion_blur: { image_width_px: 640 } }
     inputs: { events: trigger/events, scores: trigger/scores, params: bridge/params, motion: camera/motion }
     outputs: [setpoints, optimum, status, robot]
