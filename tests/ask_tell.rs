@@ -44,6 +44,53 @@ fn a_caller_process_drives_the_optimiser_to_done() {
     assert!(done["value"].as_f64().expect("value") > -0.3, "{done}");
 }
 
+/// The issue's example space: axes named by the caller, not the camera's.
+#[test]
+fn a_caller_names_its_own_axes() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_nighthawk"))
+        .args(["optimize", "--ask-tell"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let mut stdin = child.stdin.take().expect("stdin");
+    let mut lines = BufReader::new(child.stdout.take().expect("stdout")).lines();
+    writeln!(
+        stdin,
+        r#"{{"space": {{"x0": [0, 1], "x1": [0, 1]}}, "max_evaluations": 15, "seed": 1}}"#
+    )
+    .expect("config");
+    let done = loop {
+        let line = lines.next().expect("a line").expect("utf-8");
+        let message: serde_json::Value = serde_json::from_str(&line).expect("json");
+        let Some(ask) = message.get("ask") else {
+            break message;
+        };
+        let (x0, x1) = (
+            ask["x0"].as_f64().expect("x0"),
+            ask["x1"].as_f64().expect("x1"),
+        );
+        assert!(
+            (0.0..=1.0).contains(&x0) && (0.0..=1.0).contains(&x1),
+            "{line}"
+        );
+        let value = -(x0 - 0.3).powi(2) - (x1 - 0.7).powi(2);
+        writeln!(stdin, r#"{{"tell": {value}}}"#).expect("tell");
+    };
+    drop(stdin);
+    assert!(child.wait().expect("exit").success());
+    let best = &done["done"]["best"];
+    assert!(best["x0"].is_number() && best["x1"].is_number(), "{done}");
+    assert!(
+        done["done"]["predicted"]["point"]["x1"].is_number(),
+        "{done}"
+    );
+    assert!(
+        done["done"]["value"].as_f64().expect("value") > -0.02,
+        "{done}"
+    );
+}
+
 #[test]
 fn bad_input_gets_an_error_line_and_a_failing_exit() {
     for bad in [
