@@ -405,8 +405,10 @@ def evaluate_mission(directory, config, mission, run, options):
             }
             for pairing, pairs in vo_pairs[d].items() if pairs
         } if any(vo_pairs[d].values()) else None
-        if d in walked and summary["detectors"][d]["vo"] and "walked" in summary["detectors"][d]["vo"]:
-            summary["detectors"][d]["vo"]["walked"]["given_up"] = walked[d].given_up
+        found = summary["detectors"][d]["vo"]
+        # Walked pairs exist only where walked[d] made them.
+        if found and "walked" in found:
+            found["walked"]["given_up"] = walked[d].given_up
     return summary
 
 

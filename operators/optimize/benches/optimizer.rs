@@ -219,25 +219,35 @@ fn config(objective: &Objective, seed: u64, budget: usize) -> OptimizerConfig {
 /// Runs to the budget; returns the 1-based evaluation that first came within tolerance (or
 /// `None`) and the observations.
 fn run(objective: &Objective, config: OptimizerConfig) -> (Option<usize>, Vec<Observation>) {
+    let mut first_hit = None;
+    let optimizer = drive(config, |point, evaluation| {
+        let value = objective.at(point);
+        if first_hit.is_none() && objective.within_tolerance(value) {
+            first_hit = Some(evaluation);
+        }
+        value
+    });
+    (first_hit, optimizer.observations().to_vec())
+}
+
+/// Asks and tells until the optimiser stops; `score(point, n)` gives the value told for the
+/// n-th (1-based) evaluation. Returns the finished optimiser.
+fn drive(config: OptimizerConfig, mut score: impl FnMut(&Point, usize) -> f64) -> Optimizer {
     let mut optimizer = match Optimizer::new(config) {
         Ok(o) => o,
         Err(e) => panic!("benchmark configuration: {e}"),
     };
-    let mut first_hit = None;
     while optimizer.should_stop().is_none() {
         let point = match optimizer.ask() {
             Ok(p) => p,
             Err(e) => panic!("ask failed: {e}"),
         };
-        let value = objective.at(&point);
-        if first_hit.is_none() && objective.within_tolerance(value) {
-            first_hit = Some(optimizer.observations().len() + 1);
-        }
+        let value = score(&point, optimizer.observations().len() + 1);
         if let Err(e) = optimizer.tell(point, value) {
             panic!("tell failed: {e}");
         }
     }
-    (first_hit, optimizer.observations().to_vec())
+    optimizer
 }
 
 /// Linear-interpolation quantile (numpy's default), so the tables agree with the Python side.
@@ -383,31 +393,44 @@ fn main() {
     warm_start_table();
 }
 
+/// An optimiser setting the tables compare: its label, how it changes the default config, and
+/// whether the noisy table runs it too (the default and the two closest rivals).
+type Variant = (&'static str, fn(&mut OptimizerConfig), bool);
+
+const VARIANTS: [Variant; 8] = [
+    (
+        "default (5 initial, Matérn 5/2, EI ξ 0.01, 2 fit starts)",
+        |_| {},
+        true,
+    ),
+    ("4 initial", |c| c.n_initial = 4, true),
+    ("Matérn 3/2", |c| c.kernel = Kernel::Matern32, false),
+    (
+        "EI ξ 0",
+        |c| c.acquisition = Acquisition::ExpectedImprovement { xi: 0.0 },
+        false,
+    ),
+    (
+        "EI ξ 0.1",
+        |c| c.acquisition = Acquisition::ExpectedImprovement { xi: 0.1 },
+        false,
+    ),
+    ("5 fit starts", |c| c.hyperparameter_restarts = 5, false),
+    (
+        "PI ξ 0.01",
+        |c| c.acquisition = Acquisition::ProbabilityOfImprovement { xi: 0.01 },
+        true,
+    ),
+    (
+        "exposure axis linear, not log",
+        |c| c.space = c.space.clone().with_log_exposure(false),
+        false,
+    ),
+];
+
 /// Each landscape under a few settings of the optimiser, at the episode's budget: does any
 /// knob bring more seeds within 1 %, on the held-out landscapes as well as the fixture?
 fn variants_table(fixture: Option<&Objective>, held_out: &[HeldOut]) {
-    type Variant = (&'static str, fn(&mut OptimizerConfig));
-    let variants: [Variant; 8] = [
-        (
-            "default (5 initial, Matérn 5/2, EI ξ 0.01, 2 fit starts)",
-            |_| {},
-        ),
-        ("4 initial", |c| c.n_initial = 4),
-        ("Matérn 3/2", |c| c.kernel = Kernel::Matern32),
-        ("EI ξ 0", |c| {
-            c.acquisition = Acquisition::ExpectedImprovement { xi: 0.0 }
-        }),
-        ("EI ξ 0.1", |c| {
-            c.acquisition = Acquisition::ExpectedImprovement { xi: 0.1 }
-        }),
-        ("5 fit starts", |c| c.hyperparameter_restarts = 5),
-        ("PI ξ 0.01", |c| {
-            c.acquisition = Acquisition::ProbabilityOfImprovement { xi: 0.01 }
-        }),
-        ("exposure axis linear, not log", |c| {
-            c.space = c.space.clone().with_log_exposure(false)
-        }),
-    ];
     let mut groups: Vec<(&str, Vec<&Objective>)> = Vec::new();
     if let Some(fixture) = fixture {
         groups.push(("fixture (8 m)", vec![fixture]));
@@ -436,7 +459,7 @@ fn variants_table(fixture: Option<&Objective>, held_out: &[HeldOut]) {
         .collect();
     println!("| setting | {} | all |", header.join(" | "));
     println!("|---|{}---|", "---|".repeat(groups.len()));
-    for (label, apply) in variants {
+    for (label, apply, _) in VARIANTS {
         let mut cells = Vec::new();
         let mut total = 0;
         for (_, group) in &groups {
@@ -491,20 +514,9 @@ impl Noise {
 /// relative noise `noise`.
 fn run_noisy(objective: &Objective, config: OptimizerConfig, noise: f64) -> (f64, f64) {
     let mut draws = Noise::new(config.seed);
-    let mut optimizer = match Optimizer::new(config) {
-        Ok(o) => o,
-        Err(e) => panic!("benchmark configuration: {e}"),
-    };
-    while optimizer.should_stop().is_none() {
-        let point = match optimizer.ask() {
-            Ok(p) => p,
-            Err(e) => panic!("ask failed: {e}"),
-        };
-        let told = objective.at(&point) * (1.0 + noise * draws.normal());
-        if let Err(e) = optimizer.tell(point, told) {
-            panic!("tell failed: {e}");
-        }
-    }
+    let optimizer = drive(config, |point, _| {
+        objective.at(point) * (1.0 + noise * draws.normal())
+    });
     let result = match optimizer.result() {
         Ok(r) => r,
         Err(e) => panic!("result failed: {e}"),
@@ -523,20 +535,12 @@ fn noisy_table(landscapes: &[&Objective]) {
     if landscapes.is_empty() {
         return;
     }
-    type Variant = (&'static str, fn(&mut OptimizerConfig));
-    let variants: [Variant; 3] = [
-        ("default (EI ξ 0.01)", |_| {}),
-        ("PI ξ 0.01", |c| {
-            c.acquisition = Acquisition::ProbabilityOfImprovement { xi: 0.01 }
-        }),
-        ("4 initial", |c| c.n_initial = 4),
-    ];
     let runs = SEEDS as usize * landscapes.len();
     println!("\n## True gap of the chosen setting after {EPISODE_BUDGET} noisy evaluations ({} landscapes × {SEEDS} seeds; mean gap, and runs within 1 % / 3 %)", landscapes.len());
     println!("| score noise | setting | best observation (applied) | within 1 / 3 % | predicted best | within 1 / 3 % |");
     println!("|---|---|---|---|---|---|");
     for noise in SCORE_NOISE {
-        for (label, apply) in variants {
+        for (label, apply, _) in VARIANTS.iter().filter(|v| v.2) {
             let mut gaps = Vec::with_capacity(runs);
             for objective in landscapes {
                 for seed in 0..SEEDS {
