@@ -22,7 +22,7 @@ nodes:
     operator: capture/sim
     params: { mode: lockstep, width: 640, height: 480, fps: 30, seed: 7, exposure_us: 2000 }
     inputs:
-      led: actuate/led
+      applied: actuate/applied
       control: actuate/camera_control
       robot: optimize/robot
     outputs: [frames, motion]
@@ -64,7 +64,7 @@ nodes:
     operator: actuate
     params: { led: { driver: sim } }
     inputs: { setpoints: optimize/setpoints }
-    outputs: [camera_control, led, applied]
+    outputs: [camera_control, applied]
   - id: console
     operator: report/console
     params: { fps: 30 }

@@ -12,7 +12,7 @@ nodes:
   - id: camera
     operator: capture/sim
     params: { mode: lockstep, width: 640, height: 480, fps: 30, seed: 7, exposure_us: 2000 }
-    inputs: { led: actuate/led, control: actuate/camera_control, robot: bridge/robot }
+    inputs: { applied: actuate/applied, control: actuate/camera_control, robot: spot/robot }
     outputs: [frames]
   - id: small
     operator: downsample
@@ -38,18 +38,23 @@ nodes:
     operator: actuate
     params: { led: { driver: sim } }
     inputs: { setpoints: optimize/setpoints }
-    outputs: [camera_control, led, applied]
+    outputs: [camera_control, applied]
+  - id: spot
+    operator: robot/spot
+    # The same `zenoh:` as the bridge's: one session, which the sidecar connects to.
+    params: { robot: spot, zenoh: { config: security/robot.json5 }, ack_timeout_ms: 2000 }
+    inputs: { robot: optimize/robot }
+    outputs: [robot]
   - id: bridge
     operator: bridge/zenoh
-    params: { robot: spot, zenoh: { config: security/robot.json5 }, spot: { enabled: true, ack_timeout_ms: 2000 } }
+    params: { robot: spot, zenoh: { config: security/robot.json5 } }
     inputs:
       scores: score/scores
       status: optimize/status
       optimum: optimize/optimum
       applied: actuate/applied
       preview: small/frames
-      robot: optimize/robot
-    outputs: [optimize, params, robot]
+    outputs: [optimize, params]
   - id: console
     operator: report/console
     params: { fps: 30 }

@@ -1,17 +1,17 @@
 # dataflow.yaml with the robot's pause/resume going through the Spot sidecar:
-# optimize → bridge → Zenoh spot/spot/cmd → hw-bridge/spot/sidecar → acknowledgement. Start the
+# optimize → robot/spot → Zenoh spot/spot/cmd → hw-bridge/spot/sidecar → acknowledgement. Start the
 # sidecar beside it, on this machine (the bridge listens on loopback only):
 #   hw-bridge/spot/sidecar --backend sim --connect tcp/127.0.0.1:7447    # simulated robot (this graph)
 # On a real robot, or with the sidecar on another machine, use examples/culvert-secure.yaml:
 # mutual TLS, and only the sidecar's certificate may acknowledge.
-# With `--backend sim` the sidecar answers on spot/spot/sim, which the bridge forwards to the
-# simulated robot. Without a sidecar the bridge waits `ack_timeout_ms`, logs it, and carries on.
+# With `--backend sim` the sidecar answers on spot/spot/sim, which robot/spot forwards to the
+# simulated robot. Without a sidecar robot/spot waits `ack_timeout_ms`, logs it, and carries on.
 name: culvert-spot
 nodes:
   - id: camera
     operator: capture/sim
     params: { mode: lockstep, width: 640, height: 480, fps: 30, seed: 7, exposure_us: 2000 }
-    inputs: { led: actuate/led, control: actuate/camera_control, robot: bridge/robot }
+    inputs: { applied: actuate/applied, control: actuate/camera_control, robot: spot/robot }
     outputs: [frames]
   - id: small
     operator: downsample
@@ -37,18 +37,23 @@ nodes:
     operator: actuate
     params: { led: { driver: sim } }
     inputs: { setpoints: optimize/setpoints }
-    outputs: [camera_control, led, applied]
+    outputs: [camera_control, applied]
+  - id: spot
+    operator: robot/spot
+    # The same `zenoh:` as the bridge's: one session, which the sidecar connects to.
+    params: { robot: spot, zenoh: { listen: ["tcp/127.0.0.1:7447"] }, ack_timeout_ms: 2000 }
+    inputs: { robot: optimize/robot }
+    outputs: [robot]
   - id: bridge
     operator: bridge/zenoh
-    params: { robot: spot, zenoh: { listen: ["tcp/127.0.0.1:7447"] }, spot: { enabled: true, ack_timeout_ms: 2000 } }
+    params: { robot: spot, zenoh: { listen: ["tcp/127.0.0.1:7447"] } }
     inputs:
       scores: score/scores
       status: optimize/status
       optimum: optimize/optimum
       applied: actuate/applied
       preview: small/frames
-      robot: optimize/robot
-    outputs: [optimize, params, robot]
+    outputs: [optimize, params]
   - id: console
     operator: report/console
     params: { fps: 30 }

@@ -7,13 +7,13 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context as _, Result};
 use clap::ValueEnum as _;
-use nighthawk_capture::sim::{save_png, SimConfig, Simulator};
 use nighthawk_downsample::resize::Resizer;
 use nighthawk_messages::PixelFormat;
-use nighthawk_runtime::{launcher, LaunchOptions, Registry, StopCause};
+use nighthawk_runtime::{home, launcher, LaunchOptions, Registry, StopCause};
 use nighthawk_score::baseline::GrayImage;
 use nighthawk_score::r2d2::{R2d2, R2d2Config};
 use nighthawk_score::{Scorer, ScorerKind};
+use nighthawk_sim::{save_png, SimConfig, Simulator};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Config {
@@ -143,7 +143,7 @@ fn camera_params(args: &ExperimentArgs, world: World) -> String {
         args.width, args.height, world.seed, args.pipe_length_m, args.speed_m_s
     );
     if world.gait_scale != 1.0 {
-        let g = nighthawk_capture::sim::GaitConfig::default();
+        let g = nighthawk_sim::GaitConfig::default();
         let k = world.gait_scale;
         let _ = write!(
             params,
@@ -257,7 +257,7 @@ fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> Str
                 "  - id: camera
     operator: capture/sim
     params: {{ {camera}, {record}, exposure_us: 2000 }}
-    inputs: {{ led: actuate/led, control: actuate/camera_control, robot: optimize/robot }}
+    inputs: {{ applied: actuate/applied, control: actuate/camera_control, robot: optimize/robot }}
     outputs: [{camera_outputs}]
 {}  - id: trigger
     operator: trigger
@@ -273,7 +273,7 @@ fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> Str
     operator: actuate
     params: {{ led: {{ driver: sim }} }}
     inputs: {{ setpoints: optimize/setpoints }}
-    outputs: [camera_control, led, applied]
+    outputs: [camera_control, applied]
   - id: console
     operator: report/console
     params: {{ {console} }}
@@ -484,15 +484,10 @@ fn commit() -> String {
 
 /// The project's Python environment running one of tools/experiment's scripts on `out`.
 fn python_tool(script: &str, out: &Path, extra: &[&str]) -> Result<()> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let python = root.join(".venv/bin/python");
-    let script = root.join("tools/experiment").join(script);
-    if !python.exists() {
-        bail!(
-            "{} is missing: run tools/setup (it installs OpenCV and the evaluation's packages)",
-            python.display()
-        );
-    }
+    let python = home::find(".venv/bin/python").context(
+        "the evaluation needs the project's Python (tools/setup installs OpenCV into it)",
+    )?;
+    let script = home::find(Path::new("tools/experiment").join(script))?;
     eprintln!("running {}", script.display());
     let status = std::process::Command::new(&python)
         .arg(&script)

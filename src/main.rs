@@ -96,8 +96,8 @@ fn registry() -> Registry {
         .register::<nighthawk_debug::CheckSink>()
         .register::<nighthawk_capture::SimCamera>()
         .register::<nighthawk_capture::ReplayCamera>()
-        .register::<nighthawk_v4l2::V4l2Camera>()
-        .register::<nighthawk_aravis::AravisCamera>()
+        .register::<nighthawk_capture::V4l2Camera>()
+        .register::<nighthawk_capture::AravisCamera>()
         .register::<nighthawk_downsample::Downsample>()
         .register::<nighthawk_score::ScoreNode<nighthawk_score::R2d2Kind>>()
         .register::<nighthawk_score::ScoreNode<nighthawk_score::MeanIntensity>>()
@@ -108,9 +108,10 @@ fn registry() -> Registry {
         .register::<nighthawk_optimize::EpisodeDriver>()
         .register::<nighthawk_actuate::Actuate>()
         .register::<nighthawk_report::Console>()
-        .register::<nighthawk_foxglove::FoxgloveLive>()
-        .register::<nighthawk_foxglove::McapRecorder>()
-        .register::<nighthawk_bridge::Bridge>();
+        .register::<nighthawk_report::FoxgloveLive>()
+        .register::<nighthawk_record::McapRecorder>()
+        .register::<nighthawk_bridge::Bridge>()
+        .register::<nighthawk_robot::SpotRelay>();
     registry
 }
 
@@ -306,7 +307,7 @@ fn main() -> ExitCode {
         Command::Score(args) => score_cmd::run(args),
         Command::Optimize { ask_tell: _ } => {
             let code =
-                nighthawk_optimize::run_ask_tell(std::io::stdin().lock(), std::io::stdout().lock());
+                nighthawk_bayesopt::run_ask_tell(std::io::stdin().lock(), std::io::stdout().lock());
             return ExitCode::from(u8::try_from(code).unwrap_or(1));
         }
         Command::Experiment(args) => experiment_cmd::run(args, &registry),

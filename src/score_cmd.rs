@@ -61,7 +61,7 @@ enum Input {
     File(PathBuf),
     Recorded {
         label: String,
-        entry: nighthawk_capture::replay::Entry,
+        entry: nighthawk_capture::recording::Entry,
     },
 }
 
@@ -100,7 +100,7 @@ fn inputs(paths: &[PathBuf]) -> Result<Vec<Input>> {
             inputs.push(Input::File(path.clone()));
             continue;
         }
-        let entries = nighthawk_capture::replay::list(path)
+        let entries = nighthawk_capture::recording::list(path)
             .with_context(|| format!("cannot read the recording {}", path.display()))?;
         inputs.extend(
             entries

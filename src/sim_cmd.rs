@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context as _, Result};
-use nighthawk_capture::sim::{FrameInfo, SimConfig, SimPixelFormat, Simulator, TraceWriter};
+use nighthawk_sim::{FrameInfo, SimConfig, SimPixelFormat, Simulator, TraceWriter};
 
 #[derive(clap::Args)]
 pub struct SimArgs {
@@ -128,7 +128,7 @@ pub fn load_config(path: Option<&Path>) -> Result<SimConfig> {
 }
 
 fn save_png(path: &Path, info: &FrameInfo, pixels: &[u8]) -> Result<()> {
-    nighthawk_capture::sim::save_png(path, info, pixels).map_err(anyhow::Error::msg)
+    nighthawk_sim::save_png(path, info, pixels).map_err(anyhow::Error::msg)
 }
 
 fn render_sequence(args: &SimArgs, config: SimConfig) -> Result<()> {

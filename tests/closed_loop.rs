@@ -12,12 +12,12 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use nighthawk_capture::sim::{SimConfig, Simulator};
 use nighthawk_downsample::resize::Resizer;
 use nighthawk_messages::PixelFormat;
 use nighthawk_score::baseline::GrayImage;
 use nighthawk_score::r2d2::{R2d2, R2d2Config};
 use nighthawk_score::Scorer;
+use nighthawk_sim::{SimConfig, Simulator};
 
 /// The robot stops at once here (a real one, and the default sim, settle over `gait.settle_ms`),
 /// so the test can hold every frame of an episode to a still camera and the grid to its place.
@@ -58,7 +58,7 @@ nodes:
   - id: camera
     operator: capture/sim
     params: {{ {CAMERA}, trace: {trace} }}
-    inputs: {{ led: actuate/led, control: actuate/camera_control, robot: bridge/robot }}
+    inputs: {{ applied: actuate/applied, control: actuate/camera_control, robot: spot/robot }}
     outputs: [frames]
   - id: small
     operator: downsample
@@ -84,7 +84,7 @@ nodes:
     operator: actuate
     params: {{ led: {{ driver: sim }} }}
     inputs: {{ setpoints: optimize/setpoints }}
-    outputs: [camera_control, led, applied]
+    outputs: [camera_control, applied]
   - id: console
     operator: report/console
     params: {{ refresh_ms: 0, summary_json: {summary} }}
@@ -94,15 +94,21 @@ nodes:
     params:
       robot: spot
       zenoh: {{ listen: [\"tcp/127.0.0.1:{port}\"], connect: [\"tcp/127.0.0.1:{sidecar_port}\"], multicast_scouting: false }}
-      spot: {{ enabled: true, ack_timeout_ms: 3000 }}
     inputs:
       scores: score/scores
       status: optimize/status
       optimum: optimize/optimum
       applied: actuate/applied
       preview: small/frames
-      robot: optimize/robot
-    outputs: [optimize, params, robot]
+    outputs: [optimize, params]
+  - id: spot
+    operator: robot/spot
+    params:
+      robot: spot
+      zenoh: {{ listen: [\"tcp/127.0.0.1:{port}\"], connect: [\"tcp/127.0.0.1:{sidecar_port}\"], multicast_scouting: false }}
+      ack_timeout_ms: 3000
+    inputs: {{ robot: optimize/robot }}
+    outputs: [robot]
 ",
         trace = dir.join("trace.csv").display(),
         summary = dir.join("summary.json").display(),

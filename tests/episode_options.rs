@@ -41,7 +41,7 @@ nodes:
   - id: camera
     operator: capture/sim
     params: {{ mode: lockstep, width: 160, height: 120, fps: 30, seed: 3, pipe_length_m: 2, start_before_m: 0.2, end_after_m: 0.2, {camera}exposure_us: 2000 }}
-    inputs: {{ led: actuate/led, control: actuate/camera_control, robot: optimize/robot }}
+    inputs: {{ applied: actuate/applied, control: actuate/camera_control, robot: optimize/robot }}
     outputs: [frames, motion]
   - id: score
     operator: score/r2d2
@@ -62,7 +62,7 @@ nodes:
     operator: actuate
     params: {{ led: {{ driver: sim }} }}
     inputs: {{ setpoints: optimize/setpoints }}
-    outputs: [camera_control, led, applied]
+    outputs: [camera_control, applied]
   - id: console
     operator: report/console
     params: {{ refresh_ms: 0, summary_json: {summary} }}

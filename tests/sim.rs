@@ -154,7 +154,7 @@ fn sim_command_records_a_utility_landscape_the_optimiser_can_read() {
     );
     let text =
         std::fs::read_to_string(dir.path().join("utility_landscape.json")).expect("landscape");
-    let grid = nighthawk_optimize::GridLandscape::from_json(&text).expect("the optimiser's format");
+    let grid = nighthawk_bayesopt::GridLandscape::from_json(&text).expect("the optimiser's format");
     let (_, best) = grid.maximum();
     assert!(
         best > grid.minimum_value(),

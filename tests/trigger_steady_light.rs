@@ -2,12 +2,12 @@
 //! with the LED and exposure fixed, Fast-R2D2 scores every frame at 160x120 as the default graph
 //! does, and nothing about the light changes. Every fire after start-up is a false trigger.
 
-use nighthawk_capture::sim::{SimConfig, Simulator};
 use nighthawk_downsample::resize::Resizer;
 use nighthawk_messages::{OptimizerState, OptimizerStatus, PixelFormat};
 use nighthawk_score::baseline::GrayImage;
 use nighthawk_score::r2d2::{R2d2, R2d2Config};
 use nighthawk_score::Scorer;
+use nighthawk_sim::{SimConfig, Simulator};
 use nighthawk_trigger::{TriggerLogic, TriggerParams};
 
 /// Scores of `frames` walking frames 30 m into the 66 m pipe at P = 1, 8 ms.

@@ -210,17 +210,6 @@ pub struct Setpoint {
     pub exposure_us: f64,
 }
 
-/// LED power for a light driver that listens on a port (the simulated LED, a Zenoh LED node).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default, JsonSchema)]
-#[repr(C)]
-pub struct LedCommand {
-    pub seq: u64,
-    pub frame_seq: u64,
-    /// Fraction of the LED's maximum in [0, 1].
-    pub led_power: f32,
-    pub _reserved: u32,
-}
-
 /// What the robot should do with its walk.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -387,39 +376,69 @@ pub mod recording {
     pub const HEADER_TOPIC: &str = "/camera/header";
 }
 
-/// Every fixed-size message kind an operator port can carry, so a graph can be type-checked
-/// before anything runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum MessageKind {
-    Frame,
-    Score,
-    CameraControl,
-    Setpoint,
-    TriggerEvent,
-    OptimizerStatus,
-    LedCommand,
-    RobotCommand,
-    ParamUpdate,
-    Motion,
+/// The one list of the fixed-size messages a port can carry: `for_each_message!(callback)` calls
+/// `callback!(Score, CameraControl, …)`. The kinds below, and the runtime's port tables, are
+/// generated from it, so a new message is one line here.
+#[macro_export]
+macro_rules! for_each_message {
+    ($callback:ident) => {
+        $callback!(
+            Score,
+            CameraControl,
+            Setpoint,
+            TriggerEvent,
+            OptimizerStatus,
+            RobotCommand,
+            ParamUpdate,
+            Motion
+        );
+    };
 }
 
-impl MessageKind {
-    pub const fn name(self) -> &'static str {
-        match self {
-            MessageKind::Frame => "Frame",
-            MessageKind::Score => "Score",
-            MessageKind::CameraControl => "CameraControl",
-            MessageKind::Setpoint => "Setpoint",
-            MessageKind::TriggerEvent => "TriggerEvent",
-            MessageKind::OptimizerStatus => "OptimizerStatus",
-            MessageKind::LedCommand => "LedCommand",
-            MessageKind::RobotCommand => "RobotCommand",
-            MessageKind::ParamUpdate => "ParamUpdate",
-            MessageKind::Motion => "Motion",
+macro_rules! message_kinds {
+    ($($kind:ident),* $(,)?) => {
+        /// Every message kind an operator port can carry (frames and the fixed-size messages),
+        /// so a graph can be type-checked before anything runs.
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+        #[serde(rename_all = "snake_case")]
+        pub enum MessageKind {
+            Frame,
+            $($kind,)*
         }
-    }
+
+        impl MessageKind {
+            pub const fn name(self) -> &'static str {
+                match self {
+                    MessageKind::Frame => "Frame",
+                    $(MessageKind::$kind => stringify!($kind),)*
+                }
+            }
+        }
+
+        /// Any fixed-size message, as an operator receives it from a typed input.
+        #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+        #[serde(tag = "kind", rename_all = "snake_case")]
+        pub enum Message {
+            $($kind($kind),)*
+        }
+
+        $(impl WireMessage for $kind {
+            const KIND: MessageKind = MessageKind::$kind;
+            fn into_message(self) -> Message {
+                Message::$kind(self)
+            }
+            fn try_from_message(message: Message) -> Option<Self> {
+                match message {
+                    Message::$kind(value) => Some(value),
+                    #[allow(unreachable_patterns)]
+                    _ => None,
+                }
+            }
+        })*
+    };
 }
+
+for_each_message!(message_kinds);
 
 impl std::fmt::Display for MessageKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -431,45 +450,9 @@ impl std::fmt::Display for MessageKind {
 pub trait WireMessage: ZeroCopySend + Copy + std::fmt::Debug + Send + 'static {
     const KIND: MessageKind;
     fn into_message(self) -> Message;
+    /// The message as this kind, or `None` when it is another kind.
+    fn try_from_message(message: Message) -> Option<Self>;
 }
-
-/// Any fixed-size message, as an operator receives it from a typed input.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum Message {
-    Score(Score),
-    CameraControl(CameraControl),
-    Setpoint(Setpoint),
-    TriggerEvent(TriggerEvent),
-    OptimizerStatus(OptimizerStatus),
-    LedCommand(LedCommand),
-    RobotCommand(RobotCommand),
-    ParamUpdate(ParamUpdate),
-    Motion(Motion),
-}
-
-macro_rules! wire_messages {
-    ($($kind:ident),* $(,)?) => {$(
-        impl WireMessage for $kind {
-            const KIND: MessageKind = MessageKind::$kind;
-            fn into_message(self) -> Message {
-                Message::$kind(self)
-            }
-        }
-    )*};
-}
-
-wire_messages!(
-    Score,
-    CameraControl,
-    Setpoint,
-    TriggerEvent,
-    OptimizerStatus,
-    LedCommand,
-    RobotCommand,
-    ParamUpdate,
-    Motion
-);
 
 #[cfg(test)]
 mod tests {

@@ -168,6 +168,31 @@ pub enum TransportError {
     Wait { node: String, reason: String },
 }
 
+/// `map_err` adapters, one per variant: iceoryx2's errors only say what failed, so the reason
+/// is their debug form and the service (or node) is ours.
+macro_rules! transport_errors {
+    ($($constructor:ident => $variant:ident { $field:ident }),* $(,)?) => {
+        impl TransportError {
+            $(pub(crate) fn $constructor<E: fmt::Debug>(
+                $field: &str,
+            ) -> impl FnOnce(E) -> TransportError + '_ {
+                move |error| TransportError::$variant {
+                    $field: $field.to_owned(),
+                    reason: format!("{error:?}"),
+                }
+            })*
+        }
+    };
+}
+
+transport_errors!(
+    node => Node { name },
+    service => Service { service },
+    port => Port { service },
+    send => Send { service },
+    receive => Receive { service },
+);
+
 /// A node that stopped the graph.
 #[derive(Debug, thiserror::Error)]
 #[error("node `{node}` failed: {reason}")]

@@ -1,23 +1,25 @@
 //! The NightHawk dataflow runtime: `dataflow.yaml` parsing and validation, the operator API and
 //! registry, typed iceoryx2 ports, and the launcher that runs a graph in threads and processes.
 
+pub mod api;
 pub mod error;
 pub mod graph;
+pub mod home;
 pub mod launcher;
 pub mod node;
 pub mod ports;
 pub mod registry;
 pub mod validate;
 
+pub use api::{expect_message, Context, Event, Frame, InputData, Operator, PortDecl};
 pub use error::{
     Diagnostic, DiagnosticKind, GraphErrors, Location, NodeFailure, OperatorError, RunError,
     TransportError,
 };
 pub use graph::{Graph, NodeSpec, ProcessMode, QueuePolicy, RestartPolicy};
 pub use launcher::{run_graph, run_isolated_node, LaunchOptions, StopCause};
-pub use node::{expect_message, Context, Event, Frame, InputData};
 pub use ports::{FrameLoan, FrameOutput, Output};
-pub use registry::{Operator, OperatorInfo, PortDecl, Registry};
+pub use registry::{OperatorInfo, Registry};
 pub use validate::{load_and_validate, validate};
 
 /// The period of a rate in hertz (a frame rate, a preview rate) for `Context::set_timer`, or a

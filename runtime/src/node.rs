@@ -1,4 +1,5 @@
-//! One node: its ports, its operator, and the event loop that feeds one to the other.
+//! The node engine: a node's ports, its operator, and the event loop that feeds one to the
+//! other.
 
 use std::collections::HashMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -6,19 +7,17 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use nighthawk_messages::{
-    CameraControl, FrameHeader, LedCommand, Message, MessageKind, Motion, OptimizerStatus,
-    ParamUpdate, RobotCommand, Score, Setpoint, TriggerEvent, WireMessage,
-};
+use nighthawk_messages::*;
 use tracing::{debug, error, info, info_span, warn};
 
+use crate::api::{Context, DynOperator, Event, Frame, InputData, OutputPort};
 use crate::error::{NodeFailure, OperatorError, TransportError};
 use crate::graph::{Graph, NodeSpec, QueuePolicy, RestartPolicy, WaitMode};
 use crate::ports::{
     control_service_name, create_node, output_service_name, wake_service_name, FrameInput,
-    FrameOutput, FrameSample, IpcNode, MessageInput, Output, ServiceSettings, TypedInput,
-    WakeListener, Waker, CONTROL_CONNECTED_BASE, CONTROL_READY_BASE, CONTROL_STOP_REQUEST,
-    WAKE_CONNECT, WAKE_GO, WAKE_STOP,
+    FrameOutput, IpcNode, MessageInput, Output, ServiceSettings, TypedInput, WakeListener, Waker,
+    CONTROL_CONNECTED_BASE, CONTROL_READY_BASE, CONTROL_STOP_REQUEST, WAKE_CONNECT, WAKE_GO,
+    WAKE_STOP,
 };
 use crate::registry::{OperatorInfo, Registry};
 use crate::validate::effective_queue;
@@ -28,85 +27,8 @@ const STOP_POLL: Duration = Duration::from_millis(50);
 /// Restarts allowed for a `restart: on-failure` node before its failure stops the graph.
 pub const MAX_RESTARTS: u32 = 3;
 
-/// A frame as an operator sees it: header and pixels, both still in shared memory.
-pub struct Frame<'a> {
-    sample: &'a FrameSample,
-    received_at: Instant,
-}
-
-impl<'a> Frame<'a> {
-    pub fn header(&self) -> &'a FrameHeader {
-        self.sample.user_header()
-    }
-
-    pub fn pixels(&self) -> &'a [u8] {
-        self.sample.payload()
-    }
-
-    /// When the runtime took the frame off its queue, for latency accounting.
-    pub fn received_at(&self) -> Instant {
-        self.received_at
-    }
-}
-
-pub enum InputData<'a> {
-    Frame(Frame<'a>),
-    Message(Message),
-}
-
-pub enum Event<'a> {
-    /// Something arrived on the input named `input`.
-    Input { input: &'a str, data: InputData<'a> },
-    /// The period set with [`Context::set_timer`] has passed.
-    Timer,
-    /// The node is stopping: the last event it sees; flush reports here.
-    Stop,
-}
-
-/// Pre-created output ports, waiting for the operator to take them.
-#[doc(hidden)]
-pub enum OutputPort {
-    Frame(FrameOutput),
-    Score(Output<Score>),
-    CameraControl(Output<CameraControl>),
-    Setpoint(Output<Setpoint>),
-    TriggerEvent(Output<TriggerEvent>),
-    OptimizerStatus(Output<OptimizerStatus>),
-    LedCommand(Output<LedCommand>),
-    RobotCommand(Output<RobotCommand>),
-    ParamUpdate(Output<ParamUpdate>),
-    Motion(Output<Motion>),
-}
-
-/// An output port type an operator can take from its [`Context`].
-pub trait OutputKind: Sized {
-    const KIND: MessageKind;
-    #[doc(hidden)]
-    fn take(port: OutputPort) -> Option<Self>;
-}
-
-impl OutputKind for FrameOutput {
-    const KIND: MessageKind = MessageKind::Frame;
-    fn take(port: OutputPort) -> Option<Self> {
-        match port {
-            OutputPort::Frame(output) => Some(output),
-            _ => None,
-        }
-    }
-}
-
-macro_rules! message_outputs {
+macro_rules! port_openers {
     ($($kind:ident),*) => {
-        $(impl OutputKind for Output<$kind> {
-            const KIND: MessageKind = MessageKind::$kind;
-            fn take(port: OutputPort) -> Option<Self> {
-                match port {
-                    OutputPort::$kind(output) => Some(output),
-                    _ => None,
-                }
-            }
-        })*
-
         fn open_output(
             node: &IpcNode,
             kind: MessageKind,
@@ -135,67 +57,7 @@ macro_rules! message_outputs {
     };
 }
 
-message_outputs!(
-    Score,
-    CameraControl,
-    Setpoint,
-    TriggerEvent,
-    OptimizerStatus,
-    LedCommand,
-    RobotCommand,
-    ParamUpdate,
-    Motion
-);
-
-/// What an operator can do with the runtime.
-pub struct Context {
-    node_id: String,
-    wired_inputs: Vec<String>,
-    graph_name: String,
-    outputs: HashMap<String, OutputPort>,
-    timer_period: Option<Duration>,
-    stop_graph_requested: bool,
-}
-
-impl Context {
-    pub fn node_id(&self) -> &str {
-        &self.node_id
-    }
-
-    pub fn graph_name(&self) -> &str {
-        &self.graph_name
-    }
-
-    /// Whether the graph feeds the input `name` (optional inputs may be left unwired).
-    pub fn is_wired(&self, name: &str) -> bool {
-        self.wired_inputs.iter().any(|input| input == name)
-    }
-
-    /// Takes the output port `name`, typed: `ctx.output::<FrameOutput>("frames")` or
-    /// `ctx.output::<Output<Score>>("scores")`. `None` when the graph does not list that output
-    /// (an operator may then skip producing it).
-    pub fn output<T: OutputKind>(&mut self, name: &str) -> Result<Option<T>, OperatorError> {
-        let Some(port) = self.outputs.remove(name) else {
-            return Ok(None);
-        };
-        T::take(port).map(Some).ok_or_else(|| OperatorError::Port {
-            port: name.to_owned(),
-            reason: format!("is not of type {}", T::KIND),
-        })
-    }
-
-    /// Calls the operator with [`Event::Timer`] every `period` (zero: on every loop turn, as
-    /// fast as the node can go); `None` stops the timer.
-    pub fn set_timer(&mut self, period: Option<Duration>) {
-        self.timer_period = period;
-    }
-
-    /// Asks the launcher to stop the whole graph (for example, the mission is over). The node
-    /// keeps running until the launcher stops it in order.
-    pub fn stop_graph(&mut self) {
-        self.stop_graph_requested = true;
-    }
-}
+nighthawk_messages::for_each_message!(port_openers);
 
 enum InputPort {
     Frame(FrameInput),
@@ -558,7 +420,7 @@ fn drain<T>(
 
 fn deliver(
     input: &mut BoundInput,
-    operator: &mut dyn crate::registry::DynOperator,
+    operator: &mut dyn DynOperator,
     ctx: &mut Context,
 ) -> Result<(), OperatorError> {
     let name = input.name.as_str();
@@ -610,51 +472,3 @@ fn deliver(
         ),
     }
 }
-
-/// Lets operators name the message they expect on an input without a `match` per kind.
-pub fn expect_message<T: WireMessage + TryFromMessage>(
-    input: &str,
-    data: InputData<'_>,
-) -> Result<T, OperatorError> {
-    match data {
-        InputData::Message(message) => {
-            T::try_from_message(message).ok_or_else(|| OperatorError::BadInput {
-                input: input.to_owned(),
-                reason: format!("expected {}", T::KIND),
-            })
-        }
-        InputData::Frame(_) => Err(OperatorError::BadInput {
-            input: input.to_owned(),
-            reason: format!("expected {}, got a frame", T::KIND),
-        }),
-    }
-}
-
-pub trait TryFromMessage: Sized {
-    fn try_from_message(message: Message) -> Option<Self>;
-}
-
-macro_rules! try_from_message {
-    ($($kind:ident),*) => {$(
-        impl TryFromMessage for $kind {
-            fn try_from_message(message: Message) -> Option<Self> {
-                match message {
-                    Message::$kind(value) => Some(value),
-                    _ => None,
-                }
-            }
-        }
-    )*};
-}
-
-try_from_message!(
-    Score,
-    CameraControl,
-    Setpoint,
-    TriggerEvent,
-    OptimizerStatus,
-    LedCommand,
-    RobotCommand,
-    ParamUpdate,
-    Motion
-);

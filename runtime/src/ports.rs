@@ -63,19 +63,13 @@ fn service_name(name: &str) -> Result<ServiceName, TransportError> {
 }
 
 pub fn create_node(name: &str) -> Result<IpcNode, TransportError> {
-    let node_name = NodeName::new(name).map_err(|error| TransportError::Node {
-        name: name.to_owned(),
-        reason: format!("{error:?}"),
-    })?;
+    let node_name = NodeName::new(name).map_err(TransportError::node(name))?;
     NodeBuilder::new()
         .name(&node_name)
         // Signals are the launcher's business: it stops nodes in order.
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|error| TransportError::Node {
-            name: name.to_owned(),
-            reason: format!("{error:?}"),
-        })
+        .map_err(TransportError::node(name))
 }
 
 type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
@@ -88,10 +82,7 @@ fn event_service(node: &IpcNode, name: &str) -> Result<EventFactory, TransportEr
         .max_listeners(4)
         .max_nodes(64)
         .open_or_create()
-        .map_err(|error| TransportError::Service {
-            service: name.to_owned(),
-            reason: format!("{error:?}"),
-        })
+        .map_err(TransportError::service(name))
 }
 
 /// Wakes another node (or the launcher).
@@ -105,10 +96,7 @@ impl Waker {
         let notifier = event_service(node, service)?
             .notifier_builder()
             .create()
-            .map_err(|error| TransportError::Port {
-                service: service.to_owned(),
-                reason: format!("{error:?}"),
-            })?;
+            .map_err(TransportError::port(service))?;
         Ok(Self {
             notifier,
             service: service.to_owned(),
@@ -119,10 +107,7 @@ impl Waker {
         self.notifier
             .notify_with_custom_event_id(id)
             .map(drop)
-            .map_err(|error| TransportError::Send {
-                service: self.service.clone(),
-                reason: format!("{error:?}"),
-            })
+            .map_err(TransportError::send(&self.service))
     }
 }
 
@@ -137,10 +122,7 @@ impl WakeListener {
         let listener = event_service(node, service)?
             .listener_builder()
             .create()
-            .map_err(|error| TransportError::Port {
-                service: service.to_owned(),
-                reason: format!("{error:?}"),
-            })?;
+            .map_err(TransportError::port(service))?;
         Ok(Self {
             listener,
             service: service.to_owned(),
@@ -275,10 +257,9 @@ impl FrameLoan<'_> {
 
     pub fn send(self) -> Result<(), TransportError> {
         let output = self.output;
-        self.sample.send().map_err(|error| TransportError::Send {
-            service: output.service.clone(),
-            reason: format!("{error:?}"),
-        })?;
+        self.sample
+            .send()
+            .map_err(TransportError::send(&output.service))?;
         notify_all(&output.wakers)
     }
 }
@@ -299,10 +280,7 @@ impl FrameOutput {
             .max_loaned_samples(2)
             .backpressure_strategy(backpressure(settings.policy))
             .create()
-            .map_err(|error| TransportError::Port {
-                service: service.to_owned(),
-                reason: format!("{error:?}"),
-            })?;
+            .map_err(TransportError::port(service))?;
         Ok(Self {
             publisher,
             wakers: open_consumer_wakers(node, consumer_wakes)?,
@@ -364,10 +342,7 @@ impl<T: WireMessage> Output<T> {
             .max_loaned_samples(2)
             .backpressure_strategy(backpressure(settings.policy))
             .create()
-            .map_err(|error| TransportError::Port {
-                service: service.to_owned(),
-                reason: format!("{error:?}"),
-            })?;
+            .map_err(TransportError::port(service))?;
         Ok(Self {
             publisher,
             wakers: open_consumer_wakers(node, consumer_wakes)?,
@@ -378,10 +353,7 @@ impl<T: WireMessage> Output<T> {
     pub fn send(&self, message: T) -> Result<(), TransportError> {
         self.publisher
             .send_copy(message)
-            .map_err(|error| TransportError::Send {
-                service: self.service.clone(),
-                reason: format!("{error:?}"),
-            })?;
+            .map_err(TransportError::send(&self.service))?;
         notify_all(&self.wakers)
     }
 }
@@ -405,10 +377,7 @@ impl FrameInput {
             .subscriber_builder()
             .buffer_size(depth.max(1))
             .create()
-            .map_err(|error| TransportError::Port {
-                service: service.to_owned(),
-                reason: format!("{error:?}"),
-            })?;
+            .map_err(TransportError::port(service))?;
         Ok(Self {
             subscriber,
             service: service.to_owned(),
@@ -425,10 +394,7 @@ impl FrameInput {
     pub fn receive(&self) -> Result<Option<FrameSample>, TransportError> {
         self.subscriber
             .receive()
-            .map_err(|error| TransportError::Receive {
-                service: self.service.clone(),
-                reason: format!("{error:?}"),
-            })
+            .map_err(TransportError::receive(&self.service))
     }
 }
 
@@ -467,10 +433,7 @@ impl<T: WireMessage> TypedInput<T> {
             .subscriber_builder()
             .buffer_size(depth.max(1))
             .create()
-            .map_err(|error| TransportError::Port {
-                service: service.to_owned(),
-                reason: format!("{error:?}"),
-            })?;
+            .map_err(TransportError::port(service))?;
         Ok(Self {
             subscriber,
             service: service.to_owned(),
@@ -481,10 +444,7 @@ impl<T: WireMessage> TypedInput<T> {
         self.subscriber
             .receive()
             .map(|sample| sample.map(|sample| *sample.payload()))
-            .map_err(|error| TransportError::Receive {
-                service: self.service.clone(),
-                reason: format!("{error:?}"),
-            })
+            .map_err(TransportError::receive(&self.service))
     }
 }
 

@@ -1,78 +1,12 @@
-//! The operator API and the registry that maps `operator:` names to constructors.
+//! The registry that maps `operator:` names to constructors, and what `nighthawk operators`
+//! prints of each.
 
 use std::collections::BTreeMap;
 
 use marked_yaml::Node;
-use nighthawk_messages::MessageKind;
-use schemars::JsonSchema;
-use serde::de::DeserializeOwned;
 
+use crate::api::{Context, DynOperator, Operator, PortDecl};
 use crate::error::OperatorError;
-use crate::node::{Context, Event};
-
-/// One input or output an operator declares.
-#[derive(Debug, Clone, Copy)]
-pub struct PortDecl {
-    pub name: &'static str,
-    pub kind: MessageKind,
-    /// Inputs only: the graph must wire it.
-    pub required: bool,
-    pub doc: &'static str,
-}
-
-impl PortDecl {
-    pub const fn required(name: &'static str, kind: MessageKind, doc: &'static str) -> Self {
-        Self {
-            name,
-            kind,
-            required: true,
-            doc,
-        }
-    }
-
-    pub const fn optional(name: &'static str, kind: MessageKind, doc: &'static str) -> Self {
-        Self {
-            name,
-            kind,
-            required: false,
-            doc,
-        }
-    }
-}
-
-/// A dataflow operator: a loop over typed input events.
-///
-/// `Params` is deserialised from the node's `params:` with unknown keys rejected; its doc
-/// comments and defaults are what `nighthawk operators` prints, so the struct is the single
-/// source of truth for the schema.
-pub trait Operator: Sized + 'static {
-    /// The name used in `operator:`, e.g. `debug/pattern`.
-    const NAME: &'static str;
-    const DOC: &'static str;
-    const INPUTS: &'static [PortDecl];
-    const OUTPUTS: &'static [PortDecl];
-    type Params: DeserializeOwned + JsonSchema;
-
-    fn new(params: Self::Params, ctx: &mut Context) -> Result<Self, OperatorError>;
-    fn on_event(&mut self, event: Event<'_>, ctx: &mut Context) -> Result<(), OperatorError>;
-
-    /// What `nighthawk check` warns about in valid params: things `new` may still refuse at
-    /// run time, such as a node that takes commands from unauthenticated parties.
-    fn warnings(_params: &Self::Params) -> Vec<String> {
-        Vec::new()
-    }
-}
-
-/// An operator instance behind a vtable, as the runtime drives it.
-pub trait DynOperator {
-    fn on_event(&mut self, event: Event<'_>, ctx: &mut Context) -> Result<(), OperatorError>;
-}
-
-impl<T: Operator> DynOperator for T {
-    fn on_event(&mut self, event: Event<'_>, ctx: &mut Context) -> Result<(), OperatorError> {
-        Operator::on_event(self, event, ctx)
-    }
-}
 
 type ParamsCheck = fn(&Node) -> Result<(), marked_yaml::FromNodeError>;
 type Warnings = fn(&Node) -> Vec<String>;

@@ -291,7 +291,7 @@ fn find_key_span(node: &marked_yaml::Node, field: &str) -> Option<marked_yaml::S
     }
 }
 
-fn port_names(ports: &[crate::registry::PortDecl]) -> String {
+fn port_names(ports: &[crate::api::PortDecl]) -> String {
     if ports.is_empty() {
         return "none".to_owned();
     }

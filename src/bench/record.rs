@@ -7,6 +7,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context as _, Result};
+use nighthawk_runtime::home;
 
 /// CPU seconds (user + system) of every child process reaped so far.
 fn children_cpu_s() -> f64 {
@@ -61,9 +62,8 @@ fn run_graph(dir: &Path, name: &str, nodes: &str, slow_client: Option<u16>) -> R
         .context("cannot start the graph")?;
     let client = match slow_client {
         Some(port) => {
-            let python = Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
-            let script =
-                Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/bench-foxglove/slow_client.py");
+            let python = home::find(".venv/bin/python").context("run tools/setup for .venv")?;
+            let script = home::find("tools/bench-foxglove/slow_client.py")?;
             Some(
                 Command::new(python)
                     .arg(script)
@@ -99,7 +99,7 @@ fn run_graph(dir: &Path, name: &str, nodes: &str, slow_client: Option<u16>) -> R
     let recording = dir.join(format!("{name}.mcap"));
     let recorded = recording
         .exists()
-        .then(|| nighthawk_capture::replay::list(&recording).map(|e| e.len()))
+        .then(|| nighthawk_capture::recording::list(&recording).map(|e| e.len()))
         .transpose()?;
     Ok(Run {
         wall_s,

@@ -329,8 +329,8 @@ fn median_with_interval(values: &[f64]) -> Option<(f64, f64, f64)> {
     let mut medians: Vec<f64> = (0..1000u64)
         .map(|round| {
             for (i, value) in sample.iter_mut().enumerate() {
-                let pick = nighthawk_capture::sim::noise::splitmix64(round << 32 | i as u64)
-                    % values.len() as u64;
+                let pick =
+                    nighthawk_sim::noise::splitmix64(round << 32 | i as u64) % values.len() as u64;
                 *value = values[pick as usize];
             }
             median(&mut sample)
@@ -372,7 +372,7 @@ impl Drop for ScratchDir {
 /// A grey frame of white noise, the same every run.
 fn noise_frame(width: usize, height: usize) -> Vec<u8> {
     (0..width * height)
-        .map(|i| (nighthawk_capture::sim::noise::splitmix64(i as u64) >> 56) as u8)
+        .map(|i| (nighthawk_sim::noise::splitmix64(i as u64) >> 56) as u8)
         .collect()
 }
 

@@ -5,7 +5,7 @@ use anyhow::Result;
 use super::process_cpu_s;
 
 pub fn bench_sim(frames: u64) -> Result<()> {
-    use nighthawk_capture::sim::bench::render_speed;
+    use nighthawk_sim::bench::render_speed;
     println!("simulator render speed, 640x480 Mono8, walking at 0.4 m/s, 15 ms exposure, LED at 50 %, {frames} frames per row");
     println!(
         "(walking: rays cast for every sub-frame pose; sliding: the camera only moves along the axis, its rays \
@@ -30,7 +30,7 @@ pub fn bench_sim(frames: u64) -> Result<()> {
         "|{:-<10}|{:-<9}|{:-<6}|{:-<9}|{:-<8}|{:-<17}|{:-<15}|{:-<14}|{:-<15}|{:-<17}|",
         "", "", "", "", "", "", "", "", "", ""
     );
-    let cpu_of = |camera: &str, row: &nighthawk_capture::sim::bench::RenderSpeed, kernel| {
+    let cpu_of = |camera: &str, row: &nighthawk_sim::bench::RenderSpeed, kernel| {
         rows.iter()
             .find(|other| {
                 other.camera == camera
@@ -52,7 +52,7 @@ pub fn bench_sim(frames: u64) -> Result<()> {
             row.frames_per_s,
             row.wall_ms_per_frame,
             row.cpu_ms_per_frame,
-            cpu_of(row.camera, row, nighthawk_capture::sim::Kernel::Scalar) / row.cpu_ms_per_frame,
+            cpu_of(row.camera, row, nighthawk_sim::Kernel::Scalar) / row.cpu_ms_per_frame,
             cpu_of("sliding", row, row.kernel) / row.cpu_ms_per_frame,
         );
     }

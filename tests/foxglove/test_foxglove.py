@@ -66,7 +66,7 @@ nodes:
   - id: camera
     operator: capture/sim
     params: {{ {CAMERA.format(length=length)}, trace: {work / 'frames.csv'} }}
-    inputs: {{ led: actuate/led, control: actuate/camera_control, robot: optimize/robot }}
+    inputs: {{ applied: actuate/applied, control: actuate/camera_control, robot: optimize/robot }}
     outputs: [frames, motion]
   - id: score
     operator: score/r2d2
@@ -87,7 +87,7 @@ nodes:
     operator: actuate
     params: {{ led: {{ driver: sim }} }}
     inputs: {{ setpoints: optimize/setpoints }}
-    outputs: [camera_control, led, applied]
+    outputs: [camera_control, applied]
   - id: console
     operator: report/console
     params: {{ refresh_ms: 0, scores_csv: {work / 'scores.csv'} }}

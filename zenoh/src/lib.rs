@@ -1,5 +1,6 @@
-//! The Zenoh plumbing every NightHawk session shares: `bridge/zenoh`, the Zenoh LED driver,
-//! `nighthawk monitor` / `command` and `nighthawk security`. One key scheme, one way to open a
+//! The Zenoh plumbing every NightHawk session shares: `bridge/zenoh`, `robot/spot`, the Zenoh LED
+//! driver, `nighthawk monitor` / `command` and `nighthawk security`. One key scheme and the JSON
+//! payload of each key ([`wire`]), one way to open a
 //! session (Zenoh's own json5 config with the YAML's endpoints on top), the check for
 //! endpoints that let unauthenticated parties in, certificates and role configs, and a per-key
 //! rate limit for incoming commands.
@@ -8,6 +9,7 @@ pub mod keys;
 pub mod rate_limit;
 pub mod security;
 pub mod session;
+pub mod wire;
 
 use std::path::PathBuf;
 

@@ -4,6 +4,7 @@
 
 use std::net::IpAddr;
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex, Weak};
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -205,6 +206,54 @@ impl ZenohParams {
             });
         }
         Ok(exposures)
+    }
+
+    /// The session these params describe, shared within this process: the graph's nodes that
+    /// speak Zenoh with the same `zenoh:` params (`bridge/zenoh`, `robot/spot`, `bridge/ros2`)
+    /// get one session, so they listen on one set of endpoints under one certificate. It closes
+    /// when the last node holding it drops it. A node in a process of its own (`process:
+    /// isolated`) opens its own.
+    pub fn open_shared(&self) -> Result<Arc<zenoh::Session>, ZenohError> {
+        static SESSIONS: Mutex<Vec<(String, Weak<zenoh::Session>)>> = Mutex::new(Vec::new());
+        let key = format!("{self:?}");
+        let mut sessions = SESSIONS
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        sessions.retain(|(_, session)| session.strong_count() > 0);
+        if let Some(session) = sessions
+            .iter()
+            .find(|(params, _)| *params == key)
+            .and_then(|(_, session)| session.upgrade())
+        {
+            return Ok(session);
+        }
+        let session = Arc::new(self.open()?);
+        sessions.push((key, Arc::downgrade(&session)));
+        Ok(session)
+    }
+
+    /// Why `node`, on this session, would take `what` from anyone who can reach it (None: from
+    /// no one): the rule every node that listens for commands refuses to start under, unless its
+    /// graph says `insecure: true`.
+    pub fn exposure_warning(
+        &self,
+        node: &str,
+        what: &str,
+        robot: &str,
+    ) -> Result<Option<String>, ZenohError> {
+        let exposures = self.exposures()?;
+        Ok((!exposures.is_empty()).then(|| {
+            format!(
+                "{node} accepts {what} through {}; use mutual TLS (`nighthawk security init \
+                 security --robot {robot}`, then `zenoh: {{ config: security/robot.json5 }}`), \
+                 listen on loopback only, or say `insecure: true` on a network you trust",
+                exposures
+                    .iter()
+                    .map(ToString::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        }))
     }
 
     pub fn open(&self) -> Result<zenoh::Session, ZenohError> {

@@ -1,5 +1,6 @@
-//! `capture/aravis`: GenICam cameras (GigE Vision and USB3 Vision, such as the FLIR Blackfly S
-//! of the paper's rig) as a NightHawk camera, through Aravis (Debian's libaravis 0.8).
+//! The GenICam camera driver (GigE Vision and USB3 Vision, such as the FLIR Blackfly S of the
+//! paper's rig), through Aravis (Debian's libaravis 0.8). Its operator, `capture/aravis`, is
+//! `operators/capture/src/aravis.rs`.
 //!
 //! Exposure goes through `ExposureTime` or `ExposureTimeAbs`, whichever the camera has
 //! ([`features`]); every frame carries the exposure the camera reports (from chunk data where
@@ -10,13 +11,11 @@
 //! `ExposureTimeAbs`, `AcquisitionFrameRate`, binning, a region and Mono8/BayerRG8, but no
 //! `ExposureAuto`, no dB gain and no chunk data: those paths need a real camera.
 
-mod camera;
+pub mod camera;
 pub mod error;
 pub mod features;
 pub mod frame;
-mod operator;
 pub mod reconnect;
 
 pub use camera::Roi;
 pub use error::AravisError;
-pub use operator::{AravisCamera, AravisParams};

@@ -1,4 +1,5 @@
-//! `capture/v4l2`: UVC webcams and other V4L2 cameras as a NightHawk camera. The V4L2 calls are
+//! The V4L2 camera driver (UVC webcams and other V4L2 cameras); its operator, `capture/v4l2`, is
+//! `operators/capture/src/v4l2.rs`. The V4L2 calls are
 //! raw ioctls on hand-written ABI structs ([`sys`]) rather than the `v4l` crate, whose bindgen
 //! build needs libclang, a system package the project's set-up cannot install.
 //!
@@ -9,8 +10,6 @@
 pub mod controls;
 pub mod convert;
 pub mod device;
-mod operator;
 pub mod sys;
 
 pub use device::{Device, V4l2Error};
-pub use operator::{V4l2Camera, V4l2Params};

@@ -1,5 +1,5 @@
-//! The `led:` params and the drivers they name: `sim` and `none` here (they need the graph's
-//! ports, or nothing), the hardware drivers from `nighthawk-led` behind its safety layer.
+//! The `led:` params and the drivers they name: `sim` and `none` here (the simulated camera's LED,
+//! or none), the hardware drivers from `nighthawk-led` behind its safety layer.
 
 use std::path::PathBuf;
 
@@ -7,32 +7,16 @@ use nighthawk_led::pwm::{self, Pwm};
 use nighthawk_led::serial::{self, Serial};
 use nighthawk_led::zenoh_led::{self, ZenohLed, ZenohParams};
 use nighthawk_led::{Backend, Guarded, LedDriver, LedError, Safety};
-use nighthawk_messages::LedCommand;
-use nighthawk_runtime::{Context, OperatorError, Output};
+use nighthawk_runtime::OperatorError;
 use schemars::JsonSchema;
 use serde::Deserialize;
 
-/// The simulated LED: a `LedCommand` on the `led` output, which `capture/sim` listens to.
-pub struct SimLed {
-    output: Output<LedCommand>,
-    seq: u64,
-}
+/// The LED the camera simulates: `capture/sim` takes its power from actuate's `applied` output,
+/// as a hardware camera stamps it into its frames.
+pub struct SimLed;
 
 impl LedDriver for SimLed {
-    fn set_power(&mut self, led_power: f32, frame_seq: u64) -> Result<f32, LedError> {
-        self.seq += 1;
-        self.output
-            .send(LedCommand {
-                seq: self.seq,
-                frame_seq,
-                led_power,
-                _reserved: 0,
-            })
-            .map_err(|error| LedError::Device {
-                driver: "sim",
-                device: "the `led` output".to_owned(),
-                reason: error.to_string(),
-            })?;
+    fn set_power(&mut self, led_power: f32, _frame_seq: u64) -> Result<f32, LedError> {
         Ok(led_power)
     }
 }
@@ -236,17 +220,14 @@ impl LedParams {
     }
 
     /// The driver these params name.
-    pub fn open(&self, ctx: &mut Context) -> Result<Box<dyn LedDriver>, OperatorError> {
+    pub fn open(&self) -> Result<Box<dyn LedDriver>, OperatorError> {
         if let Some(driver) = self.open_hardware()? {
             return Ok(driver);
         }
-        if self.driver == LedDriverKind::None {
-            return Ok(Box::new(NoLed));
-        }
-        let output = ctx.output::<Output<LedCommand>>("led")?.ok_or_else(|| {
-            OperatorError::Config("led driver `sim` needs the `led` output in `outputs:`, wired to the sim camera's `led` input".to_owned())
-        })?;
-        Ok(Box::new(SimLed { output, seq: 0 }))
+        Ok(match self.driver {
+            LedDriverKind::None => Box::new(NoLed),
+            _ => Box::new(SimLed),
+        })
     }
 }
 

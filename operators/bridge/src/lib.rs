@@ -1,11 +1,14 @@
-//! NightHawk over Zenoh: the `bridge/zenoh` operator (telemetry out, commands in, Spot
-//! pause/resume), the key scheme and JSON payloads both sides share, and the remote monitor.
+//! NightHawk over Zenoh: the `bridge/zenoh` operator (telemetry out, commands in, previews) and
+//! the remote monitor that reads it. The key scheme and the JSON payloads both sides share are
+//! `nighthawk-zenoh`'s.
 
+mod commands;
 pub mod monitor;
-mod operator;
-pub mod wire;
+mod preview;
+mod zenoh;
 
-pub use operator::{encode_jpeg, Bridge, BridgeParams, SpotParams, StatusReply, MAX_PREVIEW_HZ};
+pub use crate::preview::{encode_jpeg, MAX_PREVIEW_HZ};
+pub use crate::zenoh::{Bridge, BridgeParams, StatusReply};
 
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {

@@ -11,10 +11,10 @@ use zenoh::Wait;
 use nighthawk_zenoh::keys::{Keys, Telemetry};
 use nighthawk_zenoh::ZenohParams;
 
-use crate::wire::{
+use crate::BridgeError;
+use nighthawk_zenoh::wire::{
     OptimumTelemetry, RobotTelemetry, ScoreTelemetry, SetpointTelemetry, StateTelemetry,
 };
-use crate::BridgeError;
 
 /// The session a laptop reaches a graph with: its own Zenoh config (an operator's or viewer's
 /// from `nighthawk security init`), or a peer that listens nowhere and connects to `endpoint`.

@@ -1,6 +1,6 @@
 //! Frame resizing and pixel-format conversion for scorers, and the `downsample` operator.
 
-mod operator;
+mod downsample;
 pub mod resize;
 
-pub use operator::{Downsample, DownsampleParams};
+pub use downsample::{Downsample, DownsampleParams};

@@ -4,12 +4,12 @@
 pub mod baseline;
 pub mod int8_check;
 pub mod onnx;
-mod operator;
 pub mod r2d2;
+mod score;
 
 use std::path::PathBuf;
 
-pub use operator::{Ewg, MeanIntensity, R2d2Kind, ScoreNode, ScorerKind, Shim, SoftPerc};
+pub use score::{Ewg, MeanIntensity, R2d2Kind, ScoreNode, ScorerKind, Shim, SoftPerc};
 
 /// What a scorer says about one frame. `value` is the objective (higher is better); the R2D2
 /// means are NaN for scorers that do not compute them.

@@ -14,11 +14,6 @@ use crate::ScoreError;
 const SETUP_HINT: &str =
     "run tools/setup (it installs the onnxruntime wheel into .venv), or set ORT_DYLIB_PATH to a libonnxruntime.so ≥ 1.31";
 
-/// The repository root this binary was built from: where `.venv` and `models/` live in a checkout.
-fn source_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
 fn venv_candidates(venv: &Path) -> Vec<PathBuf> {
     let Ok(entries) = std::fs::read_dir(venv.join("lib")) else {
         return Vec::new();
@@ -46,7 +41,10 @@ pub fn runtime_library_candidates() -> Vec<PathBuf> {
     if let Some(path) = std::env::var_os("ORT_DYLIB_PATH") {
         candidates.push(PathBuf::from(path));
     }
-    let mut venvs = vec![PathBuf::from(".venv"), source_root().join(".venv")];
+    let mut venvs: Vec<PathBuf> = nighthawk_runtime::home::candidates()
+        .into_iter()
+        .map(|home| home.join(".venv"))
+        .collect();
     if let Some(venv) = std::env::var_os("VIRTUAL_ENV") {
         venvs.insert(0, PathBuf::from(venv));
     }
@@ -127,8 +125,11 @@ pub fn resolve_model(name: &str) -> Result<PathBuf, ScoreError> {
     if let Some(dir) = std::env::var_os("NIGHTHAWK_MODELS") {
         directories.push(PathBuf::from(dir));
     }
-    directories.push(PathBuf::from("models"));
-    directories.push(source_root().join("models"));
+    directories.extend(
+        nighthawk_runtime::home::candidates()
+            .into_iter()
+            .map(|home| home.join("models")),
+    );
     let looked_at: Vec<PathBuf> = directories.iter().map(|dir| dir.join(file)).collect();
     looked_at
         .iter()
