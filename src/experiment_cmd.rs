@@ -159,7 +159,10 @@ fn camera_params(args: &ExperimentArgs, world: World) -> String {
     params
 }
 
-fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> String {
+/// A configuration's graph: AE & P=0 and AE & P=1 are examples/culvert-ae-led-{off,full}.yaml,
+/// NightHawk's modes dataflow.yaml without its Zenoh and Foxglove nodes, each with the mission's
+/// camera, recording and console, and the mode's own params.
+fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> Result<String> {
     let camera = camera_params(args, world);
     let record = format!(
         "trace: \"{}\", record_frames: \"{}\", record_masks: true",
@@ -172,118 +175,90 @@ fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> Str
         dir.join("scores.csv").display()
     );
     let (w, h) = SCORE_SIZE;
-    let mut yaml = format!("name: experiment-{}\nnodes:\n", config.name());
-    let score = |objective: &str, model: &str| {
+    let mut edits = vec![
+        format!("name=experiment-{}", config.name()),
+        format!("small.params={{ width: {w}, height: {h} }}"),
         format!(
-            "  - id: small
-    operator: downsample
-    params: {{ width: {w}, height: {h} }}
-    inputs: {{ frames: camera/frames }}
-    outputs: [frames]
-  - id: score
-    operator: score/r2d2
-    params: {{ model: {model}, objective: {objective}, threads: 1 }}
-    inputs: {{ frames: small/frames }}
-    outputs: [scores]
-"
-        )
-    };
-    match config {
+            "score.params={{ model: {}, objective: {}, threads: 1 }}",
+            args.model, args.objective
+        ),
+        format!("console.params={{ {console} }}"),
+    ];
+    let base = match config {
         Config::AeP0 | Config::AeP1 => {
             let led = if config == Config::AeP1 { 1 } else { 0 };
-            let _ = write!(
-                yaml,
-                "  - id: camera
-    operator: capture/sim
-    params: {{ {camera}, {record}, auto_exposure: true, led_power: {led} }}
-    inputs: {{ advance: score/scores }}
-    outputs: [frames]
-{}  - id: console
-    operator: report/console
-    params: {{ {console} }}
-    inputs: {{ scores: score/scores }}
-",
-                score(&args.objective, &args.model)
-            );
+            edits.push(format!(
+                "camera.params={{ {camera}, {record}, auto_exposure: true, led_power: {led} }}"
+            ));
+            if config == Config::AeP1 {
+                "examples/culvert-ae-led-full.yaml"
+            } else {
+                "examples/culvert-ae-led-off.yaml"
+            }
         }
         Config::Nighthawk
         | Config::NighthawkWalking
         | Config::NighthawkMotion
         | Config::NighthawkNoiseAware
         | Config::NighthawkPower => {
-            let (mut camera_outputs, mut trigger, mut optimize, mut optimize_inputs) = (
-                "frames".to_owned(),
-                String::new(),
-                String::new(),
-                String::new(),
+            let (mut trigger, mut optimize) = (String::new(), String::new());
+            let motion = matches!(
+                config,
+                Config::NighthawkMotion | Config::NighthawkNoiseAware | Config::NighthawkPower
             );
-            match config {
-                Config::NighthawkWalking => optimize.push_str(", pause_robot: false"),
-                Config::NighthawkMotion | Config::NighthawkNoiseAware | Config::NighthawkPower => {
-                    camera_outputs.push_str(", motion");
-                    // Half a second of walking to measure the gait by before the first episode.
-                    trigger.push_str(", startup_after_frames: 15");
+            if config == Config::NighthawkWalking {
+                optimize.push_str(", pause_robot: false");
+            }
+            if motion {
+                // Half a second of walking to measure the gait by before the first episode.
+                trigger.push_str(", startup_after_frames: 15");
+                let _ = write!(
+                    optimize,
+                    ", motion_blur: {{ hfov_deg: {}, image_width_px: {}",
+                    SimConfig::default().hfov_deg,
+                    args.width
+                );
+                // Only a non-default σ is written, so the default graph does not change with it.
+                if args.motion_feature_scale_px != 1.0 {
                     let _ = write!(
                         optimize,
-                        ", motion_blur: {{ hfov_deg: {}, image_width_px: {}",
-                        SimConfig::default().hfov_deg,
-                        args.width
+                        ", feature_scale_px: {}",
+                        args.motion_feature_scale_px
                     );
-                    // The default leaves the graph (and so the reuse of recordings) as it was.
-                    if args.motion_feature_scale_px != 1.0 {
-                        let _ = write!(
-                            optimize,
-                            ", feature_scale_px: {}",
-                            args.motion_feature_scale_px
-                        );
-                    }
-                    optimize.push_str(" }");
-                    optimize_inputs.push_str(", motion: camera/motion");
-                    match config {
-                        Config::NighthawkNoiseAware => {
-                            trigger.push_str(", noise_sigmas: 3");
-                            optimize.push_str(", early_stop_noise_sigmas: 2");
-                        }
-                        Config::NighthawkPower => {
-                            let _ = write!(optimize, ", power_penalty: {}", args.power_penalty);
-                        }
-                        _ => {}
-                    }
                 }
-                _ => {}
+                optimize.push_str(" }");
+                match config {
+                    Config::NighthawkNoiseAware => {
+                        trigger.push_str(", noise_sigmas: 3");
+                        optimize.push_str(", early_stop_noise_sigmas: 2");
+                    }
+                    Config::NighthawkPower => {
+                        let _ = write!(optimize, ", power_penalty: {}", args.power_penalty);
+                    }
+                    _ => {}
+                }
+            } else {
+                edits.push("camera.outputs=[frames]".to_owned());
+                edits.push("-optimize.inputs.motion".to_owned());
             }
-            let _ = write!(
-                yaml,
-                "  - id: camera
-    operator: capture/sim
-    params: {{ {camera}, {record}, exposure_us: 2000 }}
-    inputs: {{ applied: actuate/applied, control: actuate/camera_control, robot: optimize/robot }}
-    outputs: [{camera_outputs}]
-{}  - id: trigger
-    operator: trigger
-    params: {{ epsilon_rel: 0.15, consecutive: 3, cooldown_frames: 15{trigger} }}
-    inputs: {{ scores: score/scores, optimum: optimize/optimum }}
-    outputs: [events, scores]
-  - id: optimize
-    operator: optimize
-    params: {{ max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: {FPS}, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000{optimize} }}
-    inputs: {{ events: trigger/events, scores: trigger/scores{optimize_inputs} }}
-    outputs: [setpoints, optimum, status, robot]
-  - id: actuate
-    operator: actuate
-    params: {{ led: {{ driver: sim }} }}
-    inputs: {{ setpoints: optimize/setpoints }}
-    outputs: [camera_control, applied]
-  - id: console
-    operator: report/console
-    params: {{ {console} }}
-    inputs: {{ scores: score/scores, status: optimize/status }}
-",
-                score(&args.objective, &args.model)
-            );
+            edits.extend([
+                "!bridge".to_owned(),
+                "!record".to_owned(),
+                "!live".to_owned(),
+                format!("camera.params={{ {camera}, {record}, exposure_us: 2000 }}"),
+                format!(
+                    "trigger.params={{ epsilon_rel: 0.15, consecutive: 3, cooldown_frames: 15{trigger} }}"
+                ),
+                format!("optimize.params={{ max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: {FPS}, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000{optimize} }}"),
+            ]);
+            "dataflow.yaml"
         }
+    };
+    let mut document = nighthawk_runtime::GraphDocument::load(&home::find(base)?)?;
+    for edit in &edits {
+        document.apply(edit)?;
     }
-    yaml
+    Ok(document.to_yaml())
 }
 
 /// Records one mission into `dir`, unless a complete recording made by this commit from the same
@@ -297,7 +272,7 @@ fn run_config(
     source: &str,
 ) -> Result<bool> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let yaml = graph(args, world, config, dir);
+    let yaml = graph(args, world, config, dir)?;
     let stamp = serde_json::json!({ "source": source, "graph": yaml });
     let stamp_path = dir.join("recording.json");
     let recorded = std::fs::read_to_string(&stamp_path)
@@ -693,7 +668,7 @@ mod tests {
         let registry = crate::registry();
         let args = args(&["--power-penalty", "3000"]);
         for &config in Config::value_variants() {
-            let yaml = graph(&args, world, config, dir.path());
+            let yaml = graph(&args, world, config, dir.path()).expect("graph");
             let path = dir.path().join(format!("{}.yaml", config.name()));
             std::fs::write(&path, &yaml).expect("write graph");
             if let Err(e) = nighthawk_runtime::load_and_validate(&path, &registry) {
@@ -717,8 +692,9 @@ mod tests {
                 )
             );
         }
-        // The default λ writes the graph the λ = 1200 recordings were made from.
-        let default = graph(&self::args(&[]), world, Config::NighthawkPower, dir.path());
+        // The default λ is the one the committed λ = 1200 results used.
+        let default =
+            graph(&self::args(&[]), world, Config::NighthawkPower, dir.path()).expect("graph");
         assert!(default.contains("power_penalty: 1200 "), "{default}");
     }
 }

@@ -32,16 +32,77 @@ struct Cli {
     command: Command,
 }
 
+/// A graph file, and what to change in it before it is used.
+#[derive(clap::Args)]
+struct GraphArgs {
+    /// The graph file.
+    #[arg(default_value = "dataflow.yaml")]
+    file: PathBuf,
+    /// An edit of the graph, repeatable: `camera.params.seed=11` sets a value (YAML),
+    /// `-camera.params.trace` removes one, `!live` drops a node and the inputs it fed.
+    #[arg(long = "set", value_name = "EDIT", allow_hyphen_values = true)]
+    edits: Vec<String>,
+}
+
+/// The graph file to use: the file itself, or with edits the edited graph, written to a file
+/// that isolated nodes read too (removed when the returned guard drops).
+struct GraphFile {
+    path: PathBuf,
+    temporary: bool,
+}
+
+impl Drop for GraphFile {
+    fn drop(&mut self) {
+        if self.temporary {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+}
+
+impl GraphArgs {
+    fn graph_file(&self) -> Result<GraphFile> {
+        if self.edits.is_empty() {
+            return Ok(GraphFile {
+                path: self.file.clone(),
+                temporary: false,
+            });
+        }
+        let mut document = nighthawk_runtime::GraphDocument::load(&self.file)?;
+        for edit in &self.edits {
+            document.apply(edit)?;
+        }
+        let path = std::env::temp_dir().join(format!(
+            "nighthawk-{}-{}.yaml",
+            self.file
+                .file_stem()
+                .map_or("graph".into(), |stem| stem.to_string_lossy()),
+            std::process::id()
+        ));
+        document
+            .write(&path)
+            .with_context(|| format!("the edited graph of {}", self.file.display()))?;
+        Ok(GraphFile {
+            path,
+            temporary: true,
+        })
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run a dataflow graph until Ctrl-C or until a node ends the mission.
-    Run {
-        /// The graph file.
-        #[arg(default_value = "dataflow.yaml")]
-        file: PathBuf,
-    },
+    Run(GraphArgs),
     /// Validate a graph file and print its nodes and edges.
-    Check { file: PathBuf },
+    Check(GraphArgs),
+    /// Write a graph file with edits (`--set`), validated, to `--out` or stdout: a graph made from
+    /// dataflow.yaml or an example instead of a copy of it.
+    Graph {
+        #[command(flatten)]
+        graph: GraphArgs,
+        /// Where to write it (default: stdout).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// List every operator with its inputs, outputs and params.
     Operators {
         /// Print JSON instead of text.
@@ -250,6 +311,22 @@ fn print_operators(registry: &Registry, json: bool) -> Result<()> {
     Ok(())
 }
 
+fn edited_graph(args: &GraphArgs, out: Option<&Path>, registry: &Registry) -> Result<()> {
+    let file = args.graph_file()?;
+    load(&file.path, registry)?;
+    let text = std::fs::read_to_string(&file.path)
+        .with_context(|| format!("cannot read {}", file.path.display()))?;
+    match out {
+        Some(out) => {
+            std::fs::write(out, text).with_context(|| format!("cannot write {}", out.display()))
+        }
+        None => {
+            print!("{text}");
+            Ok(())
+        }
+    }
+}
+
 fn run(file: &Path, registry: &Registry) -> Result<()> {
     let graph = load(file, registry)?;
     let exe = std::env::current_exe()
@@ -292,10 +369,15 @@ fn main() -> ExitCode {
     }
     let registry = registry();
     let result = match cli.command {
-        Command::Run { file } => run(&file, &registry),
-        Command::Check { file } => load(&file, &registry)
-            .map(|graph| print_graph(&graph, &registry))
-            .map_err(Into::into),
+        Command::Run(args) => args
+            .graph_file()
+            .and_then(|file| run(&file.path, &registry)),
+        Command::Check(args) => args.graph_file().and_then(|file| {
+            load(&file.path, &registry)
+                .map(|graph| print_graph(&graph, &registry))
+                .map_err(Into::into)
+        }),
+        Command::Graph { graph, out } => edited_graph(&graph, out.as_deref(), &registry),
         Command::Operators { json } => print_operators(&registry, json),
         Command::Node { graph, node } => load(&graph, &registry)
             .map_err(anyhow::Error::from)

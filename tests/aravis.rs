@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{csv_columns, nighthawk, start_graph, Reaper};
+use common::{csv_columns, edited_graph, nighthawk, start_graph, Reaper};
 use std::net::UdpSocket;
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -162,48 +162,30 @@ fn frames_report_the_cameras_exposure_and_the_closed_loop_changes_it() {
     // 2 ms and then asks within [1, 9] ms, where the fake image's mean grows with the exposure.
     // Its LED range is within the header tolerance of the `none` driver's 0, so every
     // evaluation completes.
-    std::fs::write(
+    // dataflow.yaml with its camera swapped for the fake GenICam one: the camera contract keeps
+    // every input and output wired as it is (the camera ignores `robot`). Scored by mean
+    // intensity, without the Zenoh and Foxglove nodes.
+    edited_graph(
+        "dataflow.yaml",
+        &[
+            format!("name={}", graph_name("loop")),
+            "camera.operator=capture/aravis".to_owned(),
+            "camera.params={ camera: Aravis-Fake-NHLOOP, roi: { x: 16, y: 8, width: 255, height: 64 }, fps: 20, exposure_us: 8000 }".to_owned(),
+            "!small".to_owned(),
+            "!bridge".to_owned(),
+            "!record".to_owned(),
+            "!live".to_owned(),
+            "score.operator=score/mean-intensity".to_owned(),
+            "-score.params".to_owned(),
+            "score.inputs.frames=camera/frames".to_owned(),
+            "-trigger.params".to_owned(),
+            "optimize.params={ max_evaluations: 8, n_initial: 4, settle_frames: 1, frames_per_eval: 1, timeout_frames: 20, fps: 20, led_power: [0, 0.002], exposure_us: [1000, 9000], initial_exposure_us: 2000 }".to_owned(),
+            "-optimize.inputs.motion".to_owned(),
+            "actuate.params={ led: { driver: none } }".to_owned(),
+            format!("console.params={{ refresh_ms: 0, scores_csv: \"{}\" }}", scores.display()),
+        ],
         &graph,
-        format!(
-            "name: {name}
-nodes:
-  - id: camera
-    operator: capture/aravis
-    params:
-      camera: Aravis-Fake-NHLOOP
-      roi: {{ x: 16, y: 8, width: 255, height: 64 }}
-      fps: 20
-      exposure_us: 8000
-    inputs: {{ control: actuate/camera_control, applied: actuate/applied }}
-    outputs: [frames]
-  - id: score
-    operator: score/mean-intensity
-    inputs: {{ frames: camera/frames }}
-    outputs: [scores]
-  - id: trigger
-    operator: trigger
-    inputs: {{ scores: score/scores, optimum: optimize/optimum }}
-    outputs: [events, scores]
-  - id: optimize
-    operator: optimize
-    params: {{ max_evaluations: 8, n_initial: 4, settle_frames: 1, frames_per_eval: 1, timeout_frames: 20, fps: 20, led_power: [0, 0.002], exposure_us: [1000, 9000], initial_exposure_us: 2000 }}
-    inputs: {{ events: trigger/events, scores: trigger/scores }}
-    outputs: [setpoints, optimum, status]
-  - id: actuate
-    operator: actuate
-    params: {{ led: {{ driver: none }} }}
-    inputs: {{ setpoints: optimize/setpoints }}
-    outputs: [camera_control, applied]
-  - id: console
-    operator: report/console
-    params: {{ refresh_ms: 0, scores_csv: \"{scores}\" }}
-    inputs: {{ scores: score/scores, status: optimize/status }}
-",
-            name = graph_name("loop"),
-            scores = scores.display()
-        ),
-    )
-    .expect("graph");
+    );
     let log = dir.path().join("graph.log");
     let mut nighthawk = start_graph(&graph, &log);
     let streaming = await_line(

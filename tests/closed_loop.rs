@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{csv_columns, free_port, nighthawk, start_graph, Reaper};
+use common::{csv_columns, edited_graph, free_port, nighthawk, start_graph, Reaper};
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -51,68 +51,28 @@ fn start_sidecar(port: u16, log: &Path) -> Reaper {
     Reaper(child)
 }
 
-fn graph(dir: &Path, port: u16, sidecar_port: u16) -> String {
-    format!(
-        "name: loop
-nodes:
-  - id: camera
-    operator: capture/sim
-    params: {{ {CAMERA}, trace: {trace} }}
-    inputs: {{ applied: actuate/applied, control: actuate/camera_control, robot: spot/robot }}
-    outputs: [frames]
-  - id: small
-    operator: downsample
-    params: {{ width: 160, height: 120 }}
-    inputs: {{ frames: camera/frames }}
-    outputs: [frames]
-  - id: score
-    operator: score/r2d2
-    params: {{ model: faster2d2, threads: 1 }}
-    inputs: {{ frames: small/frames }}
-    outputs: [scores]
-  - id: trigger
-    operator: trigger
-    params: {{ epsilon_rel: 0.15, consecutive: 3, cooldown_frames: 10 }}
-    inputs: {{ scores: score/scores, optimum: optimize/optimum, command: bridge/optimize, params: bridge/params }}
-    outputs: [events, scores]
-  - id: optimize
-    operator: optimize
-    params: {{ max_evaluations: 12, n_initial: 4, fps: 30, exposure_us: [100, 30000], initial_exposure_us: 2000 }}
-    inputs: {{ events: trigger/events, scores: trigger/scores, params: bridge/params }}
-    outputs: [setpoints, optimum, status, robot]
-  - id: actuate
-    operator: actuate
-    params: {{ led: {{ driver: sim }} }}
-    inputs: {{ setpoints: optimize/setpoints }}
-    outputs: [camera_control, applied]
-  - id: console
-    operator: report/console
-    params: {{ refresh_ms: 0, summary_json: {summary} }}
-    inputs: {{ scores: score/scores, status: optimize/status }}
-  - id: bridge
-    operator: bridge/zenoh
-    params:
-      robot: spot
-      zenoh: {{ listen: [\"tcp/127.0.0.1:{port}\"], connect: [\"tcp/127.0.0.1:{sidecar_port}\"], multicast_scouting: false }}
-    inputs:
-      scores: score/scores
-      status: optimize/status
-      optimum: optimize/optimum
-      applied: actuate/applied
-      preview: small/frames
-    outputs: [optimize, params]
-  - id: spot
-    operator: robot/spot
-    params:
-      robot: spot
-      zenoh: {{ listen: [\"tcp/127.0.0.1:{port}\"], connect: [\"tcp/127.0.0.1:{sidecar_port}\"], multicast_scouting: false }}
-      ack_timeout_ms: 3000
-    inputs: {{ robot: optimize/robot }}
-    outputs: [robot]
-",
-        trace = dir.join("trace.csv").display(),
-        summary = dir.join("summary.json").display(),
-    )
+/// examples/culvert-spot-sidecar.yaml on the short culvert, with the sidecar on its own port.
+fn graph(dir: &Path, port: u16, sidecar_port: u16, out: &Path) {
+    let zenoh = format!(
+        "{{ listen: [\"tcp/127.0.0.1:{port}\"], connect: [\"tcp/127.0.0.1:{sidecar_port}\"], multicast_scouting: false }}"
+    );
+    edited_graph(
+        "examples/culvert-spot-sidecar.yaml",
+        &[
+            "name=loop".to_owned(),
+            format!("camera.params={{ {CAMERA}, trace: \"{}\" }}", dir.join("trace.csv").display()),
+            "trigger.params.cooldown_frames=10".to_owned(),
+            "optimize.params={ max_evaluations: 12, n_initial: 4, fps: 30, exposure_us: [100, 30000], initial_exposure_us: 2000 }".to_owned(),
+            format!(
+                "console.params={{ refresh_ms: 0, summary_json: \"{}\" }}",
+                dir.join("summary.json").display()
+            ),
+            format!("bridge.params.zenoh={zenoh}"),
+            format!("spot.params.zenoh={zenoh}"),
+            "spot.params.ack_timeout_ms=3000".to_owned(),
+        ],
+        out,
+    );
 }
 
 /// Frames a pause or resume may take to reach the simulated robot: it travels over Zenoh to the
@@ -191,7 +151,7 @@ fn the_loop_optimises_pauses_the_robot_and_finds_the_grid_optimum() {
     let (port, sidecar_port) = (free_port(), free_port());
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let path = dir.path().join("loop.yaml");
-    std::fs::write(&path, graph(dir.path(), port, sidecar_port)).expect("graph");
+    graph(dir.path(), port, sidecar_port, &path);
     let _sidecar = start_sidecar(sidecar_port, &dir.path().join("sidecar.log"));
     let monitor_log = dir.path().join("monitor.jsonl");
     let _monitor = Reaper(

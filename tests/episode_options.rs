@@ -11,12 +11,12 @@
 
 mod common;
 
-use common::nighthawk;
+use common::{edited_graph, nighthawk};
 use std::path::Path;
 
 /// A night mission (`outdoor_lx: 1`, LED ≤ 20 %) or a daylight one, with extra optimize params
 /// and inputs.
-fn graph(dir: &Path, name: &str, motion_blur: &str, motion_input: &str) -> String {
+fn graph(dir: &Path, name: &str, motion_blur: &str, motion_input: &str) -> Vec<String> {
     mission(
         dir,
         name,
@@ -27,6 +27,7 @@ fn graph(dir: &Path, name: &str, motion_blur: &str, motion_input: &str) -> Strin
     )
 }
 
+/// dataflow.yaml on a 2 m culvert at 160x120, without its Zenoh and Foxglove nodes: the edits.
 fn mission(
     dir: &Path,
     name: &str,
@@ -34,48 +35,32 @@ fn mission(
     budget: &str,
     optimize: &str,
     optimize_inputs: &str,
-) -> String {
-    format!(
-        "name: {name}
-nodes:
-  - id: camera
-    operator: capture/sim
-    params: {{ mode: lockstep, width: 160, height: 120, fps: 30, seed: 3, pipe_length_m: 2, start_before_m: 0.2, end_after_m: 0.2, {camera}exposure_us: 2000 }}
-    inputs: {{ applied: actuate/applied, control: actuate/camera_control, robot: optimize/robot }}
-    outputs: [frames, motion]
-  - id: score
-    operator: score/r2d2
-    params: {{ model: faster2d2, objective: guarded, threads: 1 }}
-    inputs: {{ frames: camera/frames }}
-    outputs: [scores]
-  - id: trigger
-    operator: trigger
-    params: {{ startup_after_frames: 20, epsilon_rel: 0.5 }}
-    inputs: {{ scores: score/scores, optimum: optimize/optimum }}
-    outputs: [events, scores]
-  - id: optimize
-    operator: optimize
-    params: {{ {budget}, fps: 30, exposure_us: [100, 30000], initial_exposure_us: 2000{optimize} }}
-    inputs: {{ events: trigger/events, scores: trigger/scores{optimize_inputs} }}
-    outputs: [setpoints, optimum, status, robot]
-  - id: actuate
-    operator: actuate
-    params: {{ led: {{ driver: sim }} }}
-    inputs: {{ setpoints: optimize/setpoints }}
-    outputs: [camera_control, applied]
-  - id: console
-    operator: report/console
-    params: {{ refresh_ms: 0, summary_json: {summary} }}
-    inputs: {{ scores: score/scores, status: optimize/status }}
-",
-        summary = dir.join(format!("{name}.json")).display()
-    )
+) -> Vec<String> {
+    let mut edits = vec![
+        format!("name={name}"),
+        "!bridge".to_owned(),
+        "!record".to_owned(),
+        "!live".to_owned(),
+        format!("camera.params={{ mode: lockstep, width: 160, height: 120, fps: 30, seed: 3, pipe_length_m: 2, start_before_m: 0.2, end_after_m: 0.2, {camera}exposure_us: 2000 }}"),
+        "trigger.params={ startup_after_frames: 20, epsilon_rel: 0.5 }".to_owned(),
+        format!("optimize.params={{ {budget}, fps: 30, exposure_us: [100, 30000], initial_exposure_us: 2000{optimize} }}"),
+        format!(
+            "console.params={{ refresh_ms: 0, summary_json: \"{}\" }}",
+            dir.join(format!("{name}.json")).display()
+        ),
+    ];
+    match optimize_inputs {
+        "" => edits.push("-optimize.inputs.motion".to_owned()),
+        ", motion: camera/motion" => {}
+        other => panic!("no edit for optimize inputs `{other}`"),
+    }
+    edits
 }
 
 /// Runs a graph; returns whether it succeeded and its log.
-fn run(dir: &Path, name: &str, yaml: &str) -> (bool, String) {
+fn run(dir: &Path, name: &str, edits: &[String]) -> (bool, String) {
     let path = dir.join(format!("{name}.yaml"));
-    std::fs::write(&path, yaml).expect("graph file");
+    edited_graph("dataflow.yaml", edits, &path);
     let output = nighthawk()
         .arg("run")
         .arg(&path)

@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{csv_columns, nighthawk, start_graph};
+use common::{csv_columns, edited_graph, nighthawk, start_graph};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -87,43 +87,27 @@ fn duty_ns(path: &Path) -> Option<u64> {
     std::fs::read_to_string(path).ok()?.trim().parse().ok()
 }
 
-fn graph(name: &str, recording: &Path, pwm_root: &Path, scores: &Path, repeat: bool) -> String {
-    format!(
-        "name: {name}
-nodes:
-  - id: camera
-    operator: capture/replay
-    params: {{ path: \"{recording}\", loop: {repeat} }}
-    inputs: {{ advance: score/scores }}
-    outputs: [frames]
-  - id: score
-    operator: score/mean-intensity
-    inputs: {{ frames: camera/frames }}
-    outputs: [scores]
-  - id: trigger
-    operator: trigger
-    inputs: {{ scores: score/scores, optimum: optimize/optimum }}
-    outputs: [events, scores]
-  - id: optimize
-    operator: optimize
-    params: {{ led_power: [0.5, 1], initial_led_power: 0.6, max_evaluations: 6, n_initial: 3, fps: 10, exposure_us: [100, 16000] }}
-    inputs: {{ events: trigger/events, scores: trigger/scores }}
-    outputs: [setpoints, optimum, status]
-  - id: actuate
-    operator: actuate
-    params:
-      led: {{ driver: pwm-sysfs, root: \"{pwm_root}\", period_ns: {PERIOD_NS}, max_power: 0.9, safe_power: 0.1, watchdog_ms: 60000 }}
-    inputs: {{ setpoints: optimize/setpoints }}
-    outputs: [camera_control]
-  - id: console
-    operator: report/console
-    params: {{ refresh_ms: 20, scores_csv: \"{scores}\" }}
-    inputs: {{ scores: score/scores, status: optimize/status }}
-",
-        recording = recording.display(),
-        pwm_root = pwm_root.display(),
-        scores = scores.display(),
-    )
+/// examples/replay-recording.yaml scoring mean intensity, its LED on a fake PWM channel.
+fn graph(name: &str, recording: &Path, pwm_root: &Path, scores: &Path, repeat: bool, out: &Path) {
+    edited_graph(
+        "examples/replay-recording.yaml",
+        &[
+            format!("name={name}"),
+            format!("camera.params={{ path: \"{}\", loop: {repeat} }}", recording.display()),
+            "!small".to_owned(),
+            "score.operator=score/mean-intensity".to_owned(),
+            "-score.params".to_owned(),
+            "score.inputs.frames=camera/frames".to_owned(),
+            "-trigger.params".to_owned(),
+            "optimize.params={ led_power: [0.5, 1], initial_led_power: 0.6, max_evaluations: 6, n_initial: 3, fps: 10, exposure_us: [100, 16000] }".to_owned(),
+            format!(
+                "actuate.params.led={{ driver: pwm-sysfs, root: \"{}\", period_ns: {PERIOD_NS}, max_power: 0.9, safe_power: 0.1, watchdog_ms: 60000 }}",
+                pwm_root.display()
+            ),
+            format!("console.params={{ refresh_ms: 20, scores_csv: \"{}\" }}", scores.display()),
+        ],
+        out,
+    );
 }
 
 /// One scores.csv row: the scored frame and the settings its header reported.
@@ -152,17 +136,14 @@ fn a_recording_replays_once_scored_with_its_settings_and_the_led_ends_safe() {
     let (pwm_root, duty) = fake_pwm(dir.path());
     let scores = dir.path().join("scores.csv");
     let path = dir.path().join("replay.yaml");
-    std::fs::write(
+    graph(
+        "replay-once",
+        &dir.path().join("recording"),
+        &pwm_root,
+        &scores,
+        false,
         &path,
-        graph(
-            "replay-once",
-            &dir.path().join("recording"),
-            &pwm_root,
-            &scores,
-            false,
-        ),
-    )
-    .expect("graph");
+    );
     let log = dir.path().join("graph.log");
 
     let status = start_graph(&path, &log).wait_for_exit(Duration::from_secs(60), &log);
@@ -201,17 +182,14 @@ fn a_looping_replay_stopped_by_sigterm_leaves_the_led_safe() {
     let (pwm_root, duty) = fake_pwm(dir.path());
     let scores = dir.path().join("scores.csv");
     let path = dir.path().join("replay.yaml");
-    std::fs::write(
+    graph(
+        "replay-loop",
+        &dir.path().join("recording"),
+        &pwm_root,
+        &scores,
+        true,
         &path,
-        graph(
-            "replay-loop",
-            &dir.path().join("recording"),
-            &pwm_root,
-            &scores,
-            true,
-        ),
-    )
-    .expect("graph");
+    );
     let log = dir.path().join("graph.log");
     let mut graph = start_graph(&path, &log);
 

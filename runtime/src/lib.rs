@@ -2,6 +2,7 @@
 //! registry, typed iceoryx2 ports, and the launcher that runs a graph in threads and processes.
 
 pub mod api;
+pub mod edit;
 pub mod error;
 pub mod graph;
 pub mod home;
@@ -12,6 +13,7 @@ pub mod registry;
 pub mod validate;
 
 pub use api::{expect_message, Context, Event, Frame, InputData, Operator, PortDecl};
+pub use edit::{EditError, GraphDocument};
 pub use error::{
     Diagnostic, DiagnosticKind, GraphErrors, Location, NodeFailure, OperatorError, RunError,
     TransportError,

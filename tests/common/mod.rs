@@ -13,6 +13,22 @@ pub fn nighthawk() -> Command {
     command
 }
 
+/// A graph of this repository (`dataflow.yaml`, `examples/…`) with `edits` (as `nighthawk run
+/// --set` takes them), written to `out`: tests say what differs instead of re-typing a graph.
+pub fn edited_graph(base: &str, edits: &[String], out: &Path) {
+    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join(base);
+    let mut document =
+        nighthawk_runtime::GraphDocument::load(&base).unwrap_or_else(|error| panic!("{error}"));
+    for edit in edits {
+        document
+            .apply(edit)
+            .unwrap_or_else(|error| panic!("{error}"));
+    }
+    document
+        .write(out)
+        .unwrap_or_else(|error| panic!("{error}"));
+}
+
 /// A TCP port nothing on loopback listens on right now.
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")

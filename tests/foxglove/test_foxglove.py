@@ -39,60 +39,30 @@ CAMERA = ("mode: lockstep, width: 160, height: 120, fps: 30, seed: 3, pipe_lengt
           "end_after_m: 0.2, exposure_us: 2000")
 
 
-def sinks(record: str, live: str) -> str:
-    inputs = """
-    inputs:
-      frames: {{ source: camera/frames, queue: lossless }}
-      scores: score/scores
-      status: optimize/status
-      optimum: optimize/optimum
-      setpoints: optimize/setpoints
-      events: trigger/events
-      robot: optimize/robot
-      motion: camera/motion"""
-    text = ""
-    if record:
-        text += f"  - id: record\n    operator: record/mcap\n    params: {{ {record} }}{inputs}\n"
-    if live:
-        text += f"  - id: live\n    operator: report/foxglove\n    params: {{ {live} }}{inputs}\n"
-    return text.replace("{{", "{").replace("}}", "}")
+def sink(node: str, params: str) -> list:
+    """Edits that keep dataflow.yaml's `record` or `live` node with these params, on the camera's frames, or drop it."""
+    if not params:
+        return ["--set", f"!{node}"]
+    return ["--set", f"{node}.params={{ {params} }}", "--set", f"{node}.inputs.frames={{ source: camera/frames, queue: lossless }}"]
 
 
 def mission(work: Path, length: float, record: str = "", live: str = "") -> Path:
-    """The closed loop on a short pipe, its frames traced and its scores logged, with the sinks asked for."""
+    """dataflow.yaml on a short pipe at 160x120, its frames traced and its scores logged, with the sinks asked for."""
     graph = work / "mission.yaml"
-    graph.write_text(f"""name: foxglove-{os.getpid()}
-nodes:
-  - id: camera
-    operator: capture/sim
-    params: {{ {CAMERA.format(length=length)}, trace: {work / 'frames.csv'} }}
-    inputs: {{ applied: actuate/applied, control: actuate/camera_control, robot: optimize/robot }}
-    outputs: [frames, motion]
-  - id: score
-    operator: score/r2d2
-    params: {{ model: faster2d2, objective: guarded, threads: 1 }}
-    inputs: {{ frames: {{ source: camera/frames, queue: lossless }} }}
-    outputs: [scores]
-  - id: trigger
-    operator: trigger
-    params: {{ epsilon_rel: 0.15 }}
-    inputs: {{ scores: score/scores, optimum: optimize/optimum }}
-    outputs: [events, scores]
-  - id: optimize
-    operator: optimize
-    params: {{ max_evaluations: 8, n_initial: 4, fps: 30, exposure_us: [100, 30000] }}
-    inputs: {{ events: trigger/events, scores: trigger/scores }}
-    outputs: [setpoints, optimum, status, robot]
-  - id: actuate
-    operator: actuate
-    params: {{ led: {{ driver: sim }} }}
-    inputs: {{ setpoints: optimize/setpoints }}
-    outputs: [camera_control, applied]
-  - id: console
-    operator: report/console
-    params: {{ refresh_ms: 0, scores_csv: {work / 'scores.csv'} }}
-    inputs: {{ scores: score/scores, status: optimize/status }}
-{sinks(record, live)}""")
+    edits = [f"name=foxglove-{os.getpid()}",
+             f"camera.params={{ {CAMERA.format(length=length)}, trace: \"{work / 'frames.csv'}\" }}",
+             "!small", "!bridge",
+             "score.inputs.frames={ source: camera/frames, queue: lossless }",
+             "trigger.params={ epsilon_rel: 0.15 }",
+             "optimize.params={ max_evaluations: 8, n_initial: 4, fps: 30, exposure_us: [100, 30000] }",
+             "-optimize.inputs.motion",
+             f"console.params={{ refresh_ms: 0, scores_csv: \"{work / 'scores.csv'}\" }}"]
+    args = [str(NIGHTHAWK), "graph", str(ROOT / "dataflow.yaml"), "--out", str(graph)]
+    for edit in edits:
+        args += ["--set", edit]
+    args += sink("record", record) + sink("live", live)
+    made = subprocess.run(args, capture_output=True, text=True, timeout=60)
+    assert made.returncode == 0, made.stderr[-3000:]
     return graph
 
 

@@ -13,7 +13,7 @@ pub mod wire;
 
 use std::path::PathBuf;
 
-pub use session::{Exposure, Mode, ZenohParams, DEFAULT_PORT};
+pub use session::{admit_exposure, exposure_notes, Exposure, Mode, ZenohParams, DEFAULT_PORT};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ZenohError {

@@ -272,6 +272,33 @@ impl ZenohParams {
     }
 }
 
+/// What `nighthawk check` says of a node whose session has this exposure warning.
+pub fn exposure_notes(warning: Result<Option<String>, ZenohError>, insecure: bool) -> Vec<String> {
+    match warning {
+        // `run` refuses this unless the graph says `insecure: true`.
+        Ok(Some(warning)) if !insecure => vec![format!("`run` will refuse: {warning}")],
+        Ok(Some(warning)) => vec![format!("insecure: true: {warning}")],
+        Ok(None) => Vec::new(),
+        Err(error) => vec![error.to_string()],
+    }
+}
+
+/// At a node's start: an exposed session is refused unless the graph says `insecure: true`,
+/// and logged when it does.
+pub fn admit_exposure(
+    warning: Result<Option<String>, ZenohError>,
+    insecure: bool,
+) -> Result<(), String> {
+    match warning.map_err(|e| e.to_string())? {
+        Some(warning) if !insecure => Err(format!("refusing to start: {warning}")),
+        Some(warning) => {
+            tracing::warn!("insecure: true: {warning}");
+            Ok(())
+        }
+        None => Ok(()),
+    }
+}
+
 /// The session's mode as configured (Zenoh's default, peer, when the file does not say).
 fn mode_of(config: &zenoh::Config) -> String {
     read(config, "mode")

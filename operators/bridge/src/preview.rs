@@ -89,3 +89,46 @@ pub fn encode_jpeg(
         .map_err(|e| e.to_string())?;
     Ok(jpeg)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nighthawk_messages::FrameHeader;
+
+    fn header(format: PixelFormat, width: u32, height: u32, stride_bytes: u32) -> FrameHeader {
+        FrameHeader {
+            width,
+            height,
+            stride_bytes,
+            pixel_format: format.code(),
+            ..FrameHeader::default()
+        }
+    }
+
+    #[test]
+    fn a_padded_frame_encodes_to_a_jpeg_of_its_own_size() {
+        // 4 bytes of padding per row that must not reach the image.
+        let (width, height, stride) = (8, 6, 12);
+        let pixels: Vec<u8> = (0..stride * height).map(|i| (i * 5 % 256) as u8).collect();
+        let jpeg = encode_jpeg(
+            &header(PixelFormat::Mono8, width, height, stride),
+            &pixels,
+            90,
+        )
+        .expect("a JPEG");
+        let decoded = image::load_from_memory(&jpeg).expect("decodes");
+        assert_eq!((decoded.width(), decoded.height()), (width, height));
+        let rgb = encode_jpeg(&header(PixelFormat::Rgb8, 4, 2, 12), &[100; 24], 90).expect("rgb8");
+        assert_eq!(image::load_from_memory(&rgb).expect("decodes").width(), 4);
+    }
+
+    #[test]
+    fn frames_it_cannot_preview_say_why() {
+        let short = encode_jpeg(&header(PixelFormat::Mono8, 8, 6, 8), &[0; 40], 75)
+            .expect_err("too few bytes");
+        assert!(short.contains("does not fit 40 bytes"), "{short}");
+        let mono16 = encode_jpeg(&header(PixelFormat::Mono16, 2, 2, 4), &[0; 8], 75)
+            .expect_err("not previewed");
+        assert!(mono16.contains("downsample"), "{mono16}");
+    }
+}

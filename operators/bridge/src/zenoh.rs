@@ -13,7 +13,7 @@ use nighthawk_runtime::{
 };
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use tracing::{debug, info, warn};
+use tracing::{debug, info};
 use zenoh::bytes::Encoding;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
@@ -261,27 +261,14 @@ impl Operator for Bridge {
     type Params = BridgeParams;
 
     fn warnings(params: &BridgeParams) -> Vec<String> {
-        match params.exposure_warning() {
-            // `run` refuses this unless the graph says `insecure: true`.
-            Ok(Some(warning)) if !params.insecure => vec![format!("`run` will refuse: {warning}")],
-            Ok(Some(warning)) => vec![format!("insecure: true: {warning}")],
-            Ok(None) => Vec::new(),
-            Err(error) => vec![error.to_string()],
-        }
+        nighthawk_zenoh::exposure_notes(params.exposure_warning(), params.insecure)
     }
 
     fn new(params: BridgeParams, ctx: &mut Context) -> Result<Self, OperatorError> {
         params.validate().map_err(OperatorError::Config)?;
         let keys = Keys::new(&params.robot).map_err(|e| OperatorError::Config(e.to_string()))?;
-        let config_error = |e: nighthawk_zenoh::ZenohError| OperatorError::Config(e.to_string());
-        if let Some(warning) = params.exposure_warning().map_err(config_error)? {
-            if !params.insecure {
-                return Err(OperatorError::Config(format!(
-                    "refusing to start: {warning}"
-                )));
-            }
-            warn!("insecure: true: {warning}");
-        }
+        nighthawk_zenoh::admit_exposure(params.exposure_warning(), params.insecure)
+            .map_err(OperatorError::Config)?;
         let limit = RateLimit::new(params.command_rate_hz, params.command_burst, 16)
             .ok_or_else(|| OperatorError::Config("command rate limit out of range".to_owned()))?;
         let session = params

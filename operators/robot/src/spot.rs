@@ -242,12 +242,7 @@ impl Operator for SpotRelay {
     type Params = SpotParams;
 
     fn warnings(params: &SpotParams) -> Vec<String> {
-        match params.exposure_warning() {
-            Ok(Some(warning)) if !params.insecure => vec![format!("`run` will refuse: {warning}")],
-            Ok(Some(warning)) => vec![format!("insecure: true: {warning}")],
-            Ok(None) => Vec::new(),
-            Err(error) => vec![error.to_string()],
-        }
+        nighthawk_zenoh::exposure_notes(params.exposure_warning(), params.insecure)
     }
 
     fn new(params: SpotParams, ctx: &mut Context) -> Result<Self, OperatorError> {
@@ -264,14 +259,8 @@ impl Operator for SpotRelay {
         }
         let keys = Keys::new(&params.robot).map_err(|e| OperatorError::Config(e.to_string()))?;
         let config_error = |e: nighthawk_zenoh::ZenohError| OperatorError::Config(e.to_string());
-        if let Some(warning) = params.exposure_warning().map_err(config_error)? {
-            if !params.insecure {
-                return Err(OperatorError::Config(format!(
-                    "refusing to start: {warning}"
-                )));
-            }
-            warn!("insecure: true: {warning}");
-        }
+        nighthawk_zenoh::admit_exposure(params.exposure_warning(), params.insecure)
+            .map_err(OperatorError::Config)?;
         let session = params.zenoh.open_shared().map_err(config_error)?;
         let acks = session
             .declare_subscriber(keys.spot_ack())
