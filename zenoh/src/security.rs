@@ -19,9 +19,11 @@ use crate::ZenohError;
 pub enum Role {
     /// The graph's `bridge/zenoh` session: listens on mutual TLS and enforces the ACL.
     Robot,
-    /// May do what a viewer does, and put and query `nighthawk/<robot>/cmd/**`.
+    /// May do what a viewer does, put and query `nighthawk/<robot>/cmd/**`, and call the ROS 2
+    /// optimize service.
     Operator,
-    /// May subscribe to `nighthawk/<robot>/telemetry/**` and query `status`.
+    /// May subscribe to `nighthawk/<robot>/telemetry/**`, query `status`, and see the ROS 2
+    /// topics (discovery and data).
     Viewer,
     /// The Spot sidecar: receives `spot/<robot>/cmd`, and alone may put `spot/<robot>/ack`
     /// (and `spot/<robot>/sim`, its simulated robot's commands).
@@ -84,6 +86,11 @@ fn rule(id: &str, messages: &[&str], flows: &[&str], key_exprs: &[String]) -> Va
     json!({ "id": id, "messages": messages, "flows": flows, "permission": "allow", "key_exprs": key_exprs })
 }
 
+/// rmw_zenoh's liveliness space (discovery).
+const ROS2_LIVELINESS: &str = "@ros2_lv/**";
+/// The ROS 2 namespace the ACL grants, bridge/zenoh's `ros2.namespace` default without its `/`.
+const ROS2_NAMESPACE: &str = "nighthawk";
+
 /// The robot's `access_control`: deny by default, and per role exactly what it needs. Flows are
 /// the robot's: ingress is what a remote sends it, egress what it sends a remote.
 pub fn access_control(keys: &Keys) -> Value {
@@ -93,6 +100,11 @@ pub fn access_control(keys: &Keys) -> Value {
     let commands = vec![keys.all_commands()];
     let spot_cmd = vec![keys.spot_cmd()];
     let spot_in = vec![keys.spot_ack(), keys.spot_sim()];
+    // ROS 2 (bridge/zenoh's `ros2:` with its default namespace /nighthawk, any domain): its
+    // discovery tokens, its topics, and its optimize service.
+    let ros2_discovery = vec![ROS2_LIVELINESS.to_owned()];
+    let ros2_topics = vec![format!("*/{ROS2_NAMESPACE}/**")];
+    let ros2_service = vec![format!("*/{ROS2_NAMESPACE}/optimize/**")];
     let rules = vec![
         rule(
             "telemetry-subscribe",
@@ -114,6 +126,36 @@ pub fn access_control(keys: &Keys) -> Value {
             &["declare_subscriber", "declare_queryable", "reply"],
             &["egress"],
             &commands,
+        ),
+        rule(
+            "ros2-discover",
+            &[
+                "declare_liveliness_subscriber",
+                "liveliness_query",
+                "liveliness_token",
+            ],
+            &["ingress"],
+            &ros2_discovery,
+        ),
+        rule(
+            "ros2-announce",
+            &["liveliness_token", "reply"],
+            &["egress"],
+            &ros2_discovery,
+        ),
+        rule(
+            "ros2-subscribe",
+            &["declare_subscriber"],
+            &["ingress"],
+            &ros2_topics,
+        ),
+        rule("ros2-deliver", &["put"], &["egress"], &ros2_topics),
+        rule("ros2-call", &["query"], &["ingress"], &ros2_service),
+        rule(
+            "ros2-answer",
+            &["declare_queryable", "reply"],
+            &["egress"],
+            &ros2_service,
         ),
         rule(
             "spot-cmd-subscribe",
@@ -139,10 +181,13 @@ pub fn access_control(keys: &Keys) -> Value {
         "subjects": [subject(Role::Operator), subject(Role::Viewer), subject(Role::Sidecar)],
         "policies": [
             { "id": "viewer", "subjects": ["viewer"],
-              "rules": ["telemetry-subscribe", "telemetry-deliver", "status-query", "status-answer"] },
+              "rules": ["telemetry-subscribe", "telemetry-deliver", "status-query", "status-answer",
+                        "ros2-discover", "ros2-announce", "ros2-subscribe", "ros2-deliver"] },
             { "id": "operator", "subjects": ["operator"],
               "rules": ["telemetry-subscribe", "telemetry-deliver", "status-query", "status-answer",
-                        "command-send", "command-answer"] },
+                        "command-send", "command-answer",
+                        "ros2-discover", "ros2-announce", "ros2-subscribe", "ros2-deliver",
+                        "ros2-call", "ros2-answer"] },
             { "id": "sidecar", "subjects": ["sidecar"],
               "rules": ["spot-cmd-subscribe", "spot-cmd-deliver", "spot-ack-send", "spot-ack-listen"] },
         ],

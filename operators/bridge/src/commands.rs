@@ -17,6 +17,30 @@ use crate::zenoh::Bridge;
 const MAX_REASON_CHARS: usize = 200;
 
 impl Bridge {
+    /// ROS 2 calls of the optimize service, under the same rate limit as `cmd/optimize` (the
+    /// ACL of `nighthawk security init` lets only the operator call either).
+    fn poll_ros2_service(&mut self) {
+        let Some(ros2) = &self.ros2 else {
+            return;
+        };
+        let (key, name) = (ros2.service_key.clone(), ros2.service_name.clone());
+        let mut calls = Vec::new();
+        while let Ok(Some(query)) = ros2.service.try_recv() {
+            calls.push(query);
+        }
+        for query in calls {
+            // A dropped call is finalised unanswered, as a dropped `cmd/optimize` query is.
+            if !self.limit.allow(&key, Instant::now()) {
+                continue;
+            }
+            let outcome = self.request_episode(Some(format!("ROS 2 service {name}")));
+            let reply = self.record_reply(name.clone(), outcome);
+            if let Some(ros2) = &self.ros2 {
+                ros2.reply(&query, reply.ok, &reply.detail);
+            }
+        }
+    }
+
     /// Puts what the rate limit dropped since the last report on telemetry/command (once a
     /// second at most, so a flood does not become a flood of reports).
     pub(crate) fn report_dropped(&mut self) {
@@ -64,6 +88,15 @@ impl Bridge {
             Some(Command::Optimize) => self.command_optimize(payload),
             Some(Command::Params) => self.command_params(payload),
         };
+        Ok(self.record_reply(name, outcome))
+    }
+
+    /// Counts, logs and reports a command's outcome on telemetry/command.
+    pub(crate) fn record_reply(
+        &mut self,
+        name: String,
+        outcome: Result<String, String>,
+    ) -> CommandReply {
         let reply = match outcome {
             Ok(detail) => {
                 self.status.commands_accepted += 1;
@@ -85,7 +118,7 @@ impl Bridge {
             }
         };
         self.put_json(Telemetry::Command, &reply);
-        Ok(reply)
+        reply
     }
 
     pub(crate) fn command_optimize(&mut self, payload: &[u8]) -> Result<String, String> {
@@ -100,6 +133,12 @@ impl Bridge {
                 "reason is longer than {MAX_REASON_CHARS} characters"
             ));
         }
+        self.request_episode(command.reason)
+    }
+
+    /// Starts an episode through the trigger's `command` input: `cmd/optimize` and the ROS 2
+    /// service.
+    pub(crate) fn request_episode(&mut self, reason: Option<String>) -> Result<String, String> {
         let Some(output) = &self.optimize else {
             return Err(
                 "this graph does not wire the bridge's `optimize` output to a trigger".into(),
@@ -119,10 +158,7 @@ impl Bridge {
             .map_err(|e| format!("cannot reach the trigger: {e}"))?;
         Ok(format!(
             "optimisation requested{}",
-            command
-                .reason
-                .map(|r| format!(" ({r})"))
-                .unwrap_or_default()
+            reason.map(|r| format!(" ({r})")).unwrap_or_default()
         ))
     }
 
@@ -195,6 +231,7 @@ impl Bridge {
                 debug!(key, "command reply not delivered: {error}");
             }
         }
+        self.poll_ros2_service();
         self.send_pending_params()?;
         while let Ok(Some(query)) = self.status_queries.try_recv() {
             self.status.uptime_s = self.started.elapsed().as_secs_f64();

@@ -5,6 +5,7 @@
 mod commands;
 pub mod monitor;
 mod preview;
+pub mod ros2;
 mod zenoh;
 
 pub use crate::preview::{encode_jpeg, MAX_PREVIEW_HZ};

@@ -26,6 +26,7 @@ use nighthawk_zenoh::rate_limit::RateLimit;
 use nighthawk_zenoh::ZenohParams;
 
 use crate::preview::MAX_PREVIEW_HZ;
+use crate::ros2::{Ros2, Ros2Params};
 use nighthawk_zenoh::wire::{
     CommandReply, EpisodeTelemetry, OptimumTelemetry, ParamsCommand, ScoreTelemetry,
     SetpointTelemetry, StateTelemetry,
@@ -57,6 +58,8 @@ pub struct BridgeParams {
     pub preview_quality: u8,
     /// How often incoming commands are looked at, milliseconds.
     pub poll_ms: u64,
+    /// ROS 2 (rmw_zenoh) on this session: `{ enabled: true, node, namespace, frame_id, … }`.
+    pub ros2: Ros2Params,
 }
 
 impl Default for BridgeParams {
@@ -70,6 +73,7 @@ impl Default for BridgeParams {
             preview_hz: MAX_PREVIEW_HZ,
             preview_quality: 75,
             poll_ms: 10,
+            ros2: Ros2Params::default(),
         }
     }
 }
@@ -149,6 +153,7 @@ pub struct Bridge {
     pub(crate) last_state_put: Instant,
     pub(crate) status: StatusReply,
     pub(crate) seq: u64,
+    pub(crate) ros2: Option<Ros2>,
 }
 
 fn zenoh_failure(what: &str, error: impl std::fmt::Display) -> OperatorError {
@@ -245,6 +250,11 @@ impl Operator for Bridge {
             MessageKind::Frame,
             "downsampled frames → telemetry/preview (JPEG, ≤ 2 Hz)",
         ),
+        PortDecl::optional(
+            "frames",
+            MessageKind::Frame,
+            "the camera's frames → ROS 2 sensor_msgs/msg/Image (and CameraInfo), with `ros2.enabled`",
+        ),
     ];
     const OUTPUTS: &'static [PortDecl] = &[
         PortDecl::optional(
@@ -295,6 +305,17 @@ impl Operator for Bridge {
             "zenoh bridge up: telemetry on {}",
             keys.all_telemetry()
         );
+        if ctx.is_wired("frames") && !params.ros2.enabled {
+            return Err(OperatorError::Config(
+                "the `frames` input is for ROS 2 images: set `ros2: { enabled: true }`, or unwire it"
+                    .to_owned(),
+            ));
+        }
+        let ros2 = params
+            .ros2
+            .enabled
+            .then(|| Ros2::new(&params.ros2, &session))
+            .transpose()?;
         ctx.set_timer(Some(Duration::from_millis(params.poll_ms)));
         Ok(Self {
             status: StatusReply {
@@ -330,6 +351,7 @@ impl Operator for Bridge {
             last_evaluation: None,
             last_state_put: Instant::now(),
             seq: 0,
+            ros2,
         })
     }
 
@@ -337,14 +359,35 @@ impl Operator for Bridge {
         match event {
             Event::Input { input, data } => match (input, data) {
                 ("preview", InputData::Frame(frame)) => self.on_preview(&frame),
-                ("scores", data) => self.on_score(&expect_message::<Score>(input, data)?),
+                ("frames", InputData::Frame(frame)) => {
+                    if let Some(ros2) = &mut self.ros2 {
+                        ros2.on_frame(&self.session, frame.header(), frame.pixels());
+                    }
+                }
+                ("scores", data) => {
+                    let score = expect_message::<Score>(input, data)?;
+                    if let Some(ros2) = &mut self.ros2 {
+                        ros2.on_score(&self.session, &score);
+                    }
+                    self.on_score(&score);
+                }
                 ("status", data) => {
-                    self.on_status(&expect_message::<OptimizerStatus>(input, data)?)
+                    let status = expect_message::<OptimizerStatus>(input, data)?;
+                    if let Some(ros2) = &mut self.ros2 {
+                        ros2.on_status(&status);
+                    }
+                    self.on_status(&status);
                 }
                 ("optimum", data) => {
                     self.on_optimum(&expect_message::<OptimizerStatus>(input, data)?)
                 }
-                ("applied", data) => self.on_setpoint(&expect_message::<Setpoint>(input, data)?),
+                ("applied", data) => {
+                    let setting = expect_message::<Setpoint>(input, data)?;
+                    if let Some(ros2) = &mut self.ros2 {
+                        ros2.on_setting(&setting);
+                    }
+                    self.on_setpoint(&setting);
+                }
                 _ => {}
             },
             Event::Timer => {

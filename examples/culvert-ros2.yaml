@@ -1,0 +1,103 @@
+# dataflow.yaml published to ROS 2 (Jazzy, rmw_zenoh) by the bridge, on its own Zenoh session
+# (tcp/127.0.0.1:7447, loopback; examples/culvert-secure.yaml's mutual TLS and ACL apply the same
+# way). Node /nighthawk/nighthawk:
+#   /nighthawk/camera/image_raw    sensor_msgs/msg/Image, every 640x480 frame, best effort, keep last 1
+#   /nighthawk/camera/camera_info  sensor_msgs/msg/CameraInfo, the sim's 63.7° pinhole, with each image
+#   /nighthawk/diagnostics         diagnostic_msgs/msg/DiagnosticArray: score, applied setting, optimiser
+#   /nighthawk/optimize            std_srvs/srv/Trigger: starts an episode, as cmd/optimize does
+# On a Jazzy machine with RMW_IMPLEMENTATION=rmw_zenoh_cpp (README, "ROS 2"):
+#   ros2 topic echo /nighthawk/diagnostics
+#   ros2 service call /nighthawk/optimize std_srvs/srv/Trigger
+name: culvert-ros2
+nodes:
+  - id: camera
+    operator: capture/sim
+    params: { mode: lockstep, width: 640, height: 480, fps: 30, seed: 7, exposure_us: 2000 }
+    inputs:
+      applied: actuate/applied
+      control: actuate/camera_control
+      robot: optimize/robot
+    outputs: [frames, motion]
+  - id: small
+    operator: downsample
+    params: { width: 160, height: 120 }
+    inputs: { frames: camera/frames }
+    outputs: [frames]
+  - id: score
+    operator: score/r2d2
+    # guarded: R2D2 keypoints discounted by the frame's SNR (README, "Choosing the objective");
+    # `objective: mfeat` reproduces the paper.
+    params: { model: faster2d2, objective: guarded, threads: 1 }
+    inputs: { frames: { source: small/frames, queue: lossless } }
+    outputs: [scores]
+  - id: trigger
+    operator: trigger
+    # Half a second of walking before the first episode, for the motion-aware objective to measure.
+    params: { epsilon_rel: 0.15, consecutive: 3, cooldown_frames: 15, startup_after_frames: 15 }
+    inputs: { scores: score/scores, optimum: optimize/optimum, command: bridge/optimize, params: bridge/params }
+    outputs: [events, scores]
+  - id: optimize
+    operator: optimize
+    # 15 evaluations × 2 frames (the camera's one-frame latency + settle_frames) = 30 frames, 1 s at 30 fps.
+    # Paused episodes with the motion-aware objective: each candidate discounted by the blur its
+    # exposure would cause at the walk's measured motion, on the camera's 640 px frames. Of the
+    # modes measured (docs/experiments/culvert/report.md: paused, walking, motion-aware), it has the
+    # lowest VO failure (ORB 13.9 ± 1.3 %, KLT 7.7 ± 4.5 % against 19.2 and 25.7 % for the plain paused
+    # mode) at 96 % of AE & P=1's LED energy. Adding the noise-aware early stop
+    # (`early_stop_noise_sigmas: 2`, trigger `noise_sigmas: 3`) saves evaluations (13.1 ± 3.0 per
+    # episode, 2.7 % of the mission paused against 3.1 %) but not VO failure (ORB 16.5 ± 2.1 %), so it
+    # stays off here. On five seeds (docs/experiments/culvert/five-seeds) its KLT VO fails less than
+    # AE & P=1's at the entrance and inside (−6.2 ± 4.2 and −4.5 ± 3.7 points per seed); ORB and AKAZE
+    # show no difference there that five seeds resolve.
+    params: { max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: 30, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000, motion_blur: { image_width_px: 640 } }
+    inputs: { events: trigger/events, scores: trigger/scores, params: bridge/params, motion: camera/motion }
+    outputs: [setpoints, optimum, status, robot]
+  - id: actuate
+    operator: actuate
+    params: { led: { driver: sim } }
+    inputs: { setpoints: optimize/setpoints }
+    outputs: [camera_control, applied]
+  - id: console
+    operator: report/console
+    params: { fps: 30 }
+    inputs: { scores: score/scores, status: optimize/status }
+  - id: bridge
+    operator: bridge/zenoh
+    # ROS 2 on the bridge's own session: node /nighthawk/nighthawk, full-resolution images.
+    params:
+      robot: spot
+      zenoh: { listen: ["tcp/127.0.0.1:7447"] }
+      ros2: { enabled: true, node: nighthawk, namespace: /nighthawk, frame_id: camera, hfov_deg: 63.7 }
+    inputs:
+      frames: camera/frames
+      scores: score/scores
+      status: optimize/status
+      optimum: optimize/optimum
+      applied: actuate/applied
+      preview: { source: small/frames, queue: lossless }
+    outputs: [optimize, params]
+  - id: record
+    operator: record/mcap
+    # Every frame the score sees, lossless; zstd chunks of 1 MiB, a new file past 1 GiB.
+    params: { path: results/missions/, max_file_bytes: 1073741824 }
+    inputs:
+      frames: { source: small/frames, queue: lossless }
+      scores: score/scores
+      status: optimize/status
+      optimum: optimize/optimum
+      setpoints: optimize/setpoints
+      events: trigger/events
+      robot: optimize/robot
+      motion: camera/motion
+  - id: live
+    operator: report/foxglove
+    params: { port: 8765 }
+    inputs:
+      frames: { source: small/frames, queue: lossless }
+      scores: score/scores
+      status: optimize/status
+      optimum: optimize/optimum
+      setpoints: optimize/setpoints
+      events: trigger/events
+      robot: optimize/robot
+      motion: camera/motion
