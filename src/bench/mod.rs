@@ -21,8 +21,9 @@ pub enum Which {
         #[arg(long, default_value_t = 500)]
         frames: usize,
     },
-    /// What record/mcap and report/foxglove (with a slow client) add to a live 640x480 mono8
-    /// camera at 30 fps: CPU, frames recorded, late frames.
+    /// What record/mcap, report/foxglove (with a slow client) and the bridge's ROS 2 images
+    /// (with a subscriber) add to a live 640x480 mono8 camera at 30 fps: CPU, frames recorded,
+    /// late frames.
     Record {
         /// Seconds per graph.
         #[arg(long, default_value_t = 10.0)]

@@ -1,4 +1,4 @@
-//! `nighthawk bench record`: what record/mcap and report/foxglove cost a live 640x480 mono8
+//! `nighthawk bench record`: what record/mcap, report/foxglove and the bridge's ROS 2 images cost a live 640x480 mono8
 //! camera at 30 fps, beside the camera alone, in one run: CPU time of the whole graph, frames
 //! rendered, frames recorded, and the camera's late frames (a stalled graph makes them late).
 
@@ -40,7 +40,10 @@ fn camera(dir: &Path, seconds: f64) -> String {
     )
 }
 
-fn run_graph(dir: &Path, name: &str, nodes: &str, slow_client: Option<u16>) -> Result<Run> {
+/// A Python peer that runs beside a graph (tools/…, its argument the port it connects to).
+type Client = Option<(&'static str, u16)>;
+
+fn run_graph(dir: &Path, name: &str, nodes: &str, client: Client) -> Result<Run> {
     let graph = dir.join(format!("{name}.yaml"));
     std::fs::write(
         &graph,
@@ -60,17 +63,22 @@ fn run_graph(dir: &Path, name: &str, nodes: &str, slow_client: Option<u16>) -> R
         .stderr(std::fs::File::create(&log)?)
         .spawn()
         .context("cannot start the graph")?;
-    let client = match slow_client {
-        Some(port) => {
+    let client = match client {
+        Some((script, port)) => {
             let python = home::find(".venv/bin/python").context("run tools/setup for .venv")?;
-            let script = home::find("tools/bench-foxglove/slow_client.py")?;
+            let script = home::find(script)?;
             Some(
                 Command::new(python)
-                    .arg(script)
+                    .arg(&script)
                     .arg(port.to_string())
                     .stdout(Stdio::null())
                     .spawn()
-                    .context("cannot start the slow client (run tools/setup for .venv)")?,
+                    .with_context(|| {
+                        format!(
+                            "cannot start {} (run tools/setup for .venv)",
+                            script.display()
+                        )
+                    })?,
             )
         }
         None => None,
@@ -125,10 +133,14 @@ fn bench_in(dir: &Path, seconds: f64) -> Result<()> {
     let port = std::net::TcpListener::bind("127.0.0.1:0")?
         .local_addr()?
         .port();
-    let cases: [(&str, String, Option<u16>); 4] = [
-        ("camera alone", String::new(), None),
+    let ros2_port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    let cases: [(&str, &str, String, Client); 5] = [
+        ("camera alone", "camera", String::new(), None),
         (
             "+ record/mcap, zstd",
+            "record-zstd",
             format!(
                 "  - id: record
     operator: record/mcap
@@ -141,6 +153,7 @@ fn bench_in(dir: &Path, seconds: f64) -> Result<()> {
         ),
         (
             "+ record/mcap, none",
+            "record-none",
             format!(
                 "  - id: record
     operator: record/mcap
@@ -153,6 +166,7 @@ fn bench_in(dir: &Path, seconds: f64) -> Result<()> {
         ),
         (
             "+ report/foxglove, slow client",
+            "live",
             format!(
                 "  - id: live
     operator: report/foxglove
@@ -160,7 +174,19 @@ fn bench_in(dir: &Path, seconds: f64) -> Result<()> {
     inputs: {{ frames: {{ source: camera/frames, queue: lossless }} }}
 "
             ),
-            Some(port),
+            Some(("tools/bench-foxglove/slow_client.py", port)),
+        ),
+        (
+            "+ ROS 2 images, one subscriber",
+            "ros2",
+            format!(
+                "  - id: bridge
+    operator: bridge/zenoh
+    params: {{ zenoh: {{ listen: [\"tcp/127.0.0.1:{ros2_port}\"] }}, preview_hz: 0, ros2: {{ enabled: true }} }}
+    inputs: {{ frames: camera/frames }}
+"
+            ),
+            Some(("tools/bench-ros2/image_subscriber.py", ros2_port)),
         ),
     ];
     println!(
@@ -175,8 +201,7 @@ fn bench_in(dir: &Path, seconds: f64) -> Result<()> {
         "", "", "", "", "", "", ""
     );
     let mut base = None;
-    for (index, (label, sink, client)) in cases.iter().enumerate() {
-        let name = ["camera", "record-zstd", "record-none", "live"][index];
+    for (index, (label, name, sink, client)) in cases.iter().enumerate() {
         let nodes = format!("{}{sink}", camera(dir, seconds));
         let run = run_graph(dir, name, &nodes, *client)?;
         let percent = 100.0 * run.cpu_s / run.wall_s;

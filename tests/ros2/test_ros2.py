@@ -11,7 +11,6 @@ sees the topics and its service call is refused, the operator's is answered."""
 import json
 import os
 import queue
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -24,26 +23,15 @@ from PIL import Image as PngImage
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "security"))
 import ros2_wire as wire  # noqa: E402
-from secure_graph import SECURE_EXAMPLE, free_port, running_graph, security_init, wait_for_graph  # noqa: E402
+from secure_graph import (SECURE_EXAMPLE, edited_graph, free_port, running_graph, security_init,  # noqa: E402
+                          wait_for_graph)
 
 ROOT = Path(__file__).resolve().parents[2]
-NIGHTHAWK = ROOT / "target" / "debug" / "nighthawk"
 EXAMPLE = ROOT / "examples" / "culvert-ros2.yaml"
 NAMESPACE = "/nighthawk"
 IMAGE, INFO, DIAGNOSTICS = "sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo", "diagnostic_msgs/msg/DiagnosticArray"
 TRIGGER = "std_srvs/srv/Trigger"
 FPS = 30  # the example's camera
-
-
-def make_graph(base: Path, out: Path, edits: list[str], cwd: Path = ROOT) -> Path:
-    if not NIGHTHAWK.is_file():
-        pytest.fail(f"{NIGHTHAWK} is missing: build it with `cargo build` (tools/test-all does)")
-    args = [str(NIGHTHAWK), "graph", str(base), "--out", str(out)]
-    for edit in edits:
-        args += ["--set", edit]
-    made = subprocess.run(args, capture_output=True, text=True, timeout=60, cwd=cwd)
-    assert made.returncode == 0, made.stderr[-3000:]
-    return out
 
 
 def client(port: int) -> zenoh.Session:
@@ -98,7 +86,7 @@ def key_of(ros_type: str, topic: str) -> str:
 def mission(tmp_path_factory):
     work = tmp_path_factory.mktemp("ros2")
     port = free_port()
-    graph = make_graph(EXAMPLE, work / "ros2.yaml", [
+    graph = edited_graph(EXAMPLE, work / "ros2.yaml", [
         f"name=ros2-{os.getpid()}",
         f"camera.params.trace={work / 'frames.csv'}",
         f"camera.params.record_frames={work / 'frames'}",
@@ -173,9 +161,25 @@ def test_the_trigger_service_starts_an_episode(mission):
     _, session, _ = mission
     tokens(session)
     key = key_of(TRIGGER, f"{NAMESPACE}/optimize")
-    state: queue.Queue = queue.Queue()
-    subscriber = session.declare_subscriber("nighthawk/spot/telemetry/command",
-                                            lambda s: state.put(json.loads(s.payload.to_string())))
+    states: queue.Queue = queue.Queue()
+    commands: queue.Queue = queue.Queue()
+    subscribers = [
+        session.declare_subscriber("nighthawk/spot/telemetry/state",
+                                   lambda s: states.put(json.loads(s.payload.to_string()))),
+        session.declare_subscriber("nighthawk/spot/telemetry/command",
+                                   lambda s: commands.put(json.loads(s.payload.to_string()))),
+    ]
+
+    def next_state(deadline: float) -> dict:
+        assert time.monotonic() < deadline, "no telemetry/state in time"
+        return states.get(timeout=max(0.1, deadline - time.monotonic()))
+
+    # Between episodes, so that the call starts one rather than queueing behind one.
+    deadline = time.monotonic() + 90
+    state = next_state(deadline)
+    while str(state["state"]).lower() != "normal" or state["episode"] < 1:
+        state = next_state(deadline)
+    before = state["episode"]
     gid = bytes(range(16))
     replies = call_trigger(session, key, 7, gid)
     assert len(replies) == 1 and replies[0].ok is not None, replies
@@ -184,15 +188,20 @@ def test_the_trigger_service_starts_an_episode(mission):
     assert "ROS 2 service /nighthawk/optimize" in response.message
     seq, _, reply_gid = wire.unpack_attachment(replies[0].ok.attachment.to_bytes())
     assert (seq, reply_gid) == (7, gid), "the reply must name the request it answers"
-    command = state.get(timeout=5.0)
-    subscriber.undeclare()
+    command = commands.get(timeout=5.0)
     assert command["ok"] and command["command"] == "/nighthawk/optimize", command
+    deadline = time.monotonic() + 30
+    state = next_state(deadline)
+    while not (str(state["state"]).lower() == "optimizing" and state["episode"] > before):
+        state = next_state(deadline)
+    for subscriber in subscribers:
+        subscriber.undeclare()
 
 
 def test_under_mutual_tls_the_viewer_sees_the_topics_and_only_the_operator_may_call(tmp_path):
     port = free_port()
     security_init(tmp_path, port)
-    graph = make_graph(SECURE_EXAMPLE, tmp_path / "ros2-secure.yaml", [
+    graph = edited_graph(SECURE_EXAMPLE, tmp_path / "ros2-secure.yaml", [
         "bridge.params.ros2.enabled=true", "bridge.inputs.frames=camera/frames"], cwd=tmp_path)
 
     def open_as(role: str) -> zenoh.Session:
@@ -212,3 +221,45 @@ def test_under_mutual_tls_the_viewer_sees_the_topics_and_only_the_operator_may_c
         assert wire.decode(TRIGGER + "_Response", answered[0].ok.payload.to_bytes()).success
         viewer.close()
         operator.close()
+
+
+def test_a_ros2_profile_recording_reads_with_mcap_ros2_and_rosbags(tmp_path):
+    from mcap_ros2.reader import read_ros2_messages
+    from rosbags.highlevel import AnyReader
+
+    recording = tmp_path / "mission.mcap"
+    graph = edited_graph(ROOT / "dataflow.yaml", tmp_path / "record.yaml", [
+        f"name=ros2-record-{os.getpid()}",
+        "camera.params={ mode: lockstep, width: 160, height: 120, fps: 30, seed: 3, pipe_length_m: 1, "
+        f"start_before_m: 0.2, end_after_m: 0.2, exposure_us: 2000, trace: \"{tmp_path / 'frames.csv'}\" }}",
+        "!small", "!bridge", "!live",
+        "score.inputs.frames={ source: camera/frames, queue: lossless }",
+        "trigger.params={ epsilon_rel: 0.15 }",
+        "optimize.params={ max_evaluations: 6, n_initial: 3, fps: 30, exposure_us: [100, 30000] }",
+        "-optimize.inputs.motion",
+        f"record.params={{ path: \"{recording}\", profile: ros2 }}",
+        "record.inputs.frames={ source: camera/frames, queue: lossless }",
+    ])
+    import subprocess
+    done = subprocess.run([str(ROOT / "target" / "debug" / "nighthawk"), "run", str(graph)], capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    frames = len((tmp_path / "frames.csv").read_text().splitlines()) - 1
+    by_topic: dict = {}
+    for message in read_ros2_messages(str(recording)):
+        by_topic.setdefault(message.channel.topic, []).append(message)
+    images = by_topic["/nighthawk/camera/image_raw"]
+    assert len(images) == frames and frames > 10, (len(images), frames)
+    first = images[0].ros_msg
+    assert (first.width, first.height, first.encoding, len(first.data)) == (160, 120, "mono8", 160 * 120)
+    assert images[0].schema.name == IMAGE and images[0].schema.encoding == "ros2msg"
+    diagnostics = by_topic["/nighthawk/diagnostics"]
+    assert len(diagnostics) == frames
+    assert diagnostics[-1].ros_msg.status[2].name == "nighthawk: optimizer"
+    with AnyReader([recording]) as reader:
+        connections = {c.topic: c for c in reader.connections}
+        assert connections["/nighthawk/camera/image_raw"].msgtype == IMAGE
+        decoded = [reader.deserialize(raw, c.msgtype)
+                   for c, _, raw in reader.messages(connections=[connections["/nighthawk/camera/image_raw"]])]
+    assert len(decoded) == frames
+    assert bytes(decoded[0].data) == bytes(first.data)

@@ -31,6 +31,18 @@ def security_init(work: Path, port: int) -> None:
                    cwd=work, check=True, capture_output=True)
 
 
+def edited_graph(base: Path, out: Path, edits: list, cwd: Path = ROOT) -> Path:
+    """`nighthawk graph base --set …` into `out`: a variant of a repository graph, said as edits."""
+    if not NIGHTHAWK.is_file():
+        pytest.fail(f"{NIGHTHAWK} is missing: build it with `cargo build` (tools/test-all does)")
+    args = [str(NIGHTHAWK), "graph", str(base), "--out", str(out)]
+    for edit in edits:
+        args += ["--set", edit]
+    made = subprocess.run(args, capture_output=True, text=True, timeout=60, cwd=cwd)
+    assert made.returncode == 0, made.stderr[-3000:]
+    return out
+
+
 @contextlib.contextmanager
 def running_graph(work: Path, graph: Path):
     """`nighthawk run graph` from `work` (the working directory the tests' clients use too, since
@@ -44,7 +56,9 @@ def running_graph(work: Path, graph: Path):
         yield process, log
     finally:
         os.chdir(previous)
-        os.killpg(process.pid, signal.SIGTERM)
+        # A graph that failed has exited already: nothing to stop.
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGTERM)
         try:
             process.wait(timeout=20)
         except subprocess.TimeoutExpired:

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from secure_graph import SECURE_EXAMPLE, free_port, running_graph, security_init, wait_for_graph
+from secure_graph import SECURE_EXAMPLE, edited_graph, free_port, running_graph, security_init, wait_for_graph
 
 MAX_COUNT = 1000  # ParamUpdate::MAX_COUNT
 PAYLOADS = 10_000
@@ -33,12 +33,9 @@ def rss_kib(pid: int) -> int:
 def operator(tmp_path_factory):
     work = tmp_path_factory.mktemp("fuzz")
     security_init(work, free_port())
-    graph = SECURE_EXAMPLE.read_text()
-    secure_bridge = "zenoh: { config: security/robot.json5 },"
-    assert secure_bridge in graph
-    graph = graph.replace(secure_bridge, f"{secure_bridge} command_rate_hz: {RATE_HZ}, command_burst: {BURST},")
-    (work / "graph.yaml").write_text(graph)
-    with running_graph(work, work / "graph.yaml") as (process, log):
+    graph = edited_graph(SECURE_EXAMPLE, work / "graph.yaml", [
+        f"bridge.params.command_rate_hz={RATE_HZ}", f"bridge.params.command_burst={BURST}"], cwd=work)
+    with running_graph(work, graph) as (process, log):
         session = wait_for_graph(lambda: zenoh.open(zenoh.Config.from_file("security/operator.json5")), process, log)
         yield session, process, log
         session.close()

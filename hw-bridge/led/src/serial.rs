@@ -7,6 +7,7 @@ use std::io::{ErrorKind, Read, Write};
 use std::os::fd::AsRawFd;
 use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 use tracing::debug;
 
@@ -18,6 +19,11 @@ pub const DEFAULT_BAUD: u32 = 115_200;
 const MAX_LINE: usize = 1024;
 /// Reads per service call: bounds the time a firmware that never stops talking can take.
 const MAX_READS: usize = 16;
+/// How long the line may stay quiet before the current duty is sent again. The firmware
+/// (`hw-bridge/led/firmware`) goes to its safe duty after 500 ms without a valid line, so a
+/// driver that was killed leaves the LED dark within half a second; a live one re-sends well
+/// inside that, from the watchdog thread's service calls (every 100 ms).
+pub const HEARTBEAT: Duration = Duration::from_millis(200);
 
 const BAUDS: &[(u32, libc::speed_t)] = &[
     (9_600, libc::B9600),
@@ -104,6 +110,7 @@ impl Backend for Serial {
             file,
             device: self.device.clone(),
             partial: Vec::new(),
+            last_line: None,
         })
     }
 }
@@ -140,6 +147,8 @@ pub struct SerialLink {
     device: PathBuf,
     /// The start of a firmware line whose newline has not arrived yet.
     partial: Vec<u8>,
+    /// The duty last sent and when: the heartbeat repeats it.
+    last_line: Option<(u8, Instant)>,
 }
 
 impl SerialLink {
@@ -193,21 +202,36 @@ fn log_lines(pending: &mut Vec<u8>, device: &Path) {
 impl Link for SerialLink {
     fn write(&mut self, power: f32, _frame_seq: u64) -> Result<f32, LedError> {
         let duty = duty_8bit(power);
+        self.send(duty)?;
+        Ok(f32::from(duty) / 255.0)
+    }
+
+    fn service(&mut self) -> Result<(), LedError> {
+        self.drain()?;
+        match self.last_line {
+            Some((duty, sent)) if sent.elapsed() >= HEARTBEAT => self.send(duty),
+            _ => Ok(()),
+        }
+    }
+}
+
+impl SerialLink {
+    /// One line, the duty and `\n`: a setpoint, and the firmware's heartbeat.
+    fn send(&mut self, duty: u8) -> Result<(), LedError> {
         let line = format!("{duty}\n");
         // A short write on a tty happens only when its buffer is full: the firmware stopped
         // reading, and a re-open is the reset that is left.
         match self.file.write(line.as_bytes()) {
-            Ok(written) if written == line.len() => Ok(f32::from(duty) / 255.0),
+            Ok(written) if written == line.len() => {
+                self.last_line = Some((duty, Instant::now()));
+                Ok(())
+            }
             Ok(written) => Err(self.error(format!(
                 "wrote {written} of {} bytes: the firmware is not reading",
                 line.len()
             ))),
             Err(e) => Err(self.error(format!("write failed: {e}"))),
         }
-    }
-
-    fn service(&mut self) -> Result<(), LedError> {
-        self.drain()
     }
 }
 

@@ -5,9 +5,7 @@
 
 use std::time::{SystemTime, UNIX_EPOCH};
 
-use nighthawk_messages::{
-    FrameHeader, OptimizerState, OptimizerStatus, PixelFormat, Score, Setpoint,
-};
+use nighthawk_messages::{FrameHeader, OptimizerStatus, Score, Setpoint};
 use nighthawk_runtime::OperatorError;
 use schemars::JsonSchema;
 use serde::Deserialize;
@@ -22,6 +20,7 @@ use nighthawk_ros2::cdr;
 use nighthawk_ros2::names::{
     self, Entity, Qos, RosType, CAMERA_INFO, DIAGNOSTIC_ARRAY, IMAGE, TRIGGER,
 };
+use nighthawk_ros2::nighthawk as ros;
 
 #[derive(Debug, Clone, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
@@ -131,8 +130,7 @@ pub struct Ros2 {
     pub(crate) service_name: String,
     _service_token: LivelinessToken,
     _node_token: LivelinessToken,
-    setting: Option<Setpoint>,
-    status: Option<OptimizerStatus>,
+    state: ros::State,
 }
 
 fn failure(what: &str, error: impl std::fmt::Display) -> OperatorError {
@@ -219,143 +217,36 @@ impl Ros2 {
             service_name: service.name,
             _service_token: service_token,
             _node_token: node_token,
-            setting: None,
-            status: None,
+            state: ros::State::default(),
         })
     }
 
-    /// A frame as `sensor_msgs/msg/Image` (rows packed), and its camera info.
+    /// A frame as `sensor_msgs/msg/Image`, and its camera info.
     pub fn on_frame(&mut self, session: &zenoh::Session, header: &FrameHeader, pixels: &[u8]) {
-        let Ok(format) = PixelFormat::try_from(header.pixel_format) else {
-            return;
-        };
-        let encoding = match format {
-            PixelFormat::Mono8 => "mono8",
-            PixelFormat::Mono16 => "mono16",
-            PixelFormat::Rgb8 => "rgb8",
-            PixelFormat::Bgr8 => "bgr8",
-        };
-        let row = header.width as usize * format.bytes_per_pixel();
-        let stride = header.stride_bytes as usize;
-        let height = header.height as usize;
-        if stride < row || pixels.len() < stride * height.saturating_sub(1) + row {
+        let Some(image) = ros::image(header, pixels, &self.frame_id) else {
             debug!(
                 seq = header.seq,
                 "frame does not fit its header; not published"
             );
             return;
-        }
-        let packed: Vec<u8>;
-        let data = if stride == row {
-            &pixels[..row * height]
-        } else {
-            packed = (0..height)
-                .flat_map(|y| &pixels[y * stride..y * stride + row])
-                .copied()
-                .collect();
-            &packed
         };
-        let payload = cdr::image(&cdr::Image {
-            stamp_ns: header.capture_time_ns,
-            frame_id: &self.frame_id,
-            width: header.width,
-            height: header.height,
-            encoding,
-            step: row as u32,
-            data,
-        });
-        self.image.put(session, payload);
+        self.image.put(session, image);
         if let (Some(info), Some(hfov)) = (&mut self.camera_info, self.hfov_deg) {
-            let fx = f64::from(header.width) / 2.0 / (hfov.to_radians() / 2.0).tan();
-            let payload = cdr::camera_info(&cdr::PinholeInfo {
-                stamp_ns: header.capture_time_ns,
-                frame_id: &self.frame_id,
-                width: header.width,
-                height: header.height,
-                fx,
-                fy: fx,
-                cx: f64::from(header.width) / 2.0,
-                cy: f64::from(header.height) / 2.0,
-            });
-            info.put(session, payload);
+            info.put(session, ros::camera_info(header, hfov, &self.frame_id));
         }
     }
 
     pub fn on_setting(&mut self, setting: &Setpoint) {
-        self.setting = Some(*setting);
+        self.state.setting = Some(*setting);
     }
 
     pub fn on_status(&mut self, status: &OptimizerStatus) {
-        self.status = Some(*status);
+        self.state.status = Some(*status);
     }
 
     /// Every score as a `DiagnosticArray`: the score, the applied setting, the optimiser.
     pub fn on_score(&mut self, session: &zenoh::Session, score: &Score) {
-        let number = |value: f64| format!("{value}");
-        let score_values = [
-            ("value", number(score.value)),
-            ("mean_repeatability", number(score.mean_repeatability)),
-            ("mean_reliability", number(score.mean_reliability)),
-            ("frame_seq", score.frame_seq.to_string()),
-            ("exposure_us", number(score.exposure_us)),
-            ("gain_db", number(f64::from(score.gain_db))),
-            ("led_power", number(f64::from(score.led_power))),
-        ];
-        let setting_values: Vec<(&str, String)> = self
-            .setting
-            .map(|s| {
-                vec![
-                    ("exposure_us", number(s.exposure_us)),
-                    ("gain_db", number(f64::from(s.gain_db))),
-                    ("led_power", number(f64::from(s.led_power))),
-                ]
-            })
-            .unwrap_or_default();
-        let (state, optimizer_values) = match self.status {
-            Some(status) => {
-                let state = OptimizerState::try_from(status.state)
-                    .map_or_else(|code| format!("unknown ({code})"), |s| format!("{s:?}"));
-                (
-                    state.clone(),
-                    vec![
-                        ("state", state),
-                        ("episode", status.episode.to_string()),
-                        ("evaluations", status.evaluations.to_string()),
-                        ("best_value", number(status.best_value)),
-                    ],
-                )
-            }
-            None => ("no episode yet".to_owned(), Vec::new()),
-        };
-        let message = format!("M {:.4}", score.value);
-        let statuses = [
-            cdr::Status {
-                level: 0,
-                name: "nighthawk: score",
-                message: &message,
-                hardware_id: &self.frame_id,
-                values: &score_values,
-            },
-            cdr::Status {
-                level: 0,
-                name: "nighthawk: applied setting",
-                message: if setting_values.is_empty() {
-                    "none yet"
-                } else {
-                    "applied"
-                },
-                hardware_id: &self.frame_id,
-                values: &setting_values,
-            },
-            cdr::Status {
-                level: 0,
-                name: "nighthawk: optimizer",
-                message: &state,
-                hardware_id: &self.frame_id,
-                values: &optimizer_values,
-            },
-        ];
-        let payload = cdr::diagnostic_array(score.capture_time_ns, &self.frame_id, &statuses);
+        let payload = self.state.diagnostics(score, &self.frame_id);
         self.diagnostics.put(session, payload);
     }
 

@@ -14,6 +14,7 @@ use schemars::JsonSchema;
 use serde::Deserialize;
 use tracing::{info, info_span, warn};
 
+use crate::ros2::Ros2Channels;
 use nighthawk_foxglove::{self as channels, Channels, ImageEncoding};
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, JsonSchema)]
@@ -22,6 +23,20 @@ pub enum Compression {
     #[default]
     Zstd,
     None,
+}
+
+/// What the file holds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Profile {
+    /// Foxglove schemas (`foxglove.RawImage`, NightHawk's JSON messages): every input, and what
+    /// capture/replay and `nighthawk score` read.
+    #[default]
+    Foxglove,
+    /// A ROS 2 bag: `sensor_msgs/msg/Image` on /nighthawk/camera/image_raw and a
+    /// `diagnostic_msgs/msg/DiagnosticArray` per score on /nighthawk/diagnostics (ros2msg, CDR),
+    /// for `ros2 bag`, rosbags and Foxglove.
+    Ros2,
 }
 
 #[derive(Debug, Clone, Deserialize, JsonSchema)]
@@ -46,9 +61,18 @@ pub struct RecordParams {
     pub max_file_bytes: u64,
     #[serde(default = "default_rotate")]
     pub rotate: bool,
-    /// raw (foxglove.RawImage) or png (foxglove.CompressedImage, lossless).
+    /// raw (foxglove.RawImage) or png (foxglove.CompressedImage, lossless); foxglove profile.
     #[serde(default)]
     pub image: ImageEncoding,
+    /// foxglove (the default) or ros2.
+    #[serde(default)]
+    pub profile: Profile,
+}
+
+/// The channels of the profile in use.
+enum Layout {
+    Foxglove(Channels),
+    Ros2(Ros2Channels),
 }
 
 fn default_chunk_bytes() -> u64 {
@@ -72,7 +96,7 @@ struct Recording {
 pub struct McapRecorder {
     params: RecordParams,
     context: Arc<FoxgloveContext>,
-    channels: Channels,
+    channels: Layout,
     recording: Option<Recording>,
     /// The first file's path; rotated files are named after it.
     first_path: PathBuf,
@@ -111,7 +135,12 @@ impl McapRecorder {
                 Compression::Zstd => Some(McapCompression::Zstd),
                 Compression::None => None,
             })
-            .chunk_size(Some(self.params.chunk_bytes));
+            .chunk_size(Some(self.params.chunk_bytes))
+            // The header's profile: what ROS 2 readers (rosbags, `ros2 bag`) check for.
+            .profile(match self.params.profile {
+                Profile::Foxglove => "",
+                Profile::Ros2 => "ros2",
+            });
         let handle = McapWriter::with_options(options)
             .context(&self.context)
             .create_new_buffered_file(path)
@@ -180,8 +209,22 @@ impl Operator for McapRecorder {
             ));
         }
         let context = FoxgloveContext::new();
-        let channels = Channels::new(&context, params.image)
-            .map_err(|e| OperatorError::Config(e.to_string()))?;
+        let channels = match params.profile {
+            Profile::Foxglove => Layout::Foxglove(
+                Channels::new(&context, params.image)
+                    .map_err(|e| OperatorError::Config(e.to_string()))?,
+            ),
+            Profile::Ros2 => {
+                if params.image != ImageEncoding::Raw {
+                    return Err(OperatorError::Config(
+                        "`image: png` is the foxglove profile's; the ros2 profile writes \
+                         sensor_msgs/msg/Image"
+                            .to_owned(),
+                    ));
+                }
+                Layout::Ros2(Ros2Channels::new(&context).map_err(OperatorError::Config)?)
+            }
+        };
         let first_path = target_path(&params.path);
         if params.flush_ms > 0 {
             ctx.set_timer(Some(Duration::from_millis(params.flush_ms)));
@@ -206,9 +249,14 @@ impl Operator for McapRecorder {
                 }
                 let _span = info_span!("record", input).entered();
                 let frame = matches!(data, InputData::Frame(_));
-                self.channels
-                    .log_input(input, data)
-                    .map_err(|e| OperatorError::Failed(e.to_string()))?;
+                match &mut self.channels {
+                    Layout::Foxglove(channels) => channels
+                        .log_input(input, data)
+                        .map_err(|e| OperatorError::Failed(e.to_string()))?,
+                    Layout::Ros2(channels) => {
+                        channels.log_input(data).map_err(OperatorError::Failed)?
+                    }
+                }
                 if frame {
                     self.check_size()?;
                 }
@@ -226,19 +274,20 @@ impl Operator for McapRecorder {
                 Ok(())
             }
             Event::Stop => {
-                let counts = self.channels.counts();
-                if counts.frame_gaps > 0 {
-                    warn!(
-                        missing = counts.frame_gaps,
-                        "frames missing from the recording: wire `frames` with `queue: lossless` to keep every one"
-                    );
-                }
-                info!(
-                    frames = counts.frames,
-                    messages = counts.messages,
-                    files = self.files,
-                    "recording finished"
-                );
+                let (frames, messages) = match &self.channels {
+                    Layout::Foxglove(channels) => {
+                        let counts = channels.counts();
+                        if counts.frame_gaps > 0 {
+                            warn!(
+                                missing = counts.frame_gaps,
+                                "frames missing from the recording: wire `frames` with `queue: lossless` to keep every one"
+                            );
+                        }
+                        (counts.frames, counts.messages)
+                    }
+                    Layout::Ros2(channels) => (channels.frames, channels.messages),
+                };
+                info!(frames, messages, files = self.files, "recording finished");
                 self.close()
             }
         }

@@ -188,11 +188,14 @@ fn setpoints_arrive_as_clamped_integer_lines_through_light_meter_chatter() {
         seen.chatter_written >= chatter
     });
     assert_eq!(led.set_power(0.25, 5).expect("applied"), 64.0 / 255.0);
-    firmware.wait_for("six values", Duration::from_secs(5), |seen| {
-        seen.values.len() >= 6
+    firmware.wait_for("the last setpoint", Duration::from_secs(5), |seen| {
+        seen.values.last() == Some(&64)
     });
-    // The safe level at open, then each setpoint clamped to [0, max_power], NaN to safe_power.
-    assert_eq!(firmware.values(), [51, 128, 204, 51, 0, 64]);
+    // The safe level at open, then each setpoint clamped to [0, max_power], NaN to safe_power;
+    // while the chatter drains, heartbeats repeat the duty in effect.
+    let mut values = firmware.values();
+    values.dedup();
+    assert_eq!(values, [51, 128, 204, 51, 0, 64]);
     assert!(firmware.seen(|seen| seen.bad_lines.is_empty()));
 }
 
@@ -211,12 +214,12 @@ fn the_watchdog_sets_the_safe_level_when_setpoints_stop() {
     firmware.wait_for("twelve setpoints", Duration::from_secs(5), |seen| {
         seen.values.len() >= 13
     });
-    assert_eq!(firmware.values()[1..], [204; 12]);
+    // Setpoints 50 ms apart leave no room for a heartbeat.
+    assert_eq!(firmware.values()[1..13], [204; 12]);
     firmware.wait_for("the safe level", Duration::from_secs(5), |seen| {
-        seen.values.len() >= 14
+        seen.values.last() == Some(&51)
     });
     let tripped_after = last.elapsed();
-    assert_eq!(firmware.values().last(), Some(&51));
     assert!(
         tripped_after >= Duration::from_millis(280),
         "tripped after {tripped_after:?}"
@@ -229,6 +232,26 @@ fn the_watchdog_sets_the_safe_level_when_setpoints_stop() {
 }
 
 #[test]
+fn a_quiet_line_carries_heartbeats_of_the_duty_in_effect() {
+    let firmware = Firmware::start(0);
+    let safety = Safety::new(1.0, 0.0, 60_000).expect("limits");
+    let mut led = Guarded::new(serial(&firmware.path), safety).expect("driver opens the pty");
+    led.set_power(0.5, 1).expect("applied");
+    firmware.wait_for("the setpoint", Duration::from_secs(5), |seen| {
+        seen.values.last() == Some(&128)
+    });
+    let before = firmware.values().len();
+    std::thread::sleep(Duration::from_millis(1000));
+    let heartbeats = firmware.values()[before..].to_vec();
+    // One every HEARTBEAT (200 ms), looked at every 100 ms: 3 to 5 in a second on an idle
+    // machine, and never fewer than the firmware's 500 ms watchdog needs.
+    assert!(
+        (2..=6).contains(&heartbeats.len()) && heartbeats.iter().all(|&duty| duty == 128),
+        "{heartbeats:?}"
+    );
+}
+
+#[test]
 fn drop_and_panic_leave_the_led_at_the_safe_level() {
     let safety = Safety::new(1.0, 0.2, 60_000).expect("limits");
 
@@ -236,10 +259,14 @@ fn drop_and_panic_leave_the_led_at_the_safe_level() {
     let mut led = Guarded::new(serial(&firmware.path), safety).expect("driver opens the pty");
     led.set_power(0.6, 1).expect("applied");
     drop(led);
-    firmware.wait_for("two values", Duration::from_secs(5), |seen| {
-        seen.values.len() >= 3
-    });
-    assert_eq!(firmware.values(), [51, 153, 51]);
+    firmware.wait_for(
+        "the safe level after the setpoint",
+        Duration::from_secs(5),
+        |seen| seen.values.len() >= 3 && seen.values.last() == Some(&51),
+    );
+    let mut values = firmware.values();
+    values.dedup(); // a heartbeat may repeat a duty
+    assert_eq!(values, [51, 153, 51]);
 
     let firmware = Firmware::start(0);
     let mut led = Guarded::new(serial(&firmware.path), safety).expect("driver opens the pty");
@@ -249,9 +276,11 @@ fn drop_and_panic_leave_the_led_at_the_safe_level() {
     });
     assert!(operator.join().is_err());
     firmware.wait_for("the safe level", Duration::from_secs(5), |seen| {
-        seen.values.len() >= 3
+        seen.values.len() >= 3 && seen.values.last() == Some(&51)
     });
-    assert_eq!(firmware.values(), [51, 153, 51]);
+    let mut values = firmware.values();
+    values.dedup(); // a heartbeat may repeat a duty
+    assert_eq!(values, [51, 153, 51]);
 }
 
 #[test]
