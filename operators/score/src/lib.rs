@@ -44,7 +44,7 @@ pub enum ScoreError {
     #[error("ONNX Runtime: {0}")]
     Runtime(String),
     #[error(
-        "model not found (looked at: {}); export it with `.venv/bin/python tools/export-r2d2/export.py` (or run tools/setup)",
+        "model not found (looked at: {}); export it with `.venv/bin/python tools/export-r2d2/export.py` (or run tools/setup), or point NIGHTHAWK_HOME at the checkout or NIGHTHAWK_MODELS at the models",
         .looked_at.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
     )]
     ModelMissing { looked_at: Vec<PathBuf> },
