@@ -144,6 +144,26 @@ impl FrameHeader {
         }
         (self.stride_bytes as usize).checked_mul(self.height as usize)
     }
+
+    /// The frame's rows without their stride padding, `width · bytes per pixel` each (borrowed
+    /// when there is none), as image encoders and ROS messages take them; `None` when the
+    /// format is unknown or `pixels` is too short for the rows.
+    pub fn packed_rows<'a>(&self, pixels: &'a [u8]) -> Option<std::borrow::Cow<'a, [u8]>> {
+        let row = (self.width as usize).checked_mul(self.format().ok()?.bytes_per_pixel())?;
+        let (stride, height) = (self.stride_bytes as usize, self.height as usize);
+        if stride < row || pixels.len() < stride * height.saturating_sub(1) + row {
+            return None;
+        }
+        Some(if stride == row {
+            pixels[..row * height].into()
+        } else {
+            (0..height)
+                .flat_map(|y| &pixels[y * stride..y * stride + row])
+                .copied()
+                .collect::<Vec<u8>>()
+                .into()
+        })
+    }
 }
 
 /// The image utility of one frame, with the settings that frame was exposed with.
@@ -513,6 +533,29 @@ mod tests {
         ] {
             assert!(bad.validate().is_err(), "{bad:?}");
         }
+    }
+
+    #[test]
+    fn packed_rows_drop_the_stride_padding_and_refuse_short_pixels() {
+        let header = FrameHeader {
+            width: 2,
+            height: 2,
+            stride_bytes: 3,
+            ..FrameHeader::default()
+        };
+        let packed = header
+            .packed_rows(&[1, 2, 0, 3, 4])
+            .expect("fits: the last row needs no padding");
+        assert_eq!(&*packed, &[1, 2, 3, 4]);
+        assert!(header.packed_rows(&[1, 2, 0, 3]).is_none());
+        let tight = FrameHeader {
+            stride_bytes: 2,
+            ..header
+        };
+        assert!(matches!(
+            tight.packed_rows(&[1, 2, 3, 4]),
+            Some(std::borrow::Cow::Borrowed(_))
+        ));
     }
 
     #[test]

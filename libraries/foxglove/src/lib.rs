@@ -351,22 +351,17 @@ fn encode_png(
     pixels: &[u8],
 ) -> Result<(), ChannelError> {
     use image::ImageEncoder;
-    let (color, bytes_per_pixel) = match format {
-        PixelFormat::Rgb8 => (image::ExtendedColorType::Rgb8, 3),
-        _ => (image::ExtendedColorType::L8, 1),
+    let color = match format {
+        PixelFormat::Rgb8 => image::ExtendedColorType::Rgb8,
+        _ => image::ExtendedColorType::L8,
     };
-    let row = header.width as usize * bytes_per_pixel;
-    let stride = header.stride_bytes as usize;
-    let packed: std::borrow::Cow<'_, [u8]> = if stride == row {
-        pixels.into()
-    } else {
-        pixels
-            .chunks(stride)
-            .flat_map(|r| &r[..row])
-            .copied()
-            .collect::<Vec<u8>>()
-            .into()
-    };
+    // The runtime delivers only frames whose payload their header describes.
+    let packed = header
+        .packed_rows(pixels)
+        .ok_or_else(|| ChannelError::Create {
+            topic: IMAGE_TOPIC,
+            reason: "a frame whose pixels do not fit its header".to_owned(),
+        })?;
     image::codecs::png::PngEncoder::new_with_quality(
         out,
         image::codecs::png::CompressionType::Fast,

@@ -18,21 +18,7 @@ pub fn image(header: &FrameHeader, pixels: &[u8], frame_id: &str) -> Option<Vec<
         PixelFormat::Bgr8 => "bgr8",
     };
     let row = header.width as usize * format.bytes_per_pixel();
-    let stride = header.stride_bytes as usize;
-    let height = header.height as usize;
-    if stride < row || pixels.len() < stride * height.saturating_sub(1) + row {
-        return None;
-    }
-    let packed: Vec<u8>;
-    let data = if stride == row {
-        &pixels[..row * height]
-    } else {
-        packed = (0..height)
-            .flat_map(|y| &pixels[y * stride..y * stride + row])
-            .copied()
-            .collect();
-        &packed
-    };
+    let data = header.packed_rows(pixels)?;
     Some(cdr::image(&cdr::Image {
         stamp_ns: header.capture_time_ns,
         frame_id,
@@ -40,7 +26,7 @@ pub fn image(header: &FrameHeader, pixels: &[u8], frame_id: &str) -> Option<Vec<
         height: header.height,
         encoding,
         step: u32::try_from(row).ok()?,
-        data,
+        data: &data,
     }))
 }
 

@@ -60,9 +60,9 @@ pub fn encode_jpeg(
     pixels: &[u8],
     quality: u8,
 ) -> Result<Vec<u8>, String> {
-    let (color, channels) = match PixelFormat::try_from(header.pixel_format) {
-        Ok(PixelFormat::Mono8) => (image::ExtendedColorType::L8, 1),
-        Ok(PixelFormat::Rgb8) => (image::ExtendedColorType::Rgb8, 3),
+    let color = match PixelFormat::try_from(header.pixel_format) {
+        Ok(PixelFormat::Mono8) => image::ExtendedColorType::L8,
+        Ok(PixelFormat::Rgb8) => image::ExtendedColorType::Rgb8,
         Ok(other) => {
             return Err(format!(
                 "{other:?} frames are not previewed (downsample to mono8 or rgb8)"
@@ -70,19 +70,15 @@ pub fn encode_jpeg(
         }
         Err(code) => return Err(format!("unknown pixel format code {}", code.0)),
     };
-    let (width, height) = (header.width as usize, header.height as usize);
-    let row = width * channels;
-    let stride = header.stride_bytes as usize;
-    if stride < row || pixels.len() < stride * height.saturating_sub(1) + row {
-        return Err(format!(
-            "a {width}x{height} frame with stride {stride} does not fit {} bytes",
+    let packed = header.packed_rows(pixels).ok_or_else(|| {
+        format!(
+            "a {}x{} frame with stride {} does not fit {} bytes",
+            header.width,
+            header.height,
+            header.stride_bytes,
             pixels.len()
-        ));
-    }
-    let packed: Vec<u8> = (0..height)
-        .flat_map(|y| &pixels[y * stride..y * stride + row])
-        .copied()
-        .collect();
+        )
+    })?;
     let mut jpeg = Vec::new();
     image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, quality)
         .encode(&packed, header.width, header.height, color)

@@ -121,9 +121,9 @@ impl Publisher {
 /// The ROS 2 node on the bridge's session.
 pub struct Ros2 {
     frame_id: String,
-    hfov_deg: Option<f64>,
     image: Publisher,
-    camera_info: Option<Publisher>,
+    /// The camera info's publisher and the field of view it describes, when `hfov_deg` is set.
+    camera_info: Option<(Publisher, f64)>,
     diagnostics: Publisher,
     pub(crate) service: Queryable<FifoChannelHandler<Query>>,
     pub(crate) service_key: String,
@@ -181,7 +181,10 @@ impl Ros2 {
         let image = publisher(&params.image_topic, &IMAGE, Qos::SensorData)?;
         let camera_info = params
             .hfov_deg
-            .map(|_| publisher(&params.camera_info_topic, &CAMERA_INFO, Qos::SensorData))
+            .map(|hfov| {
+                publisher(&params.camera_info_topic, &CAMERA_INFO, Qos::SensorData)
+                    .map(|info| (info, hfov))
+            })
             .transpose()?;
         let diagnostics = publisher(&params.diagnostics_topic, &DIAGNOSTIC_ARRAY, Qos::Reliable)?;
         let service = node
@@ -208,7 +211,6 @@ impl Ros2 {
         );
         Ok(Self {
             frame_id: params.frame_id.clone(),
-            hfov_deg: params.hfov_deg,
             image,
             camera_info,
             diagnostics,
@@ -231,8 +233,8 @@ impl Ros2 {
             return;
         };
         self.image.put(session, image);
-        if let (Some(info), Some(hfov)) = (&mut self.camera_info, self.hfov_deg) {
-            info.put(session, ros::camera_info(header, hfov, &self.frame_id));
+        if let Some((info, hfov)) = &mut self.camera_info {
+            info.put(session, ros::camera_info(header, *hfov, &self.frame_id));
         }
     }
 
