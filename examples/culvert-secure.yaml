@@ -32,7 +32,7 @@ nodes:
   - id: optimize
     operator: optimize
     params: { max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: 30, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000 }
-    inputs: { events: trigger/events, scores: trigger/scores, params: bridge/params }
+    inputs: { events: trigger/events, scores: trigger/scores, params: bridge/params, hold: spot/hold }
     outputs: [setpoints, optimum, status, robot]
   - id: actuate
     operator: actuate
@@ -44,7 +44,7 @@ nodes:
     # The same `zenoh:` as the bridge's: one session, which the sidecar connects to.
     params: { robot: spot, zenoh: { config: security/robot.json5 }, ack_timeout_ms: 2000 }
     inputs: { robot: optimize/robot }
-    outputs: [robot]
+    outputs: [robot, hold]
   - id: bridge
     operator: bridge/zenoh
     params: { robot: spot, zenoh: { config: security/robot.json5 } }

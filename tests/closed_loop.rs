@@ -29,7 +29,7 @@ const CAMERA: &str = "mode: lockstep, width: 320, height: 240, fps: 30, seed: 11
 fn start_sidecar(port: u16, log: &Path) -> Reaper {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut child = Command::new(root.join("hw-bridge/spot/sidecar"))
-        .args(["--backend", "sim", "--robot", "spot", "--no-scouting"])
+        .args(["--backend", "sim", "--robot", "spot"])
         .arg("--listen")
         .arg(format!("tcp/127.0.0.1:{port}"))
         .stdout(Stdio::piped())

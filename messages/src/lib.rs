@@ -234,11 +234,15 @@ pub struct Setpoint {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RobotAction {
+    /// Stand still: NightHawk asks for a hold on the robot.
     Pause = 1,
+    /// Walk on: NightHawk releases its hold.
     Resume = 2,
+    /// Keep NightHawk's hold: the episode is still alive (a hold not renewed expires).
+    Renew = 3,
 }
 
-code_enum!(RobotAction, Pause, Resume);
+code_enum!(RobotAction, Pause, Resume, Renew);
 
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default, JsonSchema)]
 #[repr(C)]
@@ -246,6 +250,72 @@ pub struct RobotCommand {
     pub seq: u64,
     /// A [`RobotAction`] code.
     pub action: u32,
+    /// Pause and renew: how long the hold must last from now unless renewed, milliseconds
+    /// (the robot side releases it itself when that passes). 0 on a resume.
+    pub expires_ms: u32,
+    /// The optimisation episode the hold belongs to.
+    pub episode: u64,
+}
+
+/// What happened to NightHawk's hold on the robot (robot/spot → optimize, report/foxglove).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HoldEvent {
+    /// The robot stands still for the episode.
+    Held = 1,
+    /// A human holds the lease or has paused the mission: no hold, the robot is theirs.
+    Unavailable = 2,
+    /// The robot side refused or never answered: the robot may still be walking.
+    Failed = 3,
+    /// NightHawk's release was carried out.
+    Released = 4,
+    /// The robot side released the hold itself at its deadline.
+    Expired = 5,
+    /// The operator intervened during the hold; NightHawk dropped it.
+    Operator = 6,
+    /// The robot side's state, restated (at least once a second while it is reachable).
+    State = 7,
+    /// No state from the robot side for longer than allowed: the link is down.
+    LinkLost = 8,
+}
+
+code_enum!(
+    HoldEvent,
+    Held,
+    Unavailable,
+    Failed,
+    Released,
+    Expired,
+    Operator,
+    State,
+    LinkLost
+);
+
+/// Who holds the robot still.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Holder {
+    None = 0,
+    #[serde(rename = "nighthawk")]
+    NightHawk = 1,
+    Operator = 2,
+}
+
+code_enum!(Holder, None, NightHawk, Operator);
+
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Default, JsonSchema)]
+#[repr(C)]
+pub struct HoldStatus {
+    /// The episode whose hold this concerns (0: none).
+    pub episode: u64,
+    /// A [`HoldEvent`] code.
+    pub event: u32,
+    /// A [`Holder`] code: who holds the robot now, as last reported.
+    pub holder: u32,
+    /// Until NightHawk's hold expires, seconds (NaN without one).
+    pub expires_in_s: f64,
+    /// 1 while the robot side reports an alarm (its text is on the robot state key).
+    pub alarm: u32,
     pub _reserved: u32,
 }
 
@@ -409,6 +479,7 @@ macro_rules! for_each_message {
             TriggerEvent,
             OptimizerStatus,
             RobotCommand,
+            HoldStatus,
             ParamUpdate,
             Motion
         );

@@ -119,6 +119,11 @@ impl Keys {
         format!("spot/{}/sim", self.robot)
     }
 
+    /// The sidecar's state of the robot's hold: who holds it, until when, how the last ended.
+    pub fn spot_state(&self) -> String {
+        format!("nighthawk/{}/spot/state", self.robot)
+    }
+
     /// The command a key names, if it is one of ours.
     pub fn parse_command(&self, key: &str) -> Option<Command> {
         let name = key.strip_prefix(&format!("nighthawk/{}/cmd/", self.robot))?;

@@ -99,7 +99,8 @@ pub fn access_control(keys: &Keys) -> Value {
     let status = vec![keys.status()];
     let commands = vec![keys.all_commands()];
     let spot_cmd = vec![keys.spot_cmd()];
-    let spot_in = vec![keys.spot_ack(), keys.spot_sim()];
+    let spot_in = vec![keys.spot_ack(), keys.spot_sim(), keys.spot_state()];
+    let spot_state = vec![keys.spot_state()];
     // ROS 2 (bridge/zenoh's `ros2:` with its default namespace /nighthawk, any domain): its
     // discovery tokens, its topics, and its optimize service.
     let ros2_discovery = vec![ROS2_LIVELINESS.to_owned()];
@@ -113,6 +114,14 @@ pub fn access_control(keys: &Keys) -> Value {
             &telemetry,
         ),
         rule("telemetry-deliver", &["put"], &["egress"], &telemetry),
+        // The sidecar's robot state, for anyone who watches the robot.
+        rule(
+            "robot-state-subscribe",
+            &["declare_subscriber"],
+            &["ingress"],
+            &spot_state,
+        ),
+        rule("robot-state-deliver", &["put"], &["egress"], &spot_state),
         rule("status-query", &["query"], &["ingress"], &status),
         rule(
             "status-answer",
@@ -182,9 +191,11 @@ pub fn access_control(keys: &Keys) -> Value {
         "policies": [
             { "id": "viewer", "subjects": ["viewer"],
               "rules": ["telemetry-subscribe", "telemetry-deliver", "status-query", "status-answer",
+                        "robot-state-subscribe", "robot-state-deliver",
                         "ros2-discover", "ros2-announce", "ros2-subscribe", "ros2-deliver"] },
             { "id": "operator", "subjects": ["operator"],
               "rules": ["telemetry-subscribe", "telemetry-deliver", "status-query", "status-answer",
+                        "robot-state-subscribe", "robot-state-deliver",
                         "command-send", "command-answer",
                         "ros2-discover", "ros2-announce", "ros2-subscribe", "ros2-deliver",
                         "ros2-call", "ros2-answer"] },
@@ -446,8 +457,19 @@ mod tests {
             .expect("rule");
         assert_eq!(
             spot_ack["key_exprs"],
-            json!(["spot/spot/ack", "spot/spot/sim"])
+            json!([
+                "spot/spot/ack",
+                "spot/spot/sim",
+                "nighthawk/spot/spot/state"
+            ])
         );
+        // Whoever may watch the robot sees who holds it.
+        for role in ["operator", "viewer"] {
+            assert!(
+                policy(role).contains(&"robot-state-subscribe".to_owned()),
+                "{role}"
+            );
+        }
         // Nobody may put spot/<robot>/cmd into the robot: only the robot sends it.
         assert!(!rules.iter().any(|r| r["flows"] == json!(["ingress"])
             && r["messages"].as_array().expect("m").contains(&json!("put"))

@@ -2,7 +2,7 @@
 //! (no value yet) travel as `null`, never as a number.
 
 use nighthawk_messages::{
-    OptimizerState, OptimizerStatus, ParamUpdate, RobotAction, Score, Setpoint,
+    Holder, OptimizerState, OptimizerStatus, ParamUpdate, RobotAction, Score, Setpoint,
 };
 use serde::{Deserialize, Serialize};
 
@@ -246,12 +246,38 @@ impl ParamsCommand {
     }
 }
 
-/// `spot/<robot>/cmd`: a request to the Spot sidecar.
+/// `spot/<robot>/cmd`: a request to the Spot sidecar about NightHawk's hold on the robot.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SpotRequest {
+    /// Increases with every request of one hold; an older one is stale and ignored.
     pub seq: u64,
     pub action: RobotAction,
+    /// The hold this concerns: unique per `nighthawk run` and episode, so a restarted graph's
+    /// holds are never confused with a dead one's.
+    pub hold_id: String,
+    /// Pause and renew: the sidecar releases the hold itself this long after it arrives, unless
+    /// renewed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub expires_in_s: Option<f64>,
     pub reason: String,
+}
+
+/// What the sidecar made of a request.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HoldOutcome {
+    /// The robot stands still under NightHawk's hold.
+    Held,
+    /// The hold's deadline moved.
+    Renewed,
+    /// The hold is over and the robot walks on (or was left to whoever else holds it).
+    Released,
+    /// A human holds the lease or has paused the mission: no hold.
+    Unavailable,
+    /// An old, repeated or reordered request, or one for a hold already released: ignored.
+    Stale,
+    /// The robot refused or the call failed.
+    Failed,
 }
 
 /// `spot/<robot>/ack`: the sidecar's answer.
@@ -263,6 +289,40 @@ pub struct SpotAck {
     pub ok: bool,
     #[serde(default)]
     pub detail: String,
+    #[serde(default)]
+    pub backend: String,
+    #[serde(default)]
+    pub hold_id: Option<String>,
+    /// null when the request could not be read.
+    #[serde(default)]
+    pub outcome: Option<HoldOutcome>,
+}
+
+/// Why the last hold ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReleaseReason {
+    /// NightHawk released it.
+    Resume,
+    /// Its deadline passed unrenewed; the sidecar released it.
+    Expired,
+    /// The operator intervened; NightHawk's hold was dropped, the robot left to them.
+    Operator,
+}
+
+/// `nighthawk/<robot>/spot/state`: the sidecar's view of who holds the robot, on every change
+/// and at least once a second.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SpotState {
+    pub hold: Holder,
+    pub hold_id: Option<String>,
+    pub expires_in_s: Option<f64>,
+    /// How the last hold (`released_id`) ended; null before any.
+    pub released: Option<ReleaseReason>,
+    #[serde(default)]
+    pub released_id: Option<String>,
+    /// A sentence for a human, or null.
+    pub alarm: Option<String>,
     #[serde(default)]
     pub backend: String,
 }

@@ -18,6 +18,16 @@ const SERVICE_PERIOD: Duration = Duration::from_millis(100);
 /// Below this the watchdog would trip between two frames of a healthy loop.
 const MIN_WATCHDOG: Duration = Duration::from_millis(10);
 
+/// The time-at-power limit: a 50 W COB LED in a closed pipe heats up with nothing to carry the
+/// heat away. After `after` above `above` without a break, the power is held at `to` until a
+/// setpoint at or below `to` comes (the firmware's LED_DERATE_* rule, in the driver too).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Derating {
+    pub above: f32,
+    pub after: Duration,
+    pub to: f32,
+}
+
 /// The limits a hardware driver enforces, whatever it is asked.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Safety {
@@ -27,6 +37,7 @@ pub struct Safety {
     pub safe_power: f32,
     /// Setpoints older than this put the LED at `safe_power`.
     pub watchdog: Duration,
+    pub derating: Option<Derating>,
 }
 
 impl Safety {
@@ -58,7 +69,34 @@ impl Safety {
             max_power,
             safe_power,
             watchdog,
+            derating: None,
         })
+    }
+
+    /// Adds the time-at-power limit: above `above` for `after_ms`, held at `to`.
+    pub fn with_derating(mut self, above: f32, after_ms: u64, to: f32) -> Result<Self, LedError> {
+        let ordered = self.safe_power <= to && to <= above && above <= 1.0;
+        if !(ordered && above.is_finite() && to.is_finite()) {
+            return Err(LedError::Config {
+                driver: "safety",
+                reason: format!(
+                    "derating needs safe_power ({}) ≤ derate_to_power ({to}) ≤ derate_above_power ({above}) ≤ 1",
+                    self.safe_power
+                ),
+            });
+        }
+        if after_ms == 0 {
+            return Err(LedError::Config {
+                driver: "safety",
+                reason: "derate_after_ms must be ≥ 1 (to switch derating off, set derate_above_power: 1.0)".to_owned(),
+            });
+        }
+        self.derating = Some(Derating {
+            above,
+            after: Duration::from_millis(after_ms),
+            to,
+        });
+        Ok(self)
     }
 
     /// `power` within [0, max_power]; a non-finite one becomes the safe level.
@@ -92,6 +130,48 @@ struct State<L> {
     /// or no setpoint came yet.
     tripped: bool,
     stop: bool,
+    /// Since when the power has been above the derating threshold without a break.
+    above_since: Option<Instant>,
+    /// Held at the derated level until a setpoint at or below it.
+    derated: bool,
+}
+
+impl<L> State<L> {
+    /// `power` after the time-at-power limit, at `now`.
+    fn derate(&mut self, power: f32, derating: Option<Derating>, now: Instant) -> f32 {
+        let Some(d) = derating else {
+            return power;
+        };
+        if self.derated {
+            if power <= d.to {
+                self.derated = false;
+                info!(
+                    power,
+                    "LED derating lifted by a setpoint at or below its level"
+                );
+                return power;
+            }
+            return d.to;
+        }
+        if power <= d.above {
+            self.above_since = None;
+            return power;
+        }
+        let since = *self.above_since.get_or_insert(now);
+        if now - since < d.after {
+            return power;
+        }
+        warn!(
+            above = d.above,
+            after_s = d.after.as_secs_f64(),
+            to = d.to,
+            "time-at-power limit: LED derated until a setpoint at or below {}",
+            d.to
+        );
+        self.derated = true;
+        self.above_since = None;
+        d.to
+    }
 }
 
 struct Shared<B: Backend> {
@@ -196,6 +276,8 @@ impl<B: Backend> Shared<B> {
             let deadline = state.updated + self.safety.watchdog;
             if !state.tripped && now >= deadline {
                 state.tripped = true;
+                // At the safe level the LED cools: the time above the threshold starts again.
+                state.above_since = None;
                 warn!(
                     driver = B::DRIVER,
                     "no setpoint for {} ms: LED to the safe level {}",
@@ -283,6 +365,8 @@ impl<B: Backend> Guarded<B> {
                 updated: Instant::now(),
                 tripped: true,
                 stop: false,
+                above_since: None,
+                derated: false,
             }),
             wake: Condvar::new(),
         });
@@ -307,8 +391,10 @@ impl<B: Backend> LedDriver for Guarded<B> {
     /// While the device is lost this returns [`LedError::Unavailable`] at once; the watchdog
     /// thread re-opens it and then applies the newest setpoint.
     fn set_power(&mut self, led_power: f32, frame_seq: u64) -> Result<f32, LedError> {
-        let power = self.shared.safety.clamp(led_power);
+        let clamped = self.shared.safety.clamp(led_power);
         let mut state = self.shared.lock();
+        let now = Instant::now();
+        let power = state.derate(clamped, self.shared.safety.derating, now);
         state.power = power;
         state.frame_seq = frame_seq;
         state.updated = Instant::now();
@@ -356,5 +442,69 @@ mod tests {
         assert!(message(Safety::new(1.5, 0.0, 1000)).contains("max_power 1.5"));
         assert!(message(Safety::new(0.5, 0.7, 1000)).contains("safe_power 0.7"));
         assert!(message(Safety::new(1.0, 0.0, 0)).contains("cannot be switched off"));
+        let safety = Safety::new(1.0, 0.2, 1000).expect("limits");
+        assert!(message(safety.with_derating(0.8, 60_000, 0.1))
+            .contains("safe_power (0.2) ≤ derate_to_power (0.1)"));
+        assert!(message(safety.with_derating(0.5, 60_000, 0.6)).contains("≤ derate_above_power"));
+        assert!(message(safety.with_derating(0.8, 0, 0.5)).contains("derate_after_ms"));
+    }
+
+    #[test]
+    fn time_above_the_threshold_derates_until_a_low_setpoint() {
+        let d = Some(Derating {
+            above: 0.8,
+            after: Duration::from_secs(60),
+            to: 0.5,
+        });
+        let t0 = Instant::now();
+        let at = |s: u64| t0 + Duration::from_secs(s);
+        let mut state = State::<()> {
+            connection: Connection::Down(Lost {
+                reason: String::new(),
+                retry_at: t0,
+                backoff: FIRST_RETRY,
+            }),
+            power: 0.0,
+            frame_seq: 0,
+            updated: t0,
+            tripped: false,
+            stop: false,
+            above_since: None,
+            derated: false,
+        };
+        assert_eq!(state.derate(1.0, d, at(0)), 1.0);
+        assert_eq!(state.derate(0.9, d, at(59)), 0.9, "still within the time");
+        assert_eq!(state.derate(1.0, d, at(60)), 0.5, "60 s above 0.8: derated");
+        assert_eq!(
+            state.derate(1.0, d, at(200)),
+            0.5,
+            "a high setpoint does not lift it"
+        );
+        assert_eq!(
+            state.derate(0.7, d, at(201)),
+            0.5,
+            "nor one between the levels"
+        );
+        assert_eq!(
+            state.derate(0.5, d, at(202)),
+            0.5,
+            "one at the derated level does"
+        );
+        assert_eq!(
+            state.derate(1.0, d, at(203)),
+            1.0,
+            "and the clock starts again"
+        );
+        assert_eq!(
+            state.derate(0.8, d, at(250)),
+            0.8,
+            "a dip to the threshold restarts it"
+        );
+        assert_eq!(state.derate(1.0, d, at(300)), 1.0);
+        assert_eq!(
+            state.derate(1.0, None, at(10_000)),
+            1.0,
+            "no derating configured"
+        );
     }
 }

@@ -11,7 +11,7 @@ import threading
 import zenoh
 
 from .backends import Backend, SimBackend
-from .sidecar import Keys, Sidecar, json_publisher, zenoh_config
+from .sidecar import Keys, Sidecar, exposures, json_publisher, zenoh_config
 
 log = logging.getLogger("nighthawk_spot")
 
@@ -40,7 +40,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         metavar="ENDPOINT",
         help="zenoh endpoint to listen on; repeatable",
     )
-    parser.add_argument("--no-scouting", action="store_true", help="turn zenoh's multicast scouting off")
+    parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="serve even on a plain (unauthenticated) endpoint off loopback; without it such an endpoint "
+        "needs --zenoh-config with mutual TLS",
+    )
     parser.add_argument(
         "--zenoh-config",
         metavar="FILE",
@@ -49,11 +54,16 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     )
     parser.add_argument("--hostname", help="robot address (sdk backend)")
     parser.add_argument(
-        "--lease",
-        choices=["acquire", "take"],
-        default="acquire",
-        help="sdk backend: acquire the body lease (fails while another client holds it) "
-        "or take it from that client (default: acquire)",
+        "--max-hold-s",
+        type=float,
+        default=120.0,
+        help="the longest a hold may last from its newest request, whatever the request asks (default: 120)",
+    )
+    parser.add_argument(
+        "--rpc-timeout-s",
+        type=float,
+        default=5.0,
+        help="bound on every call to the robot (default: 5)",
     )
     parser.add_argument(
         "--heartbeat-s",
@@ -64,8 +74,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.backend == "sdk" and not args.hostname:
         parser.error("--backend sdk needs --hostname")
-    if args.heartbeat_s <= 0:
-        parser.error("--heartbeat-s must be > 0")
+    for name in ("heartbeat_s", "max_hold_s", "rpc_timeout_s"):
+        if not getattr(args, name) > 0:
+            parser.error(f"--{name.replace('_', '-')} must be > 0")
     try:
         args.keys = Keys.for_robot(args.robot)
     except ValueError as err:
@@ -82,7 +93,7 @@ def sdk_backend(args: argparse.Namespace) -> Backend:
             "install bosdyn-client and bosdyn-mission: .venv/bin/pip install -r tools/requirements.txt"
         )
     try:
-        return sdk.connect(args.hostname, take_lease=args.lease == "take", heartbeat_s=args.heartbeat_s)
+        return sdk.connect(args.hostname, heartbeat_s=args.heartbeat_s, rpc_timeout_s=args.rpc_timeout_s)
     except sdk.SdkSetupError as err:
         sys.exit(f"error: {err}")
 
@@ -97,11 +108,25 @@ def main(argv: list[str] | None = None) -> None:
     for signum in (signal.SIGTERM, signal.SIGINT):
         signal.signal(signum, lambda *_: stop.set())
 
+    connect = args.connect or ([] if args.zenoh_config else [DEFAULT_CONNECT])
+    try:
+        conf = zenoh_config(connect, args.listen, args.zenoh_config)
+    except zenoh.ZError as err:
+        sys.exit(f"error: cannot read the zenoh config: {err}")
+    exposed = exposures(conf)
+    if exposed and not args.insecure:
+        sys.exit(
+            "error: refusing to serve robot commands through " + ", ".join(exposed) + ": anyone on the "
+            "network could pause the robot or forge its state. Use mutual TLS (`nighthawk security init "
+            f"security --robot {args.robot}`, then --zenoh-config security/sidecar.json5), loopback "
+            "endpoints only, or --insecure on a network you trust"
+        )
+    for exposure in exposed:
+        log.warning("--insecure: serving through %s", exposure)
     # The robot first: a sidecar that says `ready` can serve requests.
     robot = sdk_backend(args) if args.backend == "sdk" else None
     try:
-        connect = args.connect or ([] if args.zenoh_config else [DEFAULT_CONNECT])
-        session = zenoh.open(zenoh_config(connect, args.listen, not args.no_scouting, args.zenoh_config))
+        session = zenoh.open(conf)
     except zenoh.ZError as err:
         if robot is not None:
             robot.close()
@@ -109,7 +134,8 @@ def main(argv: list[str] | None = None) -> None:
     backend = robot or SimBackend(json_publisher(session), args.keys.sim)
     try:
         log.info("serving %s with the %s backend", args.keys.cmd, backend.name)
-        Sidecar(session, args.keys, backend).serve(stop, lambda: print("ready", flush=True))
+        sidecar = Sidecar(session, args.keys, backend, max_hold_s=args.max_hold_s, rpc_timeout_s=args.rpc_timeout_s)
+        sidecar.serve(stop, lambda: print("ready", flush=True))
     finally:
         backend.close()
         session.close()

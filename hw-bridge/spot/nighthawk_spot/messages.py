@@ -9,16 +9,51 @@ from dataclasses import dataclass
 
 class Action(enum.Enum):
     PAUSE = "pause"
+    RENEW = "renew"
     RESUME = "resume"
+
+
+class Outcome(enum.Enum):
+    """What the sidecar made of a request (the ack's `outcome`)."""
+
+    HELD = "held"
+    RENEWED = "renewed"
+    RELEASED = "released"
+    UNAVAILABLE = "unavailable"
+    STALE = "stale"
+    FAILED = "failed"
+
+
+class Holder(enum.Enum):
+    NONE = "none"
+    NIGHTHAWK = "nighthawk"
+    OPERATOR = "operator"
+
+
+class Release(enum.Enum):
+    """How a hold ended."""
+
+    RESUME = "resume"
+    EXPIRED = "expired"
+    OPERATOR = "operator"
+
+
+# A hold id is printable and short: it is logged and goes back out in every state message.
+_HOLD_ID_MAX = 128
 
 
 @dataclass(frozen=True)
 class Request:
-    """A request from the graph, read from `spot/<robot>/cmd`."""
+    """A request from the graph, read from `spot/<robot>/cmd`: about NightHawk's hold `hold_id`.
+
+    `expires_in_s` (pause, renew): the hold ends this long after the request arrives unless renewed.
+    """
 
     seq: int
     action: Action
     reason: str
+    hold_id: str
+    expires_in_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -34,6 +69,8 @@ class Ack:
     ok: bool
     detail: str
     backend: str
+    hold_id: str | None = None
+    outcome: Outcome | None = None
 
     def to_json(self) -> bytes:
         return json.dumps(
@@ -42,6 +79,34 @@ class Ack:
                 "action": self.action.value if self.action else None,
                 "ok": self.ok,
                 "detail": self.detail,
+                "backend": self.backend,
+                "hold_id": self.hold_id,
+                "outcome": self.outcome.value if self.outcome else None,
+            }
+        ).encode()
+
+
+@dataclass(frozen=True)
+class State:
+    """`nighthawk/<robot>/spot/state`: who holds the robot, until when, how the last hold ended."""
+
+    hold: Holder
+    hold_id: str | None
+    expires_in_s: float | None
+    released: Release | None
+    released_id: str | None
+    alarm: str | None
+    backend: str
+
+    def to_json(self) -> bytes:
+        return json.dumps(
+            {
+                "hold": self.hold.value,
+                "hold_id": self.hold_id,
+                "expires_in_s": None if self.expires_in_s is None else round(self.expires_in_s, 3),
+                "released": self.released.value if self.released else None,
+                "released_id": self.released_id,
+                "alarm": self.alarm,
                 "backend": self.backend,
             }
         ).encode()
@@ -110,4 +175,16 @@ def parse_request(payload: bytes) -> Request:
     reason = message.get("reason", "")
     if not isinstance(reason, str):
         raise MalformedRequest(f"reason must be a string, got {reason!r}", seq=seq, action=action)
-    return Request(seq=seq, action=action, reason=reason)
+    hold_id = message.get("hold_id")
+    if not (isinstance(hold_id, str) and 0 < len(hold_id) <= _HOLD_ID_MAX and hold_id.isprintable()):
+        raise MalformedRequest(
+            f"hold_id must be 1-{_HOLD_ID_MAX} printable characters, got {hold_id!r}", seq=seq, action=action
+        )
+    expires = message.get("expires_in_s")
+    if action is Action.RESUME:
+        expires = None
+    elif isinstance(expires, bool) or not isinstance(expires, (int, float)) or not 0 < expires < float("inf"):
+        raise MalformedRequest(
+            f"{action.value} needs expires_in_s, a number of seconds > 0, got {expires!r}", seq=seq, action=action
+        )
+    return Request(seq=seq, action=action, reason=reason, hold_id=hold_id, expires_in_s=expires and float(expires))

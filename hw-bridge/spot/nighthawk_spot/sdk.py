@@ -15,13 +15,14 @@ from typing import Any, Callable
 
 import bosdyn.client
 import bosdyn.client.lease
+from bosdyn.api import robot_state_pb2
 from bosdyn.api.mission import mission_pb2
 from bosdyn.client.lease import Lease, LeaseClient, LeaseKeepAlive
 from bosdyn.client.robot_command import RobotCommandBuilder, RobotCommandClient
+from bosdyn.client.robot_state import RobotStateClient
 from bosdyn.mission.client import MissionClient
 
 from .backends import Outcome
-from .messages import Action, Request
 
 log = logging.getLogger(__name__)
 
@@ -39,30 +40,41 @@ def status_name(status: int) -> str:
 
 
 class BodyLease:
-    """The body lease, obtained on first use (not at start-up) and kept alive until close().
+    """The body lease, acquired on first use (not at start-up) and kept alive until close().
 
-    Obtaining it lazily matters: while an Autowalk mission plays, its lease holder (the tablet, or
-    whoever started it) owns the body lease, and taking it then would cut the mission off. Pausing a
-    running mission needs no lease; only the stop command and PlayMission do.
+    It is never *taken*: Boston Dynamics' lease guidance reserves TakeLease for a human, and a
+    lease someone else holds means the robot is theirs (`owner()` says who, and the hold keeper
+    answers `unavailable`). Acquiring lazily matters too: pausing a running mission needs no lease;
+    only the stop command and PlayMission do.
     """
 
-    def __init__(self, lease_client: Any, take: bool, keepalive_factory: Callable[..., Any] = LeaseKeepAlive):
+    def __init__(self, lease_client: Any, keepalive_factory: Callable[..., Any] = LeaseKeepAlive,
+                 rpc_timeout_s: float = 5.0):
         self._client = lease_client
-        self._take = take
         self._keepalive_factory = keepalive_factory
         self._keepalive: Any = None
+        self._timeout_s = rpc_timeout_s
+
+    def owner(self) -> str | None:
+        """Who other than this sidecar holds the body lease, or None (free, stale, or ours)."""
+        for resource in self._client.list_leases(timeout=self._timeout_s):
+            if resource.resource != "body" or resource.is_stale:
+                continue
+            name = resource.lease_owner.client_name
+            if name and not name.startswith(CLIENT_NAME):
+                user = resource.lease_owner.user_name
+                return f"{name}" + (f" (user {user})" if user else "")
+        return None
 
     def advance(self) -> Lease:
-        """A fresh sub-sequence of our body lease for one command, obtaining the lease if we lack it."""
+        """A fresh sub-sequence of our body lease for one command, acquiring the lease if we lack it
+        (this fails while anyone else holds it: it is never taken)."""
         wallet = self._client.lease_wallet
         try:
             wallet.get_lease()
         except bosdyn.client.lease.Error:
             # Not held yet, or taken from us since (the wallet learns that from lease-use results).
-            if self._take:
-                self._client.take()
-            else:
-                self._client.acquire()
+            self._client.acquire(timeout=self._timeout_s)
         if self._keepalive is None:
             self._keepalive = self._keepalive_factory(self._client, return_at_exit=True)
         return wallet.advance()
@@ -123,6 +135,7 @@ class SdkBackend:
         command_client: Any,
         time_sync: Any,
         lease: Any,
+        robot_state: Any,
         heartbeat_s: float = 1.0,
         clock: Callable[[], float] = time.time,
     ):
@@ -132,16 +145,44 @@ class SdkBackend:
         self._command = command_client
         self._time_sync = time_sync
         self._lease = lease
+        self._robot_state = robot_state
         self._heartbeat_s = heartbeat_s
         self._horizon_s = PAUSE_HORIZON_BEATS * heartbeat_s
         self._clock = clock
         self._paused_by = _PausedBy.NOTHING
         self._heartbeat: _Heartbeat | None = None
 
-    def handle(self, request: Request) -> Outcome:
-        if request.action is Action.PAUSE:
-            return self._pause()
+    def pause(self) -> Outcome:
+        return self._pause()
+
+    def resume(self) -> Outcome:
         return self._resume()
+
+    def operator(self) -> str | None:
+        owner = self._lease.owner()
+        if owner:
+            return f"the body lease is held by {owner}"
+        status = self._mission.get_state().status
+        if status == State.STATUS_PAUSED and self._paused_by is not _PausedBy.MISSION:
+            return "the mission was paused by someone other than this sidecar (the operator)"
+        if status == State.STATUS_RUNNING and self._paused_by is _PausedBy.MISSION:
+            return "the mission was played again by someone other than this sidecar (the operator)"
+        return None
+
+    def release_blocker(self) -> str | None:
+        state = self._robot_state.get_robot_state()
+        engaged = [e.name for e in state.estop_states if e.state == robot_state_pb2.EstopState.STATE_ESTOPPED]
+        if engaged:
+            return f"E-Stop engaged ({', '.join(engaged)})"
+        power = state.power_state.motor_power_state
+        if power != robot_state_pb2.PowerState.MOTOR_POWER_STATE_ON:
+            return f"motor power is {robot_state_pb2.PowerState.MotorPowerState.Name(power)}"
+        critical = [
+            f.name for f in state.system_fault_state.faults if f.severity == robot_state_pb2.SystemFault.SEVERITY_CRITICAL
+        ]
+        if critical:
+            return f"critical fault ({', '.join(critical)})"
+        return None
 
     def close(self) -> None:
         # Without the heartbeat the mission pauses itself within one horizon; the lease goes back.
@@ -216,7 +257,7 @@ class SdkSetupError(RuntimeError):
     """The robot cannot be used: missing credentials, unreachable, login refused, no time sync."""
 
 
-def connect(hostname: str, take_lease: bool, heartbeat_s: float) -> SdkBackend:
+def connect(hostname: str, heartbeat_s: float, rpc_timeout_s: float) -> SdkBackend:
     """Logs in to the robot at `hostname` (credentials from BOSDYN_CLIENT_USERNAME/PASSWORD) and
     builds the backend on the SDK's own clients."""
     username = os.environ.get("BOSDYN_CLIENT_USERNAME")
@@ -232,6 +273,7 @@ def connect(hostname: str, take_lease: bool, heartbeat_s: float) -> SdkBackend:
         mission_client = robot.ensure_client(MissionClient.default_service_name)
         command_client = robot.ensure_client(RobotCommandClient.default_service_name)
         lease_client = robot.ensure_client(LeaseClient.default_service_name)
+        state_client = robot.ensure_client(RobotStateClient.default_service_name)
     except Exception as err:
         raise SdkSetupError(
             f"cannot connect to the robot at {hostname}: {type(err).__name__}: {err}"
@@ -240,6 +282,7 @@ def connect(hostname: str, take_lease: bool, heartbeat_s: float) -> SdkBackend:
         mission_client,
         command_client,
         robot.time_sync,
-        BodyLease(lease_client, take=take_lease),
+        BodyLease(lease_client, rpc_timeout_s=rpc_timeout_s),
+        state_client,
         heartbeat_s=heartbeat_s,
     )

@@ -18,104 +18,19 @@ from bosdyn.client.time_sync import TimedOutError
 from bosdyn.mission.client import MissionClient, NoMissionError, NoMissionPlayingError
 from bosdyn.util import RobotTimeConverter
 
-from nighthawk_spot.messages import Action, Request
-from nighthawk_spot.sdk import PAUSE_HORIZON_BEATS, BodyLease, SdkBackend
-from nighthawk_spot.sidecar import Keys, Sidecar
-
-State = mission_pb2.State
-BEAT_S = 0.05
-
-
-def body_lease(*sequence: int) -> Lease:
-    return Lease(lease_pb2.Lease(resource="body", epoch="test-epoch", sequence=list(sequence)))
-
-
-class FakeMission:
-    """MissionClient's get_state / pause_mission / play_mission, with a mission that obeys them."""
-
-    def __init__(self, status=State.STATUS_RUNNING):
-        self.status = status
-        self.operator_paused = False  # as if paused from the tablet: PlayMission no longer moves it
-        self.lock = threading.Lock()
-        self.pauses = 0
-        self.plays: list[tuple[float, float, list]] = []  # (local time of the call, pause_time, leases)
-        self.errors: dict[str, list[Exception]] = {}
-
-    def _raise_queued(self, method):
-        queued = self.errors.get(method)
-        if queued:
-            raise queued.pop(0)
-
-    def get_state(self):
-        self._raise_queued("get_state")
-        return State(status=State.STATUS_PAUSED if self.operator_paused else self.status, mission_id=17)
-
-    def pause_mission(self):
-        self._raise_queued("pause_mission")
-        self.pauses += 1
-        self.status = State.STATUS_PAUSED
-
-    def play_mission(self, pause_time_secs, leases=()):
-        self._raise_queued("play_mission")
-        with self.lock:
-            self.plays.append((time.time(), pause_time_secs, list(leases)))
-        self.status = State.STATUS_RUNNING
-
-    def play_count(self) -> int:
-        with self.lock:
-            return len(self.plays)
-
-
-class FakeCommand:
-    def __init__(self):
-        self.commands = []
-        self.error: Exception | None = None
-
-    def robot_command(self, command, lease=None):
-        if self.error:
-            raise self.error
-        self.commands.append((command, lease))
-        return 1
-
-
-class FakeTimeSync:
-    def __init__(self, error: Exception | None = None):
-        self.error = error
-        self.waits = 0
-
-    def wait_for_sync(self, timeout_sec=3.0):
-        if self.error:
-            raise self.error
-        self.waits += 1
-
-
-class FakeLease:
-    def __init__(self):
-        self.issued = 0
-        self.closed = False
-
-    def advance(self) -> Lease:
-        self.issued += 1
-        return body_lease(1, self.issued)
-
-    def close(self):
-        self.closed = True
-
-
-class Robot:
-    def __init__(self, status=State.STATUS_RUNNING, time_sync=None):
-        self.mission = FakeMission(status)
-        self.command = FakeCommand()
-        self.time_sync = time_sync or FakeTimeSync()
-        self.lease = FakeLease()
-        self.backend = SdkBackend(self.mission, self.command, self.time_sync, self.lease, heartbeat_s=BEAT_S)
-        self.sidecar = Sidecar(session=object(), keys=Keys.for_robot("spot"), backend=self.backend)
-        self.seq = 0
-
-    def send(self, action: Action):
-        self.seq += 1
-        return self.sidecar.process(f'{{"seq": {self.seq}, "action": "{action.value}"}}'.encode())
-
+from nighthawk_spot.messages import Action
+from nighthawk_spot.sdk import CLIENT_NAME, PAUSE_HORIZON_BEATS, BodyLease, SdkBackend
+from spot_fakes import (
+    BEAT_S,
+    FakeCommand,
+    FakeLease,
+    FakeMission,
+    FakeRobotState,
+    FakeTimeSync,
+    Robot,
+    State,
+    body_lease,
+)
 
 @pytest.fixture
 def robot():
@@ -288,25 +203,29 @@ def test_close_stops_the_heartbeat_and_returns_the_lease(robot):
 
 def test_heartbeat_must_be_positive():
     with pytest.raises(ValueError):
-        SdkBackend(FakeMission(), FakeCommand(), FakeTimeSync(), FakeLease(), heartbeat_s=0)
+        SdkBackend(FakeMission(), FakeCommand(), FakeTimeSync(), FakeLease(), FakeRobotState(), heartbeat_s=0)
 
 
 class FakeLeaseClient:
-    """LeaseClient's take/acquire, filling a real LeaseWallet the way the SDK's client does."""
+    """LeaseClient's take/acquire/list_leases, filling a real LeaseWallet the way the SDK's client does."""
 
     def __init__(self):
         self.lease_wallet = LeaseWallet()
         self.calls: list[str] = []
+        self.owner = lease_pb2.LeaseOwner()
 
     def _grant(self, how: str):
         self.calls.append(how)
         self.lease_wallet.add(body_lease(len(self.calls)))
 
-    def take(self):
+    def take(self, timeout=None):
         self._grant("take")
 
-    def acquire(self):
+    def acquire(self, timeout=None):
         self._grant("acquire")
+
+    def list_leases(self, timeout=None):
+        return [lease_pb2.LeaseResource(resource="body", lease_owner=self.owner)]
 
 
 class FakeKeepAlive:
@@ -321,15 +240,14 @@ class FakeKeepAlive:
         self.shut_down = True
 
 
-@pytest.mark.parametrize("take", [True, False])
-def test_body_lease_is_obtained_once_kept_alive_and_returned(take):
+def test_body_lease_is_acquired_once_never_taken_kept_alive_and_returned():
     FakeKeepAlive.made = []
     client = FakeLeaseClient()
-    lease = BodyLease(client, take=take, keepalive_factory=FakeKeepAlive)
-    assert client.calls == [] and FakeKeepAlive.made == []  # nothing is taken before it is needed
+    lease = BodyLease(client, keepalive_factory=FakeKeepAlive)
+    assert client.calls == [] and FakeKeepAlive.made == []  # nothing is acquired before it is needed
 
     first, second = lease.advance(), lease.advance()
-    assert client.calls == ["take" if take else "acquire"]
+    assert client.calls == ["acquire"]
     assert second.compare(first) == Lease.CompareResult.NEWER
     [keepalive] = FakeKeepAlive.made
     assert keepalive.return_at_exit
@@ -341,6 +259,17 @@ def test_body_lease_is_obtained_once_kept_alive_and_returned(take):
 
     lease.close()
     assert keepalive.shut_down
+    assert "take" not in client.calls
+
+
+def test_body_lease_names_another_owner_and_not_itself():
+    client = FakeLeaseClient()
+    lease = BodyLease(client)
+    assert lease.owner() is None
+    client.owner.CopyFrom(lease_pb2.LeaseOwner(client_name=f"{CLIENT_NAME}:host:42"))
+    assert lease.owner() is None
+    client.owner.CopyFrom(lease_pb2.LeaseOwner(client_name="tablet:ipad", user_name="operator"))
+    assert lease.owner() == "tablet:ipad (user operator)"
 
 
 def ok_header():
@@ -410,12 +339,13 @@ def sdk_clients(mission_status, skew_s=0.0):
 
 def test_real_mission_client_gets_pause_time_in_robot_time():
     mission, command = sdk_clients(State.STATUS_RUNNING, skew_s=50.0)
-    backend = SdkBackend(mission, command, FakeTimeSync(), FakeLease(), heartbeat_s=1.0, clock=lambda: 1000.0)
+    backend = SdkBackend(
+        mission, command, FakeTimeSync(), FakeLease(), FakeRobotState(), heartbeat_s=1.0, clock=lambda: 1000.0
+    )
     try:
-        request = Request(1, Action.PAUSE, "")
-        assert backend.handle(request).ok
+        assert backend.pause().ok
         assert len(mission._stub.PauseMission.requests) == 1
-        assert backend.handle(Request(2, Action.RESUME, "")).ok
+        assert backend.resume().ok
     finally:
         backend.close()
     [play] = mission._stub.PlayMission.requests
@@ -426,8 +356,8 @@ def test_real_mission_client_gets_pause_time_in_robot_time():
 
 def test_real_command_client_sends_the_stop_command_with_our_lease():
     mission, command = sdk_clients(State.STATUS_NONE)
-    backend = SdkBackend(mission, command, FakeTimeSync(), FakeLease())
-    assert backend.handle(Request(1, Action.PAUSE, "")).ok
+    backend = SdkBackend(mission, command, FakeTimeSync(), FakeLease(), FakeRobotState())
+    assert backend.pause().ok
     [sent] = command._stub.RobotCommand.requests
     assert sent.command == RobotCommandBuilder.stop_command()
     assert sent.lease == body_lease(1, 1).lease_proto

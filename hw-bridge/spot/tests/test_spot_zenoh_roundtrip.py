@@ -36,18 +36,24 @@ class Graph:
     def __init__(self, robot: str):
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.keys = Keys.for_robot(robot)
-        self.session = zenoh.open(zenoh_config(connect=[], listen=[self.endpoint], scouting=False))
+        self.session = zenoh.open(zenoh_config(connect=[], listen=[self.endpoint]))
         self.acks: queue.Queue[dict] = queue.Queue()
         self.sims: queue.Queue[dict] = queue.Queue()
+        self._sim_seen = 0
         self._subscribers = [
             self.session.declare_subscriber(
                 self.keys.ack, lambda s: self.acks.put(json.loads(s.payload.to_string()))
             ),
-            self.session.declare_subscriber(
-                self.keys.sim, lambda s: self.sims.put(json.loads(s.payload.to_string()))
-            ),
+            self.session.declare_subscriber(self.keys.sim, self._on_sim),
         ]
         self.cmd = self.session.declare_publisher(self.keys.cmd)
+
+    def _on_sim(self, sample):
+        # As robot/spot does: the sidecar restates its last command, a seq seen is no news.
+        command = json.loads(sample.payload.to_string())
+        if command["seq"] > self._sim_seen:
+            self._sim_seen = command["seq"]
+            self.sims.put(command)
 
     def wait_for_sidecar(self):
         """Returns once requests reach the sidecar and its acks reach us.
@@ -96,7 +102,7 @@ def graph():
 
 @pytest.fixture
 def sidecar(graph):
-    session = zenoh.open(zenoh_config(connect=[graph.endpoint], listen=[], scouting=False))
+    session = zenoh.open(zenoh_config(connect=[graph.endpoint], listen=[]))
     stop, ready = threading.Event(), threading.Event()
     backend = SimBackend(json_publisher(session), graph.keys.sim)
     thread = threading.Thread(target=Sidecar(session, graph.keys, backend).serve, args=(stop, ready.set))
@@ -110,25 +116,28 @@ def sidecar(graph):
 
 
 def test_pause_request_reaches_the_sim_and_is_acked(graph, sidecar):
-    graph.put({"seq": 1, "action": "pause", "reason": "utility collapsed"})
+    graph.put({"seq": 1, "action": "pause", "hold_id": "run-1", "expires_in_s": 30, "reason": "utility collapsed"})
     assert next_message(graph.sims) == {"seq": 1, "action": "pause"}
     assert graph.next_ack() == {
         "seq": 1,
         "action": "pause",
         "ok": True,
-        "detail": f"sent pause to the simulated robot on {graph.keys.sim}",
+        "detail": f"sent pause to the simulated robot on {graph.keys.sim}; held for 30 s",
         "backend": "sim",
+        "hold_id": "run-1",
+        "outcome": "held",
     }
-    graph.put({"seq": 2, "action": "resume", "reason": "episode done"})
+    graph.put({"seq": 2, "action": "resume", "hold_id": "run-1", "reason": "episode done"})
     assert next_message(graph.sims) == {"seq": 2, "action": "resume"}
-    assert graph.next_ack()["seq"] == 2
+    ack = graph.next_ack()
+    assert (ack["seq"], ack["outcome"]) == (2, "released")
 
 
 def test_garbage_is_refused_and_serving_goes_on(graph, sidecar):
     graph.put(b"\x00\xff not even text")
     graph.put(b'{"action": "pause"}')
     graph.put({"seq": 7, "action": "sit"})
-    graph.put({"seq": 8, "action": "resume"})
+    graph.put({"seq": 8, "action": "pause", "hold_id": "run-1", "expires_in_s": 5})
 
     # Requests are served in order; the first two had no seq to ack.
     refused = graph.next_ack()
@@ -136,7 +145,7 @@ def test_garbage_is_refused_and_serving_goes_on(graph, sidecar):
     assert "unknown action 'sit'" in refused["detail"]
     served = graph.next_ack()
     assert (served["seq"], served["ok"]) == (8, True)
-    assert next_message(graph.sims) == {"seq": 8, "action": "resume"}
+    assert next_message(graph.sims) == {"seq": 1, "action": "pause"}
     assert graph.sims.empty()
     assert sidecar.is_alive()
 
@@ -150,7 +159,7 @@ def read_line(stream, timeout_s: float) -> str:
 def test_sidecar_executable_serves_and_stops_on_sigterm(graph):
     robot = graph.keys.cmd.split("/")[1]
     process = subprocess.Popen(
-        [str(SIDECAR), "--backend", "sim", "--robot", robot, "--connect", graph.endpoint, "--no-scouting"],
+        [str(SIDECAR), "--backend", "sim", "--robot", robot, "--connect", graph.endpoint],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -159,16 +168,18 @@ def test_sidecar_executable_serves_and_stops_on_sigterm(graph):
     try:
         assert read_line(process.stdout, 2 * TIMEOUT_S) == "ready\n"
         graph.wait_for_sidecar()
-        graph.put({"seq": 1, "action": "pause", "reason": "from a test"})
+        graph.put({"seq": 1, "action": "pause", "hold_id": "run-1", "expires_in_s": 30, "reason": "from a test"})
         assert graph.next_ack()["ok"] is True
         assert next_message(graph.sims) == {"seq": 1, "action": "pause"}
         process.send_signal(signal.SIGTERM)
         assert process.wait(TIMEOUT_S) == 0
+        # The hold it still had is released on the way out, not left to its deadline.
+        assert next_message(graph.sims) == {"seq": 2, "action": "resume"}
     finally:
         if process.poll() is None:
             process.kill()
             process.wait()
     log = process.stderr.read()
-    assert "request seq=1 pause (reason: from a test)" in log
+    assert "request seq=1 pause hold run-1 (reason: from a test)" in log
     assert "ack seq=1 ok=True" in log
     assert log.rstrip().endswith("stopped")

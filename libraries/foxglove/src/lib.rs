@@ -10,6 +10,7 @@
 //! | `setpoints`| `/nighthawk/setpoint` | `nighthawk.Setpoint`            | json     |
 //! | `events`   | `/nighthawk/trigger`  | `nighthawk.TriggerEvent`        | json     |
 //! | `robot`    | `/nighthawk/robot`    | `nighthawk.RobotCommand`        | json     |
+//! | `hold`     | `/nighthawk/hold`     | `nighthawk.HoldStatus`          | json     |
 //! | `motion`   | `/nighthawk/motion`   | `nighthawk.Motion`              | json     |
 //!
 //! Log times come from the frame headers: a frame's `capture_time_ns`, a score's or motion
@@ -24,8 +25,8 @@ use foxglove::messages::{CompressedImage, RawImage, Timestamp};
 use foxglove::{Channel, ChannelBuilder, Context, RawChannel, Schema};
 use nighthawk_messages::recording::{HEADER_TOPIC, IMAGE_TOPIC};
 use nighthawk_messages::{
-    FrameHeader, Message, MessageKind, Motion, OptimizerStatus, PixelFormat, RobotCommand, Score,
-    Setpoint, TriggerEvent,
+    FrameHeader, HoldStatus, Message, MessageKind, Motion, OptimizerStatus, PixelFormat,
+    RobotCommand, Score, Setpoint, TriggerEvent,
 };
 use nighthawk_runtime::{Frame, InputData, PortDecl};
 use schemars::JsonSchema;
@@ -80,7 +81,12 @@ pub const INPUTS: &[PortDecl] = &[
         "LED power, exposure and gain asked for",
     ),
     PortDecl::optional("events", MessageKind::TriggerEvent, "trigger events"),
-    PortDecl::optional("robot", MessageKind::RobotCommand, "pause / resume"),
+    PortDecl::optional("robot", MessageKind::RobotCommand, "pause / renew / resume"),
+    PortDecl::optional(
+        "hold",
+        MessageKind::HoldStatus,
+        "who holds the robot, the hold's fate and the alarm (robot/spot's `hold`)",
+    ),
     PortDecl::optional("motion", MessageKind::Motion, "the camera's motion"),
 ];
 
@@ -189,6 +195,7 @@ pub struct Channels {
     setpoint: JsonChannel,
     trigger: JsonChannel,
     robot: JsonChannel,
+    hold: JsonChannel,
     motion: JsonChannel,
     clock: LogClock,
     last_frame_seq: Option<u64>,
@@ -235,6 +242,11 @@ impl Channels {
                 context,
                 "/nighthawk/robot",
                 "nighthawk.RobotCommand",
+            )?,
+            hold: JsonChannel::new::<HoldStatus>(
+                context,
+                "/nighthawk/hold",
+                "nighthawk.HoldStatus",
             )?,
             motion: JsonChannel::new::<Motion>(context, "/nighthawk/motion", "nighthawk.Motion")?,
             clock: LogClock::default(),
@@ -334,6 +346,7 @@ impl Channels {
             ("robot", Message::RobotCommand(command)) => {
                 self.robot.log(&command, self.clock.latest())
             }
+            ("hold", Message::HoldStatus(status)) => self.hold.log(&status, self.clock.latest()),
             ("motion", Message::Motion(motion)) => {
                 let time = self.clock.at(motion.capture_time_ns);
                 self.motion.log(&motion, time)

@@ -147,6 +147,9 @@ pub struct SimConfig {
     /// the far opening (0), as `masks/<seq>.png` beside the frames, listed in the trace's `mask`
     /// column.
     pub record_masks: bool,
+    /// Fault injection (tests/faults): the camera goes silent after this many frames, as a camera
+    /// whose cable came out does, while the rest of the graph runs on. Omitted: never.
+    pub stop_after_frames: Option<u64>,
 }
 
 impl Default for SimConfig {
@@ -206,6 +209,7 @@ impl Default for SimConfig {
             trace: None,
             record_frames: None,
             record_masks: false,
+            stop_after_frames: None,
         }
     }
 }

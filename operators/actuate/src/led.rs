@@ -67,6 +67,14 @@ pub struct LedParams {
     pub safe_power: f32,
     /// Hardware drivers: the LED goes to `safe_power` after this long without a setpoint, ms.
     pub watchdog_ms: u64,
+    /// Hardware drivers, the time-at-power limit: after `derate_after_ms` above this power
+    /// without a break, the power is held at `derate_to_power` until a setpoint at or below it.
+    /// The defaults (0.8, 60 s, 0.5) are the reference firmware's, and are assumptions: a COB
+    /// datasheet rates a case temperature, not a time (hw-bridge/led/firmware/README.md).
+    /// 1.0 switches it off.
+    pub derate_above_power: f32,
+    pub derate_after_ms: u64,
+    pub derate_to_power: f32,
     /// serial: the microcontroller's tty, e.g. /dev/ttyACM0 (a /dev/serial/by-id/ link keeps its
     /// name when the device is re-plugged).
     pub device: Option<PathBuf>,
@@ -98,6 +106,9 @@ impl Default for LedParams {
             max_power: 1.0,
             safe_power: 0.0,
             watchdog_ms: 1000,
+            derate_above_power: 0.8,
+            derate_after_ms: 60_000,
+            derate_to_power: 0.5,
             device: None,
             baud: None,
             chip: None,
@@ -120,8 +131,15 @@ fn guarded<B: Backend>(
     backend: Result<B, LedError>,
     params: &LedParams,
 ) -> Result<Box<dyn LedDriver>, OperatorError> {
-    let safety =
-        Safety::new(params.max_power, params.safe_power, params.watchdog_ms).map_err(config)?;
+    let safety = Safety::new(params.max_power, params.safe_power, params.watchdog_ms)
+        .and_then(|s| {
+            s.with_derating(
+                params.derate_above_power,
+                params.derate_after_ms,
+                params.derate_to_power,
+            )
+        })
+        .map_err(config)?;
     Ok(Box::new(
         Guarded::new(backend.map_err(config)?, safety).map_err(config)?,
     ))

@@ -13,7 +13,7 @@ use nighthawk_zenoh::ZenohParams;
 
 use crate::BridgeError;
 use nighthawk_zenoh::wire::{
-    OptimumTelemetry, RobotTelemetry, ScoreTelemetry, SetpointTelemetry, StateTelemetry,
+    OptimumTelemetry, RobotTelemetry, ScoreTelemetry, SetpointTelemetry, SpotState, StateTelemetry,
 };
 
 /// The session a laptop reaches a graph with: its own Zenoh config (an operator's or viewer's
@@ -44,6 +44,8 @@ pub struct MonitorState {
     pub optimum: Option<OptimumTelemetry>,
     pub setpoint: Option<SetpointTelemetry>,
     pub robot: Option<RobotTelemetry>,
+    /// The Spot sidecar's robot state (`nighthawk/<robot>/spot/state`).
+    pub spot: Option<SpotState>,
     pub previews: u64,
     pub samples: u64,
 }
@@ -73,6 +75,13 @@ impl MonitorState {
             Ok(value) => value,
             Err(e) => return serde_json::json!({ "key": key, "error": e.to_string() }),
         };
+        if key.ends_with("/spot/state") {
+            keep_newest(&mut self.spot, &value);
+            if let Some(alarm) = self.spot.as_ref().and_then(|s| s.alarm.as_ref()) {
+                tracing::error!("robot alarm: {alarm}");
+            }
+            return serde_json::json!({ "key": key, "payload": value });
+        }
         match topic {
             Some(Telemetry::Score) => keep_newest(&mut self.score, &value),
             Some(Telemetry::State) => keep_newest(&mut self.state, &value),
@@ -126,6 +135,7 @@ impl MonitorState {
             let verb = match robot.action {
                 RobotAction::Pause => "paused",
                 RobotAction::Resume => "walking",
+                RobotAction::Renew => "paused (renewed)",
             };
             let ack = match robot.acknowledged {
                 Some(true) => "",
@@ -133,6 +143,19 @@ impl MonitorState {
                 None => " (waiting for ack)",
             };
             line.push_str(&format!(" | robot {verb}{ack}"));
+        }
+        if let Some(spot) = &self.spot {
+            let hold = serde_json::to_value(spot.hold)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned))
+                .unwrap_or_default();
+            line.push_str(&format!(" | hold {hold}"));
+            if let Some(left) = spot.expires_in_s {
+                line.push_str(&format!(" ({left:.1} s left)"));
+            }
+            if let Some(alarm) = &spot.alarm {
+                line.push_str(&format!(" | ALARM: {alarm}"));
+            }
         }
         line
     }
@@ -156,10 +179,23 @@ pub fn run_monitor(
 ) -> Result<MonitorState, BridgeError> {
     let keys = Keys::new(&options.robot)?;
     let session = options.session.open()?;
-    let subscriber = session
-        .declare_subscriber(keys.all_telemetry())
-        .wait()
-        .map_err(|e| BridgeError::Session(format!("subscribe to {}: {e}", keys.all_telemetry())))?;
+    // Telemetry and the robot state, into one queue in arrival order.
+    let (tx, rx) = std::sync::mpsc::channel::<(String, Vec<u8>)>();
+    let mut subscribers = Vec::new();
+    for key in [keys.all_telemetry(), keys.spot_state()] {
+        let tx = tx.clone();
+        let subscriber = session
+            .declare_subscriber(&key)
+            .callback(move |sample| {
+                let _ = tx.send((
+                    sample.key_expr().as_str().to_owned(),
+                    sample.payload().to_bytes().into_owned(),
+                ));
+            })
+            .wait()
+            .map_err(|e| BridgeError::Session(format!("subscribe to {key}: {e}")))?;
+        subscribers.push(subscriber);
+    }
     let started = Instant::now();
     let mut state = MonitorState::default();
     let io = |e: std::io::Error| BridgeError::Output(e.to_string());
@@ -177,12 +213,14 @@ pub fn run_monitor(
         {
             break;
         }
-        let sample = subscriber
-            .recv_timeout(Duration::from_millis(100))
-            .map_err(|e| BridgeError::Session(e.to_string()))?;
-        let Some(sample) = sample else { continue };
-        let key = sample.key_expr().as_str().to_owned();
-        let json = state.update(&key, &sample.payload().to_bytes());
+        let (key, payload) = match rx.recv_timeout(Duration::from_millis(100)) {
+            Ok(sample) => sample,
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                return Err(BridgeError::Session("the subscriptions closed".to_owned()))
+            }
+        };
+        let json = state.update(&key, &payload);
         if options.json {
             writeln!(out, "{json}").map_err(io)?;
         } else {
@@ -193,6 +231,7 @@ pub fn run_monitor(
     if !options.json {
         writeln!(out).map_err(io)?;
     }
+    drop(subscribers);
     let _ = session.close().wait();
     Ok(state)
 }

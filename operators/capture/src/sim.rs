@@ -37,6 +37,16 @@ impl SimCamera {
         if self.finished {
             return Ok(());
         }
+        if let Some(limit) = self.sim.config().stop_after_frames {
+            if self.sim.frames_rendered() >= limit {
+                warn!(
+                    frames = limit,
+                    "stop_after_frames: the camera goes silent (fault injection)"
+                );
+                self.finished = true;
+                return Ok(());
+            }
+        }
         if self.sim.mission_over() {
             self.finished = true;
             info!(
@@ -298,6 +308,8 @@ impl Operator for SimCamera {
                 match RobotAction::try_from(command.action) {
                     Ok(RobotAction::Pause) => self.sim.set_paused(true),
                     Ok(RobotAction::Resume) => self.sim.set_paused(false),
+                    // The simulated robot has no deadline of its own to extend.
+                    Ok(RobotAction::Renew) => {}
                     Err(code) => warn!(code, "ignoring an unknown robot action"),
                 }
                 Ok(())

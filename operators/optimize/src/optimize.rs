@@ -4,13 +4,23 @@
 //! until frames *report those settings in their header*, skips `settle_frames`, averages
 //! `frames_per_eval` scores and tells the optimiser. At the end it applies the best setting,
 //! publishes the optimum and resumes the robot. If the settings never show up within
-//! `timeout_frames` frames it aborts, restores the last good setting and resumes. Every score
+//! `timeout_frames` frames it aborts, restores the last good setting and resumes.
+//!
+//! An episode also ends on wall-clock time: past `budget_s`, after `no_frames_ms` without a
+//! score (a camera that stopped), when the robot side reports the hold failed, expired or taken
+//! over by the operator, on an internal error and when the graph stops. Each abort applies the
+//! fallback setting and releases the hold, so a NightHawk failure leaves a lit image and a
+//! walking robot. With the `hold` input wired (robot/spot), candidates are only tried once the
+//! robot side confirms the robot stands still; a robot its operator holds is optimised on
+//! walking frames or skipped (`when_unavailable`). Every score
 //! it receives is answered with a setpoint (the current one when nothing changes), which is the
 //! clock a lockstep simulator advances on; real drivers treat a repeated setpoint as a no-op.
 
+use std::time::{Duration, Instant};
+
 use nighthawk_messages::{
-    MessageKind, Motion, OptimizerState, OptimizerStatus, ParamUpdate, RobotAction, RobotCommand,
-    Score, Setpoint, TriggerEvent,
+    HoldEvent, HoldStatus, MessageKind, Motion, OptimizerState, OptimizerStatus, ParamUpdate,
+    RobotAction, RobotCommand, Score, Setpoint, TriggerEvent,
 };
 use nighthawk_runtime::{
     expect_message, Context, Event, Operator, OperatorError, Output, PortDecl,
@@ -32,6 +42,24 @@ pub enum AcquisitionName {
     Lcb,
 }
 
+/// What an episode does when the robot's operator holds the robot (`hold` input: unavailable).
+#[derive(Debug, Clone, Copy, Deserialize, JsonSchema, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum WhenUnavailable {
+    /// Evaluate the candidates on walking frames, as `pause_robot: false` does.
+    Walk,
+    /// No episode: keep the setting.
+    Skip,
+}
+
+/// The setting an aborted episode applies.
+#[derive(Debug, Clone, Copy, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct FallbackSetting {
+    pub led_power: f64,
+    pub exposure_us: f64,
+}
+
 #[derive(Debug, Clone, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct EpisodeParams {
@@ -45,6 +73,20 @@ pub struct EpisodeParams {
     pub frames_per_eval: u32,
     /// Frames to wait for a setting to show up before aborting the episode.
     pub timeout_frames: u32,
+    /// Wall-clock budget of one episode, seconds; past it the episode is aborted.
+    pub budget_s: f64,
+    /// An episode that gets no score for this long is aborted (the camera stopped), ms.
+    pub no_frames_ms: u64,
+    /// The robot-side hold's deadline is the budget plus this margin, seconds: the robot walks
+    /// again by then even if this process dies.
+    pub hold_margin_s: f64,
+    /// How often a running episode renews its hold, ms.
+    pub renew_ms: u64,
+    /// walk or skip, when the robot side answers that the operator holds the robot.
+    pub when_unavailable: WhenUnavailable,
+    /// Setting an aborted episode applies; omitted: the last setting that scored well (the last
+    /// optimum, or the initial setting before any).
+    pub fallback: Option<FallbackSetting>,
     /// LED power range, fraction of maximum.
     pub led_power: [f64; 2],
     /// Exposure range, microseconds; the upper end is also bounded by the frame rate.
@@ -95,6 +137,12 @@ impl Default for EpisodeParams {
             settle_frames: 1,
             frames_per_eval: 1,
             timeout_frames: 30,
+            budget_s: 30.0,
+            no_frames_ms: 2000,
+            hold_margin_s: 5.0,
+            renew_ms: 1000,
+            when_unavailable: WhenUnavailable::Walk,
+            fallback: None,
             led_power: [0.0, 1.0],
             exposure_us: [100.0, 30_000.0],
             fps: 30.0,
@@ -197,6 +245,13 @@ struct Episode {
     evaluation: Evaluation,
     frames: u32,
     last: Option<(Point, f64)>,
+    started: Instant,
+    last_score: Instant,
+    last_renewal: Instant,
+    /// Paused mode with robot/spot wired: no candidate goes out before the hold is confirmed.
+    awaiting_hold: bool,
+    /// The robot walks during this episode (its operator holds it): scores carry their blur.
+    walking: bool,
 }
 
 pub struct EpisodeDriver {
@@ -212,6 +267,9 @@ pub struct EpisodeDriver {
     episode: Option<Episode>,
     episodes: u64,
     seq: u64,
+    /// robot/spot reports the hold's fate (`hold` input).
+    hold_wired: bool,
+    last_frame_seq: u64,
 }
 
 impl EpisodeDriver {
@@ -234,15 +292,30 @@ impl EpisodeDriver {
         Ok(())
     }
 
-    fn robot(&self, action: RobotAction) -> Result<(), OperatorError> {
+    /// Pause, renew or resume episode `episode`'s hold; pause and renew carry how long the hold
+    /// must last: the rest of the budget plus the margin.
+    fn robot(
+        &self,
+        action: RobotAction,
+        episode: u64,
+        started: Instant,
+    ) -> Result<(), OperatorError> {
         if !self.params.pause_robot {
             return Ok(());
         }
+        let left_s = (self.params.budget_s - started.elapsed().as_secs_f64()).max(0.0);
+        let expires_ms = match action {
+            RobotAction::Resume => 0,
+            RobotAction::Pause | RobotAction::Renew => {
+                ((left_s + self.params.hold_margin_s) * 1000.0).min(f64::from(u32::MAX)) as u32
+            }
+        };
         if let Some(output) = &self.robot {
             output.send(RobotCommand {
                 seq: self.seq,
                 action: action as u32,
-                _reserved: 0,
+                expires_ms,
+                episode,
             })?;
         }
         Ok(())
@@ -331,13 +404,19 @@ impl EpisodeDriver {
             episode = number,
             noise_sigma, "optimisation episode started"
         );
-        self.robot(RobotAction::Pause)?;
+        let now = Instant::now();
+        self.robot(RobotAction::Pause, number, now)?;
         self.episode = Some(Episode {
             number,
             optimizer,
             evaluation: Evaluation::new(point, self.params.settle_frames),
             frames: 0,
             last: None,
+            started: now,
+            last_score: now,
+            last_renewal: now,
+            awaiting_hold: self.params.pause_robot && self.hold_wired,
+            walking: !self.params.pause_robot,
         });
         self.publish_status(OptimizerState::Optimizing)
     }
@@ -380,16 +459,32 @@ impl EpisodeDriver {
                 OptimizerState::Normal
             }
             Some(reason) => {
-                warn!(
-                    episode = self.episodes,
-                    "episode aborted: {reason}; restoring the last good setting"
-                );
+                match self.params.fallback {
+                    Some(fallback) => {
+                        warn!(
+                            episode = self.episodes,
+                            "episode aborted: {reason}; applying the fallback setting"
+                        );
+                        self.current = Point {
+                            led_power: fallback.led_power,
+                            exposure_us: fallback.exposure_us,
+                            gain_db: self.current.gain_db,
+                        };
+                        self.best_value = f64::NAN;
+                    }
+                    None => warn!(
+                        episode = self.episodes,
+                        "episode aborted: {reason}; restoring the last good setting"
+                    ),
+                }
                 OptimizerState::Aborted
             }
         };
         let message = self.status_message(state);
         // Resume before the setpoint: a lockstep camera renders its next frame on the setpoint.
-        self.robot(RobotAction::Resume)?;
+        if let Some(episode) = &self.episode {
+            self.robot(RobotAction::Resume, episode.number, episode.started)?;
+        }
         let current = self.current;
         self.send_setpoint(current, frame_seq)?;
         if let Some(output) = &self.optimum {
@@ -418,6 +513,13 @@ impl EpisodeDriver {
             return self.send_setpoint(current, score.frame_seq);
         };
         episode.frames += 1;
+        episode.last_score = Instant::now();
+        if episode.awaiting_hold {
+            // The robot may still be walking: no candidate until the hold is confirmed.
+            let current = self.current;
+            return self.send_setpoint(current, score.frame_seq);
+        }
+        let walking = episode.walking;
         let evaluation = &mut episode.evaluation;
         if !header_matches(&score, &evaluation.point, gain_fixed) {
             evaluation.frames_waited += 1;
@@ -444,8 +546,8 @@ impl EpisodeDriver {
         let raw = evaluation.values.iter().sum::<f64>() / evaluation.values.len() as f64;
         let point = evaluation.point;
         let value = match &self.motion {
-            Some(motion) => raw * motion.retained(point.exposure_us),
-            None => raw,
+            Some(motion) if !walking => raw * motion.retained(point.exposure_us),
+            _ => raw,
         };
         episode
             .optimizer
@@ -471,6 +573,93 @@ impl EpisodeDriver {
     }
 }
 
+impl EpisodeDriver {
+    /// The wall clock: the budget, a camera gone quiet, and the hold's renewal.
+    fn on_timer(&mut self) -> Result<(), OperatorError> {
+        let Some(episode) = &mut self.episode else {
+            return Ok(());
+        };
+        let now = Instant::now();
+        let elapsed = now - episode.started;
+        if elapsed.as_secs_f64() > self.params.budget_s {
+            let reason = format!(
+                "over its wall-clock budget of {} s ({} frames, {} evaluations)",
+                self.params.budget_s,
+                episode.frames,
+                episode.optimizer.observations().len()
+            );
+            return self.finish(self.last_frame_seq, Some(reason));
+        }
+        let quiet = now - episode.last_score;
+        if quiet > Duration::from_millis(self.params.no_frames_ms) {
+            let reason = format!(
+                "no score for {} ms: the camera (or the scorer) stopped",
+                quiet.as_millis()
+            );
+            return self.finish(self.last_frame_seq, Some(reason));
+        }
+        if now - episode.last_renewal >= Duration::from_millis(self.params.renew_ms) {
+            episode.last_renewal = now;
+            let (number, started) = (episode.number, episode.started);
+            self.robot(RobotAction::Renew, number, started)?;
+        }
+        Ok(())
+    }
+
+    /// robot/spot's word on the hold of the running episode.
+    fn on_hold(&mut self, status: &HoldStatus) -> Result<(), OperatorError> {
+        let Some(episode) = &mut self.episode else {
+            return Ok(());
+        };
+        if status.episode != episode.number {
+            return Ok(());
+        }
+        let number = episode.number;
+        match HoldEvent::try_from(status.event) {
+            Ok(HoldEvent::Held) if episode.awaiting_hold => {
+                episode.awaiting_hold = false;
+                info!(
+                    episode = number,
+                    "the robot stands still: evaluating candidates"
+                );
+                Ok(())
+            }
+            Ok(HoldEvent::Unavailable) => match self.params.when_unavailable {
+                WhenUnavailable::Walk => {
+                    episode.awaiting_hold = false;
+                    episode.walking = true;
+                    warn!(
+                        episode = number,
+                        "the robot is its operator's: evaluating on walking frames"
+                    );
+                    Ok(())
+                }
+                WhenUnavailable::Skip => self.finish(
+                    self.last_frame_seq,
+                    Some(
+                        "skipped: the robot is its operator's (when_unavailable: skip)".to_owned(),
+                    ),
+                ),
+            },
+            Ok(
+                event @ (HoldEvent::Failed
+                | HoldEvent::Expired
+                | HoldEvent::Operator
+                | HoldEvent::LinkLost),
+            ) => {
+                let why = match event {
+                    HoldEvent::Failed => "the robot side refused the hold or did not answer: the robot may be walking",
+                    HoldEvent::Expired => "the robot side released the hold at its deadline",
+                    HoldEvent::Operator => "the operator took the robot over",
+                    _ => "the link to the robot side is down",
+                };
+                self.finish(self.last_frame_seq, Some(why.to_owned()))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
 impl Operator for EpisodeDriver {
     const NAME: &'static str = "optimize";
     const DOC: &'static str = "Episode driver: on a trigger, pauses the robot, runs Bayesian optimisation of LED power and exposure on live frames, applies the best and resumes.";
@@ -492,6 +681,11 @@ impl Operator for EpisodeDriver {
             "params",
             MessageKind::ParamUpdate,
             "run-time change of max_evaluations (from the next episode on)",
+        ),
+        PortDecl::optional(
+            "hold",
+            MessageKind::HoldStatus,
+            "the robot side's word on the hold (robot/spot's `hold`): candidates wait for it",
         ),
     ];
     const OUTPUTS: &'static [PortDecl] = &[
@@ -540,6 +734,26 @@ impl Operator for EpisodeDriver {
                 params.early_stop_noise_sigmas
             )));
         }
+        let budget_ok = params.budget_s.is_finite() && params.budget_s > 0.0;
+        let margin_ok = params.hold_margin_s.is_finite() && params.hold_margin_s >= 0.0;
+        if !budget_ok || !margin_ok || params.no_frames_ms == 0 || params.renew_ms == 0 {
+            return Err(OperatorError::Config(format!(
+                "budget_s {} must be > 0, hold_margin_s {} ≥ 0, no_frames_ms and renew_ms ≥ 1",
+                params.budget_s, params.hold_margin_s
+            )));
+        }
+        if let Some(fallback) = &params.fallback {
+            let led = space.led_power();
+            let exposure = space.exposure_us();
+            if !(led.min..=led.max).contains(&fallback.led_power)
+                || !(exposure.min..=exposure.max).contains(&fallback.exposure_us)
+            {
+                return Err(OperatorError::Config(format!(
+                    "fallback LED {} / exposure {} µs lies outside the search space (LED {}–{}, exposure {}–{} µs)",
+                    fallback.led_power, fallback.exposure_us, led.min, led.max, exposure.min, exposure.max
+                )));
+            }
+        }
         if params.frames_per_eval == 0 {
             return Err(OperatorError::Config(
                 "frames_per_eval must be ≥ 1".to_owned(),
@@ -580,6 +794,8 @@ impl Operator for EpisodeDriver {
                 .gain_db()
                 .map(|gain| params.gain_db_fixed.clamp(gain.min, gain.max)),
         };
+        // The wall clock of episodes (budget, a quiet camera, renewals); idle between them.
+        ctx.set_timer(Some(Duration::from_millis(100)));
         Ok(Self {
             setpoints: ctx.output::<Output<Setpoint>>("setpoints")?,
             optimum: ctx.output::<Output<OptimizerStatus>>("optimum")?,
@@ -593,6 +809,8 @@ impl Operator for EpisodeDriver {
             episode: None,
             episodes: 0,
             seq: 0,
+            hold_wired: ctx.is_wired("hold"),
+            last_frame_seq: 0,
         })
     }
 
@@ -615,8 +833,32 @@ impl Operator for EpisodeDriver {
                 data,
             } => {
                 let score = expect_message::<Score>("scores", data)?;
-                self.on_score(score)
+                self.last_frame_seq = score.frame_seq;
+                let result = self.on_score(score);
+                if let (Err(error), Some(_)) = (&result, &self.episode) {
+                    // The error stops this node; the robot must not stay parked behind it.
+                    let reason = format!("internal error: {error}");
+                    if let Err(also) = self.finish(self.last_frame_seq, Some(reason)) {
+                        warn!("could not abort the episode cleanly: {also}");
+                    }
+                }
+                result
             }
+            Event::Input {
+                input: "hold",
+                data,
+            } => {
+                let status = expect_message::<HoldStatus>("hold", data)?;
+                self.on_hold(&status)
+            }
+            Event::Timer => self.on_timer(),
+            Event::Stop => match self.episode {
+                Some(_) => self.finish(
+                    self.last_frame_seq,
+                    Some("the graph is stopping".to_owned()),
+                ),
+                None => Ok(()),
+            },
             Event::Input {
                 input: "motion",
                 data,

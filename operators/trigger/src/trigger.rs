@@ -56,6 +56,10 @@ pub struct TriggerParams {
     pub noise_sigmas: f64,
     /// Frames the noise estimate looks back over.
     pub noise_window: u32,
+    /// Wall-clock time to wait for the optimum (or abort) answering a fired event, ms; after
+    /// it the trigger re-arms. An optimiser that restarted mid-episode never answers, and
+    /// without this no episode would start again. Longer than the optimiser's `budget_s`.
+    pub episode_timeout_ms: u64,
 }
 
 impl Default for TriggerParams {
@@ -71,6 +75,7 @@ impl Default for TriggerParams {
             reference_frames: 5,
             noise_sigmas: 0.0,
             noise_window: 30,
+            episode_timeout_ms: 40_000,
         }
     }
 }
@@ -103,6 +108,9 @@ impl TriggerParams {
                 "epsilon, epsilon_rel and noise_sigmas are all 0: the trigger could never fire; set one"
                     .to_owned(),
             );
+        }
+        if self.episode_timeout_ms == 0 {
+            return Err("episode_timeout_ms must be ≥ 1".to_owned());
         }
         if self.consecutive == 0 {
             return Err("consecutive must be ≥ 1".to_owned());
@@ -306,6 +314,19 @@ impl TriggerLogic {
         }
     }
 
+    /// Waiting for the episode a fired event asked for.
+    pub fn is_waiting(&self) -> bool {
+        self.waiting_for_episode
+    }
+
+    /// The answer to the fired event never came (the optimiser restarted): re-arm as after an
+    /// abort.
+    pub fn stop_waiting(&mut self, latest_seq: u64) {
+        self.waiting_for_episode = false;
+        self.streak = 0;
+        self.quiet_until_seq = latest_seq + self.params.cooldown_frames;
+    }
+
     /// An explicit request; ignored while an episode is already running.
     pub fn on_command(&mut self) -> Option<TriggerReason> {
         if self.waiting_for_episode {
@@ -324,11 +345,33 @@ pub struct Trigger {
     seq: u64,
     latest_frame: u64,
     latest_value: f64,
+    /// When the event now waited for was fired.
+    fired_at: Option<std::time::Instant>,
 }
 
 impl Trigger {
+    /// Re-arms once the fired event has gone unanswered for `episode_timeout_ms`.
+    fn check_wait(&mut self) {
+        if !self.logic.is_waiting() {
+            self.fired_at = None;
+            return;
+        }
+        let timeout = std::time::Duration::from_millis(self.logic.params().episode_timeout_ms);
+        let fired_at = *self.fired_at.get_or_insert_with(std::time::Instant::now);
+        if fired_at.elapsed() >= timeout {
+            warn!(
+                event = self.seq,
+                timeout_ms = timeout.as_millis() as u64,
+                "no optimum or abort answered the last event (did the optimiser restart?): re-arming"
+            );
+            self.logic.stop_waiting(self.latest_frame);
+            self.fired_at = None;
+        }
+    }
+
     fn fire(&mut self, reason: TriggerReason) -> Result<(), OperatorError> {
         self.seq += 1;
+        self.fired_at = Some(std::time::Instant::now());
         info!(?reason, score = self.latest_value, optimum = ?self.logic.optimum(), "trigger fired");
         if let Some(events) = &self.events {
             events.send(TriggerEvent {
@@ -390,6 +433,7 @@ impl Operator for Trigger {
             seq: 0,
             latest_frame: 0,
             latest_value: f64::NAN,
+            fired_at: None,
         })
     }
 
@@ -402,6 +446,7 @@ impl Operator for Trigger {
                 let score = expect_message::<Score>("scores", data)?;
                 self.latest_frame = score.frame_seq;
                 self.latest_value = score.value;
+                self.check_wait();
                 if let Some(reason) = self.logic.on_score(score.frame_seq, score.value) {
                     self.fire(reason)?;
                 }
