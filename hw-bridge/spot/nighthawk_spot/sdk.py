@@ -171,7 +171,7 @@ class SdkBackend:
 
     def release_blocker(self) -> str | None:
         state = self._robot_state.get_robot_state()
-        engaged = [e.name for e in state.estop_states if e.state == robot_state_pb2.EstopState.STATE_ESTOPPED]
+        engaged = [e.name for e in state.estop_states if e.state == robot_state_pb2.EStopState.STATE_ESTOPPED]
         if engaged:
             return f"E-Stop engaged ({', '.join(engaged)})"
         power = state.power_state.motor_power_state

@@ -28,6 +28,7 @@ _POLL_S = 0.1
 _TICK_S = 0.05
 _STATE_EVERY_S = 0.5
 INBOX_CAPACITY = 64
+_RECONNECT = {"period_init_ms": 250, "period_max_ms": 2000, "period_increase_factor": 2}
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,9 @@ def zenoh_config(connect: list[str], listen: list[str], config_file: str | None 
         conf.insert_json5("listen/endpoints", json.dumps(listen))
     # Scouting would open a session with any peer on the LAN that answers.
     conf.insert_json5("scouting/multicast/enabled", "false")
+    # A link to the graph that drops during a hold must come back within seconds, not after
+    # zenoh's backoff has grown: the state that reconciles both sides travels on it.
+    conf.insert_json5("connect/retry", json.dumps(_RECONNECT))
     return conf
 
 

@@ -105,7 +105,7 @@ class FakeRobotState:
         self.critical_faults: list[str] = []
 
     def get_robot_state(self, timeout=None):
-        estop = robot_state_pb2.EstopState
+        estop = robot_state_pb2.EStopState
         return robot_state_pb2.RobotState(
             estop_states=[estop(name=n, state=estop.STATE_ESTOPPED) for n in self.estopped]
             + [estop(name="software", state=estop.STATE_NOT_ESTOPPED)],
