@@ -33,8 +33,7 @@ NIGHTHAWK = ROOT / "target" / "debug" / "nighthawk"
 JSON_TOPICS = {"/camera/header": "nighthawk.FrameHeader", "/nighthawk/score": "nighthawk.Score",
                "/nighthawk/status": "nighthawk.OptimizerStatus", "/nighthawk/optimum": "nighthawk.OptimizerStatus",
                "/nighthawk/setpoint": "nighthawk.Setpoint", "/nighthawk/trigger": "nighthawk.TriggerEvent",
-               "/nighthawk/robot": "nighthawk.RobotCommand", "/nighthawk/hold": "nighthawk.HoldStatus",
-               "/nighthawk/motion": "nighthawk.Motion"}
+               "/nighthawk/robot": "nighthawk.RobotCommand", "/nighthawk/motion": "nighthawk.Motion"}
 
 CAMERA = ("mode: lockstep, width: 160, height: 120, fps: 30, seed: 3, pipe_length_m: {length}, start_before_m: 0.2, "
           "end_after_m: 0.2, exposure_us: 2000")
