@@ -315,4 +315,29 @@ mod tests {
             "garbage keeps the last score"
         );
     }
+
+    #[test]
+    fn the_line_shows_who_holds_the_robot_and_the_alarm() {
+        let mut state = MonitorState::default();
+        state.update(
+            "nighthawk/spot/spot/state",
+            br#"{"hold":"nighthawk","hold_id":"a-1-e1","expires_in_s":12.34,"released":null,
+                "released_id":null,"alarm":null,"backend":"sdk"}"#,
+        );
+        assert!(
+            state.line().contains("hold nighthawk (12.3 s left)"),
+            "{}",
+            state.line()
+        );
+        state.update(
+            "nighthawk/spot/spot/state",
+            br#"{"hold":"none","hold_id":null,"expires_in_s":null,"released":"expired",
+                "released_id":"a-1-e1","alarm":"hold a-1-e1 expired","backend":"sdk"}"#,
+        );
+        let line = state.line();
+        assert!(
+            line.contains("hold none | ALARM: hold a-1-e1 expired"),
+            "{line}"
+        );
+    }
 }
