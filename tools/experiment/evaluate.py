@@ -55,10 +55,12 @@ STATES = ("NORMAL", "OPTIMIZING", "ABORTED")
 # Study name -> (folder, title, what position_m means there).
 STUDIES = {"sim": ("sweep", "simulator sweep", "positions"), "real": ("real", "real images", "scenes")}
 
-# The paper's culvert results; its l̄ is one number per configuration, from its own tracker.
+# The paper's culvert results; its l̄ is one number per configuration, from its own tracker. Its
+# 14.98 ms is AE & P=0's ("despite a standard exposure time (Δt = 14.98 ms)", of auto-exposure
+# without the LED, in its results section); it gives no Δt for AE & P=1.
 PAPER = {
-    "ae-p0": {"label": "AE & P=0", "mean_track_length": 2.33, "mean_led_power": 0.0},
-    "ae-p1": {"label": "AE & P=1", "mean_track_length": 4.70, "mean_exposure_ms": 14.98, "mean_led_power": 1.0},
+    "ae-p0": {"label": "AE & P=0", "mean_track_length": 2.33, "mean_exposure_ms": 14.98, "mean_led_power": 0.0},
+    "ae-p1": {"label": "AE & P=1", "mean_track_length": 4.70, "mean_led_power": 1.0},
     "nighthawk": {"label": "NightHawk", "mean_track_length": 6.94, "mean_exposure_ms": 7.77,
                   "mean_led_power": 0.54},
 }

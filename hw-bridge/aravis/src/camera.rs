@@ -15,6 +15,7 @@ use tracing::{debug, warn};
 
 use crate::error::AravisError;
 use crate::features;
+use crate::newer;
 
 /// A region of interest, pixels on the (binned) sensor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, schemars::JsonSchema)]
@@ -78,6 +79,17 @@ pub enum FrameError {
     Payload(BufferPayloadType),
     #[error("the frame's pixel format is 0x{got:08x}, not the 0x{wanted:08x} asked for")]
     Format { got: u32, wanted: u32 },
+    #[error("the buffer holds {payload:?}, which libaravis {version} cannot read: install libaravis ≥ 0.8.25, or set the camera to plain image payloads")]
+    NeedsNewerAravis {
+        payload: BufferPayloadType,
+        version: String,
+    },
+    #[error("the buffer holds {got} bytes, fewer than its {height} rows of {row_bytes}")]
+    Short {
+        got: usize,
+        height: usize,
+        row_bytes: usize,
+    },
 }
 
 /// Receive buffer of a GigE stream's socket, bytes: frames arrive as a burst of packets, and the
@@ -343,6 +355,12 @@ impl Camera {
         self.frame_rate
     }
 
+    /// The libaravis in use, e.g. `0.8.26` (the start-up log says it: below 0.8.25, multipart
+    /// payloads are refused).
+    pub fn library_version(&self) -> String {
+        newer::library_version()
+    }
+
     pub fn has_chunk_exposure(&self) -> bool {
         self.chunks.is_some()
     }
@@ -513,15 +531,48 @@ impl Camera {
         }
         let width = u32::try_from(buffer.image_width()).unwrap_or(0);
         let height = u32::try_from(buffer.image_height()).unwrap_or(0);
-        let (padding_x, _) = buffer.image_padding();
+        let newer = newer::newer();
+        let padding_x = match newer.image_padding {
+            Some(image_padding) => {
+                let (mut x, mut y) = (0, 0);
+                // SAFETY: libaravis's arv_buffer_get_image_padding on a buffer we hold.
+                unsafe { image_padding(buffer.to_glib_none().0, &mut x, &mut y) };
+                x
+            }
+            None => 0,
+        };
         let row_bytes = width as usize * aravis::bits_per_pixel(pixel_format) as usize / 8;
         let chunk_exposure_us = self
             .chunks
             .as_ref()
             .filter(|_| buffer.has_chunks())
             .and_then(|parser| parser.float_value(buffer, features::CHUNK_EXPOSURE).ok());
+        let pixels = match newer.image_data {
+            Some(image_data) => image_bytes(buffer, image_data),
+            None if payload == BufferPayloadType::Multipart => {
+                return Err(FrameError::NeedsNewerAravis {
+                    payload,
+                    version: newer::library_version(),
+                })
+            }
+            None => {
+                let (pointer, size) = buffer.data();
+                let data: &[u8] = if pointer.is_null() {
+                    &[]
+                } else {
+                    // SAFETY: the buffer's own memory, `size` bytes, which it keeps while
+                    // borrowed (it goes back to the stream after the frame is used).
+                    unsafe { std::slice::from_raw_parts(pointer, size) }
+                };
+                newer::image_from_data(data, height as usize, row_bytes).ok_or(FrameError::Short {
+                    got: data.len(),
+                    height: height as usize,
+                    row_bytes,
+                })?
+            }
+        };
         Ok(Image {
-            pixels: image_bytes(buffer),
+            pixels,
             width,
             height,
             stride: row_bytes + usize::try_from(padding_x).unwrap_or(0),
@@ -531,14 +582,17 @@ impl Camera {
     }
 }
 
-/// The image part of a buffer, in place (no copy).
-fn image_bytes(buffer: &Buffer) -> &[u8] {
+/// The image part of a buffer, in place (no copy), through libaravis ≥ 0.8.25's accessor.
+fn image_bytes<'b>(
+    buffer: &'b Buffer,
+    image_data: unsafe extern "C" fn(*mut aravis_sys::ArvBuffer, *mut usize) -> *mut u8,
+) -> &'b [u8] {
     let mut size = 0usize;
     // SAFETY: arv_buffer_get_image_data returns a pointer into the memory `buffer` owns (or
     // null) and writes its length to `size`; the slice borrows `buffer`, so the memory outlives
     // it, and the buffer is not given back to the stream while the slice exists.
     unsafe {
-        let data = aravis_sys::arv_buffer_get_image_data(buffer.to_glib_none().0, &mut size);
+        let data = image_data(buffer.to_glib_none().0, &mut size);
         if data.is_null() {
             &[]
         } else {

@@ -15,6 +15,7 @@ pub mod camera;
 pub mod error;
 pub mod features;
 pub mod frame;
+mod newer;
 pub mod reconnect;
 
 pub use camera::Roi;

@@ -8,7 +8,7 @@ pub mod noise;
 mod optics;
 pub mod physics;
 pub mod pose;
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 mod simd;
 mod world;
 

@@ -182,12 +182,15 @@ impl WallRays {
 }
 
 /// How the mono render loops and the sensor step run: eight pixels at a time where the CPU has
-/// AVX2, one at a time otherwise. Both give the same frames, bit for bit.
+/// AVX2 (x86_64) or NEON (aarch64: the same kernel source on two 128-bit halves), one at a time
+/// otherwise. All give the same frames, bit for bit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kernel {
     Scalar,
     #[cfg(target_arch = "x86_64")]
     Avx2,
+    #[cfg(target_arch = "aarch64")]
+    Neon,
 }
 
 impl Kernel {
@@ -197,7 +200,16 @@ impl Kernel {
         if std::arch::is_x86_feature_detected!("avx2") {
             return Kernel::Avx2;
         }
+        #[cfg(target_arch = "aarch64")]
+        if std::arch::is_aarch64_feature_detected!("neon") {
+            return Kernel::Neon;
+        }
         Kernel::Scalar
+    }
+
+    /// The eight-lane kernel (AVX2 or NEON) rather than the scalar one.
+    fn vector(self) -> bool {
+        self != Kernel::Scalar
     }
 }
 
@@ -717,12 +729,12 @@ impl Optics {
         let light = &exposure.lighting;
         // The pixels the eight-lane kernel did; the loops below do the rest one at a time.
         let done = match self.kernel {
-            Kernel::Scalar => 0,
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: `Kernel::Avx2` is only ever chosen where the CPU has AVX2.
-            Kernel::Avx2 => unsafe {
+            #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+            // SAFETY: the vector kernel (AVX2, NEON) is only ever chosen where the CPU has it.
+            kernel if kernel.vector() => unsafe {
                 super::simd::inside_mono(&fixed.wall, start, scene, exposure, most, luminance)
             },
+            _ => 0,
         };
         let dz_m = &fixed.wall.dz_m[start..start + luminance.len()];
         // One sample sees the wall from the middle of the motion.
@@ -841,9 +853,9 @@ impl Optics {
                 Some(fixed) => {
                     // The pixels the eight-lane kernel did; the loop below does the rest.
                     let done = match self.kernel {
-                        #[cfg(target_arch = "x86_64")]
-                        // SAFETY: `Kernel::Avx2` is only ever chosen where the CPU has AVX2.
-                        Kernel::Avx2 if !exposure.rgb => unsafe {
+                        #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+                        // SAFETY: the vector kernel (AVX2, NEON) is only ever chosen where the CPU has it.
+                        kernel if kernel.vector() && !exposure.rgb => unsafe {
                             super::simd::general_mono(
                                 self, fixed, start, scene, exposure, luminance,
                             )
@@ -859,9 +871,9 @@ impl Optics {
                 }
                 None => {
                     let done = match self.kernel {
-                        #[cfg(target_arch = "x86_64")]
-                        // SAFETY: `Kernel::Avx2` is only ever chosen where the CPU has AVX2.
-                        Kernel::Avx2 if !exposure.rgb => unsafe {
+                        #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+                        // SAFETY: the vector kernel (AVX2, NEON) is only ever chosen where the CPU has it.
+                        kernel if kernel.vector() && !exposure.rgb => unsafe {
                             super::simd::walking_mono(self, start, scene, exposure, luminance)
                         },
                         _ => 0,
@@ -914,9 +926,9 @@ impl Digitiser {
     /// values; returns their sum.
     fn digitise(&self, kernel: Kernel, first: usize, luminance: &[f32], out: &mut [u8]) -> u64 {
         let (done, mut sum) = match kernel {
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: `Kernel::Avx2` is only ever chosen where the CPU has AVX2.
-            Kernel::Avx2 if self.inverse_gamma == 1.0 => unsafe {
+            #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+            // SAFETY: the vector kernel (AVX2, NEON) is only ever chosen where the CPU has it.
+            kernel if kernel.vector() && self.inverse_gamma == 1.0 => unsafe {
                 super::simd::digitise(self, first, luminance, out)
             },
             _ => (0, 0),

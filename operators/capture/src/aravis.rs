@@ -478,6 +478,7 @@ impl Operator for AravisCamera {
             gain_db = operator.gain_db,
             auto_exposure = operator.wanted.auto_exposure,
             chunk_exposure = camera.has_chunk_exposure(),
+            libaravis = camera.library_version(),
             "streaming"
         );
         operator.camera = Some(camera);

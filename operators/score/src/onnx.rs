@@ -12,7 +12,7 @@ use ort::environment::Environment;
 use crate::ScoreError;
 
 const SETUP_HINT: &str =
-    "run tools/setup (it installs the onnxruntime wheel into .venv), or set ORT_DYLIB_PATH to a libonnxruntime.so ≥ 1.31";
+    "run tools/setup (it installs the onnxruntime wheel into .venv), or set ORT_DYLIB_PATH to a libonnxruntime.so ≥ 1.23 (the API level NightHawk is built for; JetPack's CUDA and TensorRT builds of 1.23 work, 1.22 aborts inside its execution-provider listing)";
 
 fn venv_candidates(venv: &Path) -> Vec<PathBuf> {
     let Ok(entries) = std::fs::read_dir(venv.join("lib")) else {

@@ -63,6 +63,12 @@ pub struct R2d2Config {
     pub providers: Vec<ExecutionProvider>,
     /// Intra-op threads of ONNX Runtime.
     pub threads: usize,
+    /// TensorRT: build fp16 engines. Keep it only where `nighthawk bench score` on the GPU shows
+    /// the score within the INT8 check's tolerance of fp32 (not measured here: no GPU).
+    pub tensorrt_fp16: bool,
+    /// TensorRT: the directory its built engines are cached in (created if missing; relative
+    /// to the working directory), so that a second start skips the build. Omitted: no cache.
+    pub tensorrt_cache: Option<std::path::PathBuf>,
 }
 
 impl Default for R2d2Config {
@@ -75,6 +81,8 @@ impl Default for R2d2Config {
             model: "r2d2".to_owned(),
             providers: vec![ExecutionProvider::Cpu],
             threads: 1,
+            tensorrt_fp16: false,
+            tensorrt_cache: Some("cache/tensorrt".into()),
         }
     }
 }
@@ -254,7 +262,21 @@ impl R2d2 {
                     let available =
                         <ort::ep::TensorRT as ort::ep::ExecutionProvider>::is_available()
                             .unwrap_or(false);
-                    ("tensorrt", available, ort::ep::TensorRT::default().build())
+                    let mut tensorrt = ort::ep::TensorRT::default().with_fp16(config.tensorrt_fp16);
+                    if let (true, Some(cache)) = (available, &config.tensorrt_cache) {
+                        std::fs::create_dir_all(cache).map_err(|error| {
+                            ScoreError::Runtime(format!(
+                                "cannot create the TensorRT engine cache {}: {error}; set tensorrt_cache to a writable directory",
+                                cache.display()
+                            ))
+                        })?;
+                        tensorrt = tensorrt
+                            .with_engine_cache(true)
+                            .with_engine_cache_path(cache.display())
+                            .with_timing_cache(true)
+                            .with_timing_cache_path(cache.display());
+                    }
+                    ("tensorrt", available, tensorrt.build())
                 }
             };
             if available {

@@ -1,6 +1,9 @@
 //! The walking camera's ray cast in eight lanes (`Optics::cast_wall`, `Optics::cast_ray` and
 //! `Optics::walking_mean`), in the scalar code's operations and order.
 
+#[cfg(target_arch = "aarch64")]
+use super::neon::*;
+#[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 use std::f32::consts::PI;
 
@@ -23,7 +26,7 @@ struct PoseLanes {
 }
 
 impl PoseLanes {
-    #[target_feature(enable = "avx2")]
+    #[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
     fn new(optics: &Optics, pose: &RayPose) -> PoseLanes {
         let r = optics.geometry.radius_m;
         let [ox, oy] = pose.origin_m;
@@ -38,7 +41,7 @@ impl PoseLanes {
 
     /// The pipe-frame direction of camera-frame `c`.
     #[inline]
-    #[target_feature(enable = "avx2")]
+    #[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
     fn direction(&self, c: [__m256; 3]) -> [__m256; 3] {
         let [right, up, forward] = self.axes;
         std::array::from_fn(|k| {
@@ -51,7 +54,7 @@ impl PoseLanes {
 }
 
 #[inline]
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 fn dot3(a: [__m256; 3], b: [__m256; 3]) -> __m256 {
     _mm256_add_ps(
         _mm256_add_ps(_mm256_mul_ps(a[0], b[0]), _mm256_mul_ps(a[1], b[1])),
@@ -60,7 +63,7 @@ fn dot3(a: [__m256; 3], b: [__m256; 3]) -> __m256 {
 }
 
 #[inline]
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 fn power(x: __m256, n: u32) -> __m256 {
     let mut p = splat(1.0);
     for _ in 0..n {
@@ -71,7 +74,7 @@ fn power(x: __m256, n: u32) -> __m256 {
 
 /// `optics::atan2` in eight lanes.
 #[inline]
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 fn atan2(y: __m256, x: __m256) -> __m256 {
     let sign = splat(-0.0);
     let (ax, ay) = (_mm256_andnot_ps(sign, x), _mm256_andnot_ps(sign, y));
@@ -99,7 +102,7 @@ fn atan2(y: __m256, x: __m256) -> __m256 {
 
 /// `optics::led_factors` in eight lanes; the specular factor only when `with_spec`.
 #[inline]
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 fn led_factors(
     optics: &Optics,
     pose: &PoseLanes,
@@ -156,7 +159,7 @@ fn led_factors(
 /// `Optics::cast_wall` for eight directions (`per_footprint_m` left out: only a sliding camera's
 /// loop reads it).
 #[inline]
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 fn cast_wall(optics: &Optics, wall: &Wall, pose: &PoseLanes, dir: [__m256; 3]) -> WallLanes {
     let c = &optics.cast;
     let zero = _mm256_setzero_ps();
@@ -285,7 +288,7 @@ fn cast_wall(optics: &Optics, wall: &Wall, pose: &PoseLanes, dir: [__m256; 3]) -
 
 /// `Optics::cast_ray` for eight directions.
 #[inline]
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 fn cast_ray(optics: &Optics, pose: &PoseLanes, dir: [__m256; 3]) -> RayLanes {
     let g = &optics.geometry;
     let zero = _mm256_setzero_ps();
@@ -318,7 +321,7 @@ fn cast_ray(optics: &Optics, pose: &PoseLanes, dir: [__m256; 3]) -> RayLanes {
 /// # Safety
 /// The CPU must have AVX2, and `optics` must be built on `scene`'s wall with `start +
 /// radiance.len()` pixels at least.
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 pub(crate) unsafe fn walking_mono(
     optics: &Optics,
     start: usize,

@@ -4,6 +4,9 @@
 //! frames bit for bit — a test holds them to it. The scalar loops do not auto-vectorise because
 //! every pixel reads the texture at its own place: here those reads are AVX2 gathers.
 
+#[cfg(target_arch = "aarch64")]
+use neon::*;
+#[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 use std::f32::consts::PI;
 
@@ -14,6 +17,8 @@ use super::optics::{
 use super::world::{Tile, ALBEDO_SCALE, DETAIL_SIZE, TILE};
 
 mod cast;
+#[cfg(target_arch = "aarch64")]
+mod neon;
 pub(crate) use cast::walking_mono;
 
 const LANES: usize = 8;
@@ -35,7 +40,7 @@ struct Frame {
 
 impl Frame {
     /// `None` when the scene has no ambient table or no texels (nothing to gather from).
-    #[target_feature(enable = "avx2")]
+    #[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
     fn new(scene: &Scene<'_>, exposure: &Exposure<'_>) -> Option<Frame> {
         let wall = scene.wall;
         let ambient = scene.ambient_lx;
@@ -76,13 +81,13 @@ struct WallLanes {
 }
 
 #[inline]
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 fn splat(value: f32) -> __m256 {
     _mm256_set1_ps(value)
 }
 
 #[inline]
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 fn splat_i(value: u32) -> __m256i {
     _mm256_set1_epi32(value as i32)
 }
@@ -93,7 +98,7 @@ fn splat_i(value: u32) -> __m256i {
 /// # Safety
 /// Every index must lie inside the table, and the table's length must be a multiple of 4.
 #[inline]
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 unsafe fn gather_bytes(bytes: *const u8, index: __m256i) -> __m256i {
     // SAFETY: rounded down to a multiple of 4, each index still lies in the table, and so do
     // the three bytes after it (the length is a multiple of 4).
@@ -110,7 +115,7 @@ impl WallLanes {
     /// # Safety
     /// `index + 8` must not exceed the number of rays.
     #[inline]
-    #[target_feature(enable = "avx2")]
+    #[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
     unsafe fn load(rays: &WallRays, index: usize) -> WallLanes {
         debug_assert!(index + LANES <= rays.dz_m.len());
         // SAFETY (all loads): every field has one value per ray and the caller keeps
@@ -145,7 +150,7 @@ impl WallLanes {
 /// `frame`'s pointers must come from [`Frame`]'s construction in [`inside_mono`], and the rays
 /// from the same wall.
 #[inline]
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 unsafe fn wall_radiance(frame: &Frame, ray: &WallLanes, hit_z: __m256) -> __m256 {
     let zero = _mm256_setzero_ps();
     let unit = splat(1.0 / 255.0);
@@ -259,7 +264,7 @@ unsafe fn wall_radiance(frame: &Frame, ray: &WallLanes, hit_z: __m256) -> __m256
 /// # Safety
 /// The CPU must have AVX2, and `rays` must be the rays of `scene.wall` with `start +
 /// radiance.len()` of them at least.
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 pub(super) unsafe fn inside_mono(
     rays: &WallRays,
     start: usize,
@@ -322,7 +327,7 @@ pub(super) unsafe fn inside_mono(
 
 /// The low 64 bits of `a · b` in each of four lanes (AVX2 has no 64-bit multiply).
 #[inline]
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 fn mul_u64(a: __m256i, b: __m256i) -> __m256i {
     let low = _mm256_mul_epu32(a, b);
     let cross = _mm256_add_epi64(
@@ -334,7 +339,7 @@ fn mul_u64(a: __m256i, b: __m256i) -> __m256i {
 
 /// [`super::noise::splitmix64`] in four lanes.
 #[inline]
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 fn splitmix64(x: __m256i) -> __m256i {
     let x = _mm256_add_epi64(x, _mm256_set1_epi64x(0x9E37_79B9_7F4A_7C15u64 as i64));
     let x = mul_u64(
@@ -351,7 +356,7 @@ fn splitmix64(x: __m256i) -> __m256i {
 /// The sum of the four 16-bit fields of each 64-bit lane (what
 /// [`super::noise::standard_normal`] adds up), in the lane's low 32 bits.
 #[inline]
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 fn sum_of_fields(bits: __m256i) -> __m256i {
     let pairs = _mm256_add_epi32(
         _mm256_and_si256(bits, _mm256_set1_epi32(0xFFFF)),
@@ -365,7 +370,7 @@ fn sum_of_fields(bits: __m256i) -> __m256i {
 ///
 /// # Safety
 /// The CPU must have AVX2.
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 pub(super) unsafe fn digitise(
     sensor: &Digitiser,
     first: usize,
@@ -441,7 +446,7 @@ pub(super) unsafe fn digitise(
 
 /// `Tile::sample` at eight points of a tile `general_mono` has checked.
 #[inline]
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 fn tile_sample(tile: &Tile, x_m: __m256, y_m: __m256) -> __m256 {
     let texel = splat(tile.texel_m);
     let mask = splat_i(tile.size as u32 - 1);
@@ -476,7 +481,7 @@ impl RayLanes {
     /// # Safety
     /// `index + 8` must not exceed the number of rays.
     #[inline]
-    #[target_feature(enable = "avx2")]
+    #[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
     unsafe fn load(rays: &Rays, index: usize) -> RayLanes {
         debug_assert!(index + LANES <= rays.ground_led.len());
         // SAFETY: every field has one value per ray and the caller keeps index + 8 within them.
@@ -496,7 +501,7 @@ impl RayLanes {
 /// # Safety
 /// As [`wall_radiance`].
 #[inline]
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 #[allow(clippy::too_many_arguments)]
 unsafe fn radiance_at(
     optics: &Optics,
@@ -601,7 +606,7 @@ fn readable(tile: &Tile) -> bool {
 /// # Safety
 /// The CPU must have AVX2, and `fixed` must be `optics`' rays of `scene`'s wall with `start +
 /// radiance.len()` rays at least.
-#[target_feature(enable = "avx2")]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
 pub(super) unsafe fn general_mono(
     optics: &Optics,
     fixed: &FixedRays,
