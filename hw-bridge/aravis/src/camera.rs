@@ -564,11 +564,13 @@ impl Camera {
                     // borrowed (it goes back to the stream after the frame is used).
                     unsafe { std::slice::from_raw_parts(pointer, size) }
                 };
-                newer::image_from_data(data, height as usize, row_bytes).ok_or(FrameError::Short {
-                    got: data.len(),
-                    height: height as usize,
-                    row_bytes,
-                })?
+                newer::image_from_data(data, height as usize, row_bytes).ok_or(
+                    FrameError::Short {
+                        got: data.len(),
+                        height: height as usize,
+                        row_bytes,
+                    },
+                )?
             }
         };
         Ok(Image {
@@ -583,10 +585,10 @@ impl Camera {
 }
 
 /// The image part of a buffer, in place (no copy), through libaravis ≥ 0.8.25's accessor.
-fn image_bytes<'b>(
-    buffer: &'b Buffer,
+fn image_bytes(
+    buffer: &Buffer,
     image_data: unsafe extern "C" fn(*mut aravis_sys::ArvBuffer, *mut usize) -> *mut u8,
-) -> &'b [u8] {
+) -> &[u8] {
     let mut size = 0usize;
     // SAFETY: arv_buffer_get_image_data returns a pointer into the memory `buffer` owns (or
     // null) and writes its length to `size`; the slice borrows `buffer`, so the memory outlives

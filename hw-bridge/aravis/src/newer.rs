@@ -23,9 +23,8 @@ pub(crate) fn library_version() -> String {
     let part = |name: &CStr| {
         let getter = symbol(name);
         // SAFETY: when present, this is libaravis's `guint arv_get_*_version (void)`.
-        (!getter.is_null()).then(|| unsafe {
-            std::mem::transmute::<*mut libc::c_void, Getter>(getter)()
-        })
+        (!getter.is_null())
+            .then(|| unsafe { std::mem::transmute::<*mut libc::c_void, Getter>(getter)() })
     };
     match (
         part(c"arv_get_major_version"),
@@ -94,17 +93,32 @@ mod tests {
     fn the_image_is_the_data_s_first_rows_when_there_is_enough() {
         let data: Vec<u8> = (0..100).collect();
         assert_eq!(image_from_data(&data, 4, 20), Some(&data[..80]));
-        assert_eq!(image_from_data(&data, 6, 20), None, "a short buffer is no image");
+        assert_eq!(
+            image_from_data(&data, 6, 20),
+            None,
+            "a short buffer is no image"
+        );
         assert_eq!(image_from_data(&data, usize::MAX, 2), None);
     }
 
     #[test]
     fn this_machine_s_libaravis_is_found_with_its_newer_calls() {
         let version = library_version();
-        let minor_micro: Vec<u32> = version.split('.').map(|p| p.parse().expect("number")).collect();
+        let minor_micro: Vec<u32> = version
+            .split('.')
+            .map(|p| p.parse().expect("number"))
+            .collect();
         let newer = newer();
         // The calls are there exactly from the versions that introduced them.
-        assert_eq!(newer.image_data.is_some(), minor_micro[1..] >= [8, 25][..], "{version}");
-        assert_eq!(newer.image_padding.is_some(), minor_micro[1..] >= [8, 23][..], "{version}");
+        assert_eq!(
+            newer.image_data.is_some(),
+            minor_micro[1..] >= [8, 25][..],
+            "{version}"
+        );
+        assert_eq!(
+            newer.image_padding.is_some(),
+            minor_micro[1..] >= [8, 23][..],
+            "{version}"
+        );
     }
 }

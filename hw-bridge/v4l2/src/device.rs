@@ -422,6 +422,10 @@ mod tests {
 
     #[test]
     fn a_file_that_is_not_a_camera_is_refused_by_the_real_ioctl() {
+        if std::env::var_os("NIGHTHAWK_UNDER_QEMU").is_some() {
+            eprintln!("skipped under qemu: qemu-user answers V4L2 ioctls itself with ENOSYS instead of passing them to the kernel");
+            return;
+        }
         // /dev/null answers VIDIOC_QUERYCAP with ENOTTY, as any non-V4L2 node does.
         let error = match Device::open(Path::new("/dev/null")) {
             Ok(_) => panic!("/dev/null taken for a camera"),

@@ -4,6 +4,10 @@
 //! frames bit for bit — a test holds them to it. The scalar loops do not auto-vectorise because
 //! every pixel reads the texture at its own place: here those reads are AVX2 gathers.
 
+// On x86 the closures around intrinsics in `map` are needed (a target-feature function is no fn
+// item to pass); on aarch64 the shim's plain functions make them look redundant.
+#![cfg_attr(target_arch = "aarch64", allow(clippy::redundant_closure))]
+
 #[cfg(target_arch = "aarch64")]
 use neon::*;
 #[cfg(target_arch = "x86_64")]

@@ -200,7 +200,10 @@ pub(crate) fn _mm256_permutevar8x32_ps(a: __m256, index: __m256i) -> __m256 {
 /// # Safety
 /// Every `base[index[i]]` (SCALE 4: a float's offset) is readable.
 #[inline(always)]
-pub(crate) unsafe fn _mm256_i32gather_ps<const SCALE: i32>(base: *const f32, index: __m256i) -> __m256 {
+pub(crate) unsafe fn _mm256_i32gather_ps<const SCALE: i32>(
+    base: *const f32,
+    index: __m256i,
+) -> __m256 {
     let index = u(index);
     from_f(std::array::from_fn(|i| unsafe {
         base.cast::<u8>()
@@ -263,7 +266,10 @@ pub(crate) fn _mm256_min_epu32(a: __m256i, b: __m256i) -> __m256i {
 #[inline(always)]
 pub(crate) fn _mm256_min_epi32(a: __m256i, b: __m256i) -> __m256i {
     let min = |a: uint32x4_t, b: uint32x4_t| unsafe {
-        vreinterpretq_u32_s32(vminq_s32(vreinterpretq_s32_u32(a), vreinterpretq_s32_u32(b)))
+        vreinterpretq_u32_s32(vminq_s32(
+            vreinterpretq_s32_u32(a),
+            vreinterpretq_s32_u32(b),
+        ))
     };
     __m256i(min(a.0, b.0), min(a.1, b.1))
 }
@@ -320,7 +326,11 @@ pub(crate) fn _mm256_srlv_epi32(a: __m256i, count: __m256i) -> __m256i {
 pub(crate) fn _mm256_blendv_epi8(a: __m256i, b: __m256i, mask: __m256i) -> __m256i {
     let pick = |a: uint32x4_t, b: uint32x4_t, m: uint32x4_t| unsafe {
         let sign = vreinterpretq_u8_s8(vshrq_n_s8::<7>(vreinterpretq_s8_u32(m)));
-        vreinterpretq_u32_u8(vbslq_u8(sign, vreinterpretq_u8_u32(b), vreinterpretq_u8_u32(a)))
+        vreinterpretq_u32_u8(vbslq_u8(
+            sign,
+            vreinterpretq_u8_u32(b),
+            vreinterpretq_u8_u32(a),
+        ))
     };
     __m256i(pick(a.0, b.0, mask.0), pick(a.1, b.1, mask.1))
 }
@@ -384,7 +394,10 @@ pub(crate) unsafe fn _mm256_storeu_si256(p: *mut __m256i, a: __m256i) {
 /// # Safety
 /// Every 4 bytes at `base + index[i] * SCALE` are readable.
 #[inline(always)]
-pub(crate) unsafe fn _mm256_i32gather_epi32<const SCALE: i32>(base: *const i32, index: __m256i) -> __m256i {
+pub(crate) unsafe fn _mm256_i32gather_epi32<const SCALE: i32>(
+    base: *const i32,
+    index: __m256i,
+) -> __m256i {
     let index = u(index);
     from_u(std::array::from_fn(|i| unsafe {
         base.cast::<u8>()
