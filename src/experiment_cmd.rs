@@ -33,6 +33,9 @@ pub enum Config {
     NighthawkNoiseAware,
     /// The motion-aware mode with the battery-aware objective M·q − λ·P (`--power-penalty`).
     NighthawkPower,
+    /// Never pausing: `optimize/single-shot` (examples/culvert-single-shot.yaml) over virtual
+    /// exposures, with a fast loop between decisions.
+    NighthawkSingleShot,
 }
 
 impl Config {
@@ -45,6 +48,7 @@ impl Config {
             Config::NighthawkMotion => "nighthawk-motion",
             Config::NighthawkNoiseAware => "nighthawk-noise-aware",
             Config::NighthawkPower => "nighthawk-power",
+            Config::NighthawkSingleShot => "nighthawk-single-shot",
         }
     }
 }
@@ -55,6 +59,9 @@ pub enum Which {
     Culvert,
     /// The metric study on the project's real reference images (tools/experiment/real_images.py).
     RealImages,
+    /// The virtual-exposure model against the simulator's true frames at candidate settings
+    /// (`--seeds`, `--width`, `--height`, `--model`): DIR/report.md and DIR/relight.csv.
+    Relight,
     /// A recorded mission (`--recording`: an MCAP from record/mcap, or a frames.csv) re-scored
     /// with every objective: DIR/scores.csv and DIR/report.md (means, rank correlations, and the
     /// setting of each objective's best frame).
@@ -113,6 +120,10 @@ pub struct ExperimentArgs {
     /// score inside the pipe (about 6000) for the full LED.
     #[arg(long, default_value_t = 1200.0)]
     power_penalty: f64,
+    /// Extra params of nighthawk-single-shot's optimize node, appended to its flow map as
+    /// written (for choosing them on some seeds: `", apply_sigmas: 1, power_penalty: 300"`).
+    #[arg(long, default_value = "")]
+    single_shot_params: String,
     /// The recording to re-score (`experiment recording`).
     #[arg(long)]
     recording: Option<PathBuf>,
@@ -195,6 +206,20 @@ fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> Res
             } else {
                 "examples/culvert-ae-led-off.yaml"
             }
+        }
+        Config::NighthawkSingleShot => {
+            edits.extend([
+                format!("camera.params={{ {camera}, {record}, exposure_us: 2000, led_power: 1 }}"),
+                format!(
+                    "optimize.params={{ fps: {FPS}, wait_for_decision: true, score: {{ model: {}, objective: {}, threads: 1 }}, motion_blur: {{ hfov_deg: {}, image_width_px: {} }}{} }}",
+                    args.model,
+                    args.objective,
+                    SimConfig::default().hfov_deg,
+                    args.width,
+                    args.single_shot_params
+                ),
+            ]);
+            "examples/culvert-single-shot.yaml"
         }
         Config::Nighthawk
         | Config::NighthawkWalking
@@ -486,6 +511,15 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
             "real_images.py",
             &args.out,
             &["--nighthawk", &binary, "--jobs", "2"],
+        );
+    }
+    if args.which == Which::Relight {
+        return crate::relight_study::run(
+            &args.seeds,
+            args.width,
+            args.height,
+            &args.model,
+            &args.out,
         );
     }
     if args.which == Which::Recording {

@@ -12,6 +12,7 @@ use nighthawk_runtime::{
 
 mod bench;
 mod experiment_cmd;
+mod relight_study;
 mod remote_cmd;
 mod rescore;
 mod score_cmd;
@@ -167,6 +168,7 @@ fn registry() -> Registry {
         .register::<nighthawk_score::ScoreNode<nighthawk_score::Ewg>>()
         .register::<nighthawk_trigger::Trigger>()
         .register::<nighthawk_optimize::EpisodeDriver>()
+        .register::<nighthawk_optimize::SingleShot>()
         .register::<nighthawk_actuate::Actuate>()
         .register::<nighthawk_report::Console>()
         .register::<nighthawk_report::FoxgloveLive>()

@@ -1,10 +1,11 @@
 //! `nighthawk bench`: the CLI's benchmarks, one module per thing measured, each printing its
 //! table: frame transport (`transport`), the simulator (`sim`), scoring (`score`), recording and
-//! live view (`record`).
+//! live view (`record`), the single-shot mode's decisions (`single_shot`).
 
 mod record;
 mod score;
 mod sim;
+mod single_shot;
 mod transport;
 
 use anyhow::Result;
@@ -71,6 +72,19 @@ pub enum Which {
         #[arg(long)]
         threads: usize,
     },
+    /// How fast optimize/single-shot decides: Bayesian optimisation over virtual exposures of a
+    /// 160x120 frame, Fast-R2D2 scoring each, warm-started decision after decision.
+    SingleShot {
+        /// Decisions timed per cell.
+        #[arg(long, default_value_t = 10)]
+        decisions: usize,
+        /// Evaluations per decision to measure (repeatable).
+        #[arg(long = "evaluations", default_values_t = [8usize, 12, 16])]
+        evaluations: Vec<usize>,
+        /// ONNX Runtime intra-op threads to measure (repeatable).
+        #[arg(long = "threads", default_values_t = [1usize, 2])]
+        threads: Vec<usize>,
+    },
     /// The receiving end of the cross-process measurement (started by `bench transport`).
     #[command(hide = true)]
     TransportPeer {
@@ -121,6 +135,11 @@ pub fn run(which: Which) -> Result<()> {
         }
         Which::ScorePeer { model, threads } => score::serve_score(&model, threads),
         Which::Sim { frames } => sim::bench_sim(frames),
+        Which::SingleShot {
+            decisions,
+            evaluations,
+            threads,
+        } => single_shot::bench_single_shot(decisions.max(2), &evaluations, &threads),
         Which::Record { seconds } => record::bench_record(seconds),
         Which::TransportPeer {
             service,

@@ -492,7 +492,8 @@ def evaluate_study(directory, name, options):
 # NightHawk's own variants, which the paper did not run.
 LABELS = {"nighthawk-walking": "NightHawk, walking mode", "nighthawk-motion": "NightHawk, motion-aware",
           "nighthawk-noise-aware": "NightHawk, motion- and noise-aware",
-          "nighthawk-power": "NightHawk, motion-aware, LED power penalised"}
+          "nighthawk-power": "NightHawk, motion-aware, LED power penalised",
+          "nighthawk-single-shot": "NightHawk, single-shot (never pausing)"}
 
 
 def label(config):

@@ -100,6 +100,7 @@ mod gp;
 mod kernel;
 mod landscape;
 mod motion;
+mod noise;
 mod normal;
 mod optimizer;
 mod protocol;
@@ -115,6 +116,7 @@ pub use gp::{FitOptions, GaussianProcess, Hyperparameters, Prediction};
 pub use kernel::Kernel;
 pub use landscape::GridLandscape;
 pub use motion::{BlurModel, MotionEstimate};
+pub use noise::ScoreNoise;
 pub use normal::{cdf as normal_cdf, pdf as normal_pdf};
 pub use optimizer::{
     DeltaMode, EarlyStop, Observation, OptimizationResult, Optimizer, OptimizerConfig,

@@ -19,6 +19,7 @@
 //! consumer of both (the episode driver) always sees the event before the score that caused it:
 //! closed-loop runs are reproducible.
 
+use nighthawk_bayesopt::ScoreNoise;
 use nighthawk_messages::{
     MessageKind, OptimizerState, OptimizerStatus, ParamUpdate, Score, TriggerEvent, TriggerReason,
 };
@@ -137,13 +138,12 @@ pub struct TriggerLogic {
     /// Scores collected for the reference after an episode.
     measuring: Option<Vec<f64>>,
     /// The last scores outside episodes, for the noise estimate.
-    recent: std::collections::VecDeque<f64>,
+    recent: ScoreNoise,
 }
 
 impl TriggerLogic {
     pub fn new(params: TriggerParams) -> Self {
         Self {
-            params,
             optimum: None,
             streak: 0,
             waiting_for_episode: false,
@@ -151,7 +151,8 @@ impl TriggerLogic {
             started: false,
             before_start: 0,
             measuring: None,
-            recent: std::collections::VecDeque::new(),
+            recent: ScoreNoise::new(params.noise_window as usize),
+            params,
         }
     }
 
@@ -162,6 +163,9 @@ impl TriggerLogic {
     /// Changes ε, k and the rest at run time; the current streak starts over.
     pub fn set_params(&mut self, params: TriggerParams) -> Result<(), String> {
         params.validate()?;
+        if params.noise_window != self.params.noise_window {
+            self.recent = ScoreNoise::new(params.noise_window as usize);
+        }
         self.params = params;
         self.streak = 0;
         Ok(())
@@ -189,19 +193,7 @@ impl TriggerLogic {
 
     /// The score's frame-to-frame noise σ̂ from the recent scores; `None` until there are enough.
     pub fn noise_sigma(&self) -> Option<f64> {
-        if self.recent.len() < 5 {
-            return None;
-        }
-        let mut steps: Vec<f64> = self
-            .recent
-            .iter()
-            .zip(self.recent.iter().skip(1))
-            .map(|(a, b)| (b - a).abs())
-            .collect();
-        steps.sort_by(f64::total_cmp);
-        let median = steps[steps.len() / 2];
-        // The difference of two independent draws has σ√2; the MAD of a Gaussian is 0.6745 σ.
-        Some(1.4826 * median / std::f64::consts::SQRT_2)
+        self.recent.sigma()
     }
 
     /// The tolerance at the current optimum. A frame violates when it exceeds any enabled fixed
@@ -287,10 +279,7 @@ impl TriggerLogic {
     }
 
     fn remember(&mut self, value: f64) {
-        self.recent.push_back(value);
-        while self.recent.len() > self.params.noise_window.max(5) as usize {
-            self.recent.pop_front();
-        }
+        self.recent.push(value);
     }
 
     /// An optimiser status: a settled optimum re-arms the trigger, an abort releases it.

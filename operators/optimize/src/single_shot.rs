@@ -1,0 +1,747 @@
+//! The `optimize/single-shot` operator: NightHawk without stopping the robot.
+//!
+//! Every `decide_every_frames` frames (2 Hz at 30 fps by default) it runs Bayesian optimisation
+//! of (P, Δt) over *virtual exposures* of the latest frame (`nighthawk-relight`), each scored as
+//! the score operator scores a real frame, with the motion-aware discount for the blur that
+//! exposure would cause. The search warm-starts from the last decision's observations. A new
+//! setting is applied only when its predicted gain over the frame's own setting exceeds
+//! `apply_sigmas` × σ̂, the real scores' frame-to-frame noise (`scores` input).
+//!
+//! Between decisions a fast loop holds the metering statistic the chosen virtual frame had, and
+//! the LED/exposure ratio it chose, within the frame rate's bound ([`crate::fast_loop`]).
+//!
+//! The LED's share of the light is learnt from consecutive frames at different LED powers, which
+//! the fast loop makes whenever the light changes; when no such pair has come for
+//! `probe.after_frames` frames, one frame is taken at a nearby LED power with the exposure
+//! compensated so its brightness stays the same.
+//!
+//! Every frame is answered with a setpoint (the lockstep simulator's clock). The decision runs on
+//! a worker thread, so the frame loop never waits for it; `wait_for_decision: true` runs it in
+//! line instead, so that the same seed gives the same mission (the experiments).
+
+use std::sync::mpsc;
+
+use nighthawk_bayesopt::{
+    BlurModel, Bounds, MotionEstimate, Observation, OptimizerConfig, Point, ScoreNoise, SearchSpace,
+};
+use nighthawk_messages::{
+    MessageKind, Motion, OptimizerState, OptimizerStatus, PixelFormat, Score, Setpoint,
+};
+use nighthawk_relight::{Blur, Camera, LedShare, Relighter, Setting};
+use nighthawk_runtime::{
+    expect_message, Context, Event, InputData, Operator, OperatorError, Output, PortDecl,
+};
+use nighthawk_score::r2d2::R2d2Config;
+use schemars::JsonSchema;
+use serde::Deserialize;
+use tracing::{debug, error, info, warn};
+
+use crate::fast_loop::{self, FastLoopParams, Limits, Target};
+use crate::virtual_search::{Decision, Job, Search};
+use crate::MotionBlurParams;
+
+/// The camera's response and noise in the frames this node sees (see `nighthawk_relight::Camera`).
+#[derive(Debug, Clone, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraModelParams {
+    /// Output gamma (1: linear, a machine-vision camera with gamma off).
+    pub gamma: f64,
+    /// Electrons per 8-bit DN at 0 dB in these frames. Default: the Blackfly S BFS-U3-16S2M's
+    /// EMVA figures at 160 × 120 (81 native pixels per pixel).
+    pub electrons_per_dn: f64,
+    pub read_noise_e: f64,
+    /// DN from which a pixel counts as clipped.
+    pub clip_dn: u8,
+}
+
+impl Default for CameraModelParams {
+    fn default() -> Self {
+        let camera = Camera::blackfly_160x120();
+        Self {
+            gamma: camera.gamma,
+            electrons_per_dn: camera.electrons_per_dn,
+            read_noise_e: camera.read_noise_e,
+            clip_dn: camera.clip_dn,
+        }
+    }
+}
+
+/// How the LED's share of the light is learnt.
+#[derive(Debug, Clone, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct ShareParams {
+    /// Block size, pixels of these frames.
+    pub block_px: usize,
+    /// The share assumed before any pair of frames measured it.
+    pub prior: f64,
+    /// Weight of a new estimate against a block's last one.
+    pub blend: f64,
+    /// Pairs of frames whose LED powers differ by less are not used.
+    pub min_step: f64,
+}
+
+impl Default for ShareParams {
+    fn default() -> Self {
+        Self {
+            block_px: 16,
+            prior: 0.5,
+            blend: 0.5,
+            min_step: 0.02,
+        }
+    }
+}
+
+/// The probe frame taken when no pair of frames has measured the LED's share for a while.
+#[derive(Debug, Clone, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProbeParams {
+    /// Frames without an informative pair before a probe (0: never probe).
+    pub after_frames: u32,
+    /// LED power step of a probe frame (towards the middle of the range).
+    pub step: f64,
+}
+
+impl Default for ProbeParams {
+    fn default() -> Self {
+        Self {
+            after_frames: 30,
+            step: 0.15,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct SingleShotParams {
+    /// LED power range, fraction of maximum.
+    pub led_power: [f64; 2],
+    /// Exposure range, µs; the upper end is also bounded by the frame rate.
+    pub exposure_us: [f64; 2],
+    /// Required frame rate: exposure ≤ 1/fps − readout margin.
+    pub fps: f64,
+    pub readout_margin_us: f64,
+    /// Gain, dB (not searched).
+    pub gain_db: f64,
+    /// Setting before the first decision.
+    pub initial_led_power: f64,
+    pub initial_exposure_us: f64,
+    /// Frames between decisions.
+    pub decide_every_frames: u32,
+    /// Virtual evaluations per decision.
+    pub max_evaluations: usize,
+    /// Initial design of a decision without a warm start (the current setting included).
+    pub n_initial: usize,
+    /// Noise variance added to the last decision's observations (normalised units): how much
+    /// the scene is believed to change between decisions.
+    pub warm_start_noise: f64,
+    /// A decision is applied when its predicted gain exceeds this many σ̂ of the real scores.
+    pub apply_sigmas: f64,
+    /// Scores the noise σ̂ is estimated over.
+    pub noise_window: usize,
+    /// The LED's price: a decision maximises value − λ·P with λ this fraction of the frame's own
+    /// score, so full power must buy that much more score (in daylight, where the LED adds
+    /// nothing, it goes off).
+    pub power_penalty_rel: f64,
+    /// Run each decision in line, the frame waiting for it: reproducible lockstep missions.
+    pub wait_for_decision: bool,
+    pub seed: u64,
+    /// The scorer of virtual frames: the score operator's params (score/r2d2).
+    pub score: R2d2Config,
+    pub camera: CameraModelParams,
+    pub share: ShareParams,
+    pub probe: ProbeParams,
+    pub fast_loop: FastLoopParams,
+    /// The motion-aware discount (and the virtual frames' blur), from the `motion` input.
+    /// Omitted: no blur is predicted.
+    pub motion_blur: Option<MotionBlurParams>,
+}
+
+impl Default for SingleShotParams {
+    fn default() -> Self {
+        Self {
+            led_power: [0.0, 1.0],
+            exposure_us: [100.0, 30_000.0],
+            fps: 30.0,
+            readout_margin_us: 1000.0,
+            gain_db: 0.0,
+            initial_led_power: 1.0,
+            initial_exposure_us: 2000.0,
+            decide_every_frames: 15,
+            max_evaluations: 12,
+            n_initial: 4,
+            warm_start_noise: 0.1,
+            apply_sigmas: 1.0,
+            noise_window: 30,
+            power_penalty_rel: 0.05,
+            wait_for_decision: false,
+            seed: 1,
+            score: R2d2Config {
+                model: "faster2d2".to_owned(),
+                ..R2d2Config::default()
+            },
+            camera: CameraModelParams::default(),
+            share: ShareParams::default(),
+            probe: ProbeParams::default(),
+            fast_loop: FastLoopParams::default(),
+            motion_blur: None,
+        }
+    }
+}
+
+/// Where decisions run.
+enum Worker {
+    Inline(Box<Search>),
+    Thread {
+        jobs: mpsc::Sender<Job>,
+        results: mpsc::Receiver<Result<Decision, String>>,
+        handle: std::thread::JoinHandle<()>,
+    },
+    /// The worker thread is gone (it panicked): the fast loop carries on alone.
+    Gone,
+}
+
+/// The walk's motion, per image axis.
+struct WalkMotion {
+    model: BlurModel,
+    estimate: MotionEstimate,
+    params: MotionBlurParams,
+    /// Recent (ω_x², ω_y², ω_z²).
+    squares: std::collections::VecDeque<[f64; 3]>,
+}
+
+impl WalkMotion {
+    /// The image motion at `width_px`: f·rms(ω_yaw) across, f·rms(ω_pitch) up and down, plus
+    /// the roll's mean radius term on both.
+    fn blur(&self, width_px: usize) -> Option<Blur> {
+        if self.squares.is_empty() {
+            return None;
+        }
+        let n = self.squares.len() as f64;
+        let rms = |k: usize| (self.squares.iter().map(|s| s[k]).sum::<f64>() / n).sqrt();
+        let focal = width_px as f64 / 2.0 / (self.params.hfov_deg.to_radians() / 2.0).tan();
+        let roll = width_px as f64 / 4.0 * rms(2);
+        Some(Blur {
+            horizontal_px_s: focal * rms(1) + roll,
+            vertical_px_s: focal * rms(0) + roll,
+        })
+    }
+}
+
+pub struct SingleShot {
+    params: SingleShotParams,
+    limits: Limits,
+    camera: Camera,
+    setpoints: Option<Output<Setpoint>>,
+    status: Option<Output<OptimizerStatus>>,
+    optimum: Option<Output<OptimizerStatus>>,
+    worker: Worker,
+    in_flight: bool,
+    share: Option<LedShare>,
+    previous: Option<(Vec<u8>, Setting)>,
+    current_pixels: Vec<u8>,
+    target: Option<Target>,
+    commanded: Point,
+    noise: ScoreNoise,
+    motion: Option<WalkMotion>,
+    last_observations: Vec<Observation>,
+    decisions: u64,
+    applied: u64,
+    frames: u64,
+    frames_since_pair: u32,
+    seq: u64,
+}
+
+impl SingleShot {
+    fn send(&mut self, point: &Point, frame_seq: u64) -> Result<(), OperatorError> {
+        self.seq += 1;
+        if let Some(output) = &self.setpoints {
+            output.send(Setpoint {
+                seq: self.seq,
+                frame_seq,
+                led_power: point.led_power as f32,
+                gain_db: self.params.gain_db as f32,
+                exposure_us: point.exposure_us,
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Takes a decision's word; returns the setting to apply now, if it is applied.
+    fn on_decision(&mut self, decision: Decision) -> Result<Option<Point>, OperatorError> {
+        self.in_flight = false;
+        let gain = decision.best.objective - decision.current.objective;
+        let sigma = self.noise.sigma();
+        let threshold = self.params.apply_sigmas * sigma.unwrap_or(0.0);
+        let apply = self.target.is_none() || gain > threshold;
+        debug!(
+            decision = decision.number,
+            frame = decision.frame_seq,
+            evaluations = decision.evaluations,
+            ms = decision.elapsed_ms,
+            gain,
+            threshold,
+            apply,
+            "decision"
+        );
+        self.last_observations = decision.observations.clone();
+        let best = decision.best.point;
+        let status = OptimizerStatus {
+            episode: decision.number,
+            state: OptimizerState::Normal as u32,
+            evaluations: decision.evaluations as u32,
+            max_evaluations: self.params.max_evaluations as u32,
+            frames: 0,
+            best_led_power: best.led_power as f32,
+            best_gain_db: self.params.gain_db as f32,
+            best_exposure_us: best.exposure_us,
+            best_value: decision.best.value,
+            last_led_power: decision.current.point.led_power as f32,
+            last_gain_db: self.params.gain_db as f32,
+            last_exposure_us: decision.current.point.exposure_us,
+            last_value: decision.current.value,
+        };
+        if let Some(output) = &self.status {
+            output.send(status)?;
+        }
+        if !apply || !decision.best_metering.is_finite() {
+            return Ok(None);
+        }
+        self.applied += 1;
+        self.target = Some(Target {
+            metering: decision.best_metering.max(0.5),
+            led_per_us: best.led_power / best.exposure_us,
+        });
+        if let Some(output) = &self.optimum {
+            output.send(status)?;
+        }
+        Ok(Some(best))
+    }
+
+    fn job(&self, frame_seq: u64, setting: Setting) -> Option<Job> {
+        let share = self.share.clone()?;
+        let (width, height) = share.size();
+        Some(Job {
+            number: self.decisions + 1,
+            frame_seq,
+            width,
+            height,
+            pixels: self.current_pixels.clone(),
+            setting,
+            share,
+            blur: self.motion.as_ref().and_then(|m| m.blur(width)),
+            rate_px_s: self.motion.as_ref().and_then(|m| m.estimate.rms_px_s()),
+            previous: self.last_observations.clone(),
+        })
+    }
+
+    /// Runs or hands out a decision on the current frame; returns a result that is ready.
+    fn decide(&mut self, job: Job) -> Option<Result<Decision, String>> {
+        self.decisions += 1;
+        let sent = match &mut self.worker {
+            Worker::Inline(search) => return Some(search.decide(&job)),
+            Worker::Thread { jobs, .. } => jobs.send(job).is_ok(),
+            Worker::Gone => return None,
+        };
+        if sent {
+            self.in_flight = true;
+        } else {
+            self.worker_gone();
+        }
+        None
+    }
+
+    fn worker_gone(&mut self) {
+        error!(
+            "the decision worker stopped; holding the last chosen brightness without new decisions"
+        );
+        self.worker = Worker::Gone;
+        self.in_flight = false;
+    }
+
+    fn poll(&mut self) -> Option<Result<Decision, String>> {
+        let Worker::Thread { results, .. } = &self.worker else {
+            return None;
+        };
+        let received = results.try_recv();
+        match received {
+            Ok(result) => Some(result),
+            Err(mpsc::TryRecvError::Empty) => None,
+            Err(mpsc::TryRecvError::Disconnected) => {
+                self.worker_gone();
+                None
+            }
+        }
+    }
+
+    /// A probe of `point`: the LED a step towards the middle, the exposure compensated for it.
+    fn probe(&self, point: &Point, share: &LedShare) -> Point {
+        let [low, high] = self.limits.led_power;
+        let step = self.params.probe.step;
+        let led_power = if point.led_power + step <= high {
+            point.led_power + step
+        } else {
+            (point.led_power - step).max(low)
+        };
+        let from = Setting {
+            led_power: point.led_power,
+            exposure_us: point.exposure_us,
+            gain_db: self.params.gain_db,
+        };
+        let unit = Setting {
+            led_power,
+            exposure_us: point.exposure_us,
+            gain_db: self.params.gain_db,
+        };
+        let factor = LedShare::brightness_factor(share.mean(), &from, &unit);
+        Point {
+            led_power,
+            exposure_us: (point.exposure_us / factor)
+                .clamp(self.limits.exposure_us[0], self.limits.exposure_us[1]),
+            gain_db: None,
+        }
+    }
+
+    fn on_frame(
+        &mut self,
+        header: nighthawk_messages::FrameHeader,
+        pixels: &[u8],
+    ) -> Result<(), OperatorError> {
+        let bad = |reason: String| OperatorError::BadInput {
+            input: "frames".to_owned(),
+            reason,
+        };
+        if header.format() != Ok(PixelFormat::Mono8) {
+            return Err(bad(
+                "optimize/single-shot needs mono8 frames: wire the score's frames (downsample)"
+                    .to_owned(),
+            ));
+        }
+        let (width, height) = (header.width as usize, header.height as usize);
+        let rows = header
+            .packed_rows(pixels)
+            .ok_or_else(|| bad("the frame's pixels are shorter than its header says".to_owned()))?;
+        self.current_pixels.clear();
+        self.current_pixels.extend_from_slice(&rows);
+        self.frames += 1;
+        let setting = Setting {
+            led_power: f64::from(header.led_power),
+            exposure_us: header.exposure_us,
+            gain_db: f64::from(header.gain_db),
+        };
+        let usable =
+            nighthawk_relight::Frame::new(width, height, &self.current_pixels, setting).is_ok();
+        if !usable {
+            warn!(
+                frame = header.seq,
+                ?setting,
+                "the frame's header holds no usable setting; the last setting is kept"
+            );
+            let commanded = self.commanded;
+            return self.send(&commanded, header.seq);
+        }
+        if self.share.as_ref().map(LedShare::size) != Some((width, height)) {
+            let share = &self.params.share;
+            self.share = Some(
+                LedShare::new(width, height, share.block_px, share.prior, share.blend)
+                    .map_err(|e| OperatorError::Config(e.to_string()))?
+                    .with_min_step(share.min_step),
+            );
+            self.previous = None;
+        }
+        if let (Some(share), Some((before, before_setting))) = (&mut self.share, &self.previous) {
+            let before = nighthawk_relight::Frame::new(width, height, before, *before_setting);
+            let after = nighthawk_relight::Frame::new(width, height, &self.current_pixels, setting);
+            if let (Ok(before), Ok(after)) = (before, after) {
+                match share.observe(&self.camera, &before, &after) {
+                    Ok(Some(blocks)) if blocks > 0 => self.frames_since_pair = 0,
+                    Ok(_) => self.frames_since_pair += 1,
+                    Err(e) => warn!(frame = header.seq, "LED share not updated: {e}"),
+                }
+            }
+        }
+
+        let mut ready = self.poll();
+        let due = (self.frames - 1) % u64::from(self.params.decide_every_frames) == 0;
+        if due && !self.in_flight && !matches!(self.worker, Worker::Gone) {
+            if let Some(job) = self.job(header.seq, setting) {
+                if let Some(result) = self.decide(job) {
+                    ready = Some(result);
+                }
+            }
+        }
+        let decided = match ready {
+            Some(Ok(decision)) => self.on_decision(decision)?,
+            Some(Err(reason)) => {
+                self.in_flight = false;
+                warn!(
+                    frame = header.seq,
+                    "decision failed: {reason}; the fast loop carries on"
+                );
+                None
+            }
+            None => None,
+        };
+        let next = match (decided, &self.target, &self.share) {
+            (Some(point), _, _) => point,
+            (None, Some(target), Some(share)) => fast_loop::step(
+                &self.params.fast_loop,
+                &self.limits,
+                target,
+                share,
+                &setting,
+                self.camera.metering(&self.current_pixels),
+            )
+            .unwrap_or(self.commanded),
+            _ => self.commanded,
+        };
+        self.commanded = next;
+        let probe_due = self.params.probe.after_frames > 0
+            && self.frames_since_pair >= self.params.probe.after_frames
+            && decided.is_none();
+        let out = match (&self.share, probe_due) {
+            (Some(share), true) => {
+                self.frames_since_pair = 0;
+                self.probe(&next, share)
+            }
+            _ => next,
+        };
+        self.send(&out, header.seq)?;
+        let mut previous = self
+            .previous
+            .take()
+            .map(|(pixels, _)| pixels)
+            .unwrap_or_default();
+        previous.clear();
+        previous.extend_from_slice(&self.current_pixels);
+        self.previous = Some((previous, setting));
+        Ok(())
+    }
+}
+
+impl Operator for SingleShot {
+    const NAME: &'static str = "optimize/single-shot";
+    const DOC: &'static str = "NightHawk without stopping: Bayesian optimisation of LED power and exposure over virtual exposures of the latest frame at 2 Hz, a fast loop holding the chosen brightness and LED/exposure ratio in between; never pauses the robot.";
+    const INPUTS: &'static [PortDecl] = &[
+        PortDecl::optional(
+            "motion",
+            MessageKind::Motion,
+            "the camera's motion (gyro), for the blur of longer exposures",
+        ),
+        PortDecl::optional(
+            "scores",
+            MessageKind::Score,
+            "the real frames' scores, for the noise a decision's gain must exceed",
+        ),
+        PortDecl::required(
+            "frames",
+            MessageKind::Frame,
+            "the frames the score sees (mono8), with the settings they were exposed with",
+        ),
+    ];
+    const OUTPUTS: &'static [PortDecl] = &[
+        PortDecl::required("setpoints", MessageKind::Setpoint, "one setting per frame"),
+        PortDecl::optional("status", MessageKind::OptimizerStatus, "every decision"),
+        PortDecl::optional(
+            "optimum",
+            MessageKind::OptimizerStatus,
+            "every decision that was applied",
+        ),
+    ];
+    type Params = SingleShotParams;
+
+    fn new(params: SingleShotParams, ctx: &mut Context) -> Result<Self, OperatorError> {
+        let config_error = |e: String| OperatorError::Config(e);
+        let space = SearchSpace::for_frame_rate(
+            Bounds::new(params.led_power[0], params.led_power[1]),
+            params.exposure_us[0],
+            params.exposure_us[1],
+            params.fps,
+            params.readout_margin_us,
+        )
+        .map_err(|e| config_error(e.to_string()))?
+        .with_log_exposure(true);
+        params.fast_loop.check().map_err(config_error)?;
+        if params.decide_every_frames == 0 || params.max_evaluations == 0 {
+            return Err(config_error(
+                "decide_every_frames and max_evaluations must be ≥ 1".to_owned(),
+            ));
+        }
+        for (name, value) in [
+            ("apply_sigmas", params.apply_sigmas),
+            ("power_penalty_rel", params.power_penalty_rel),
+            ("warm_start_noise", params.warm_start_noise),
+            ("probe.step", params.probe.step),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(config_error(format!("{name} {value} must be a number ≥ 0")));
+            }
+        }
+        let camera = Camera {
+            gamma: params.camera.gamma,
+            electrons_per_dn: params.camera.electrons_per_dn,
+            read_noise_e: params.camera.read_noise_e,
+            clip_dn: params.camera.clip_dn,
+        };
+        let relighter = Relighter::new(camera).map_err(|e| config_error(e.to_string()))?;
+        let motion = match &params.motion_blur {
+            None => None,
+            Some(_) if !ctx.is_wired("motion") => {
+                return Err(config_error(
+                    "motion_blur needs the motion input wired (capture/sim's motion output, or the robot's gyro)".to_owned(),
+                ))
+            }
+            Some(blur) => Some(WalkMotion {
+                model: BlurModel::new(
+                    blur.hfov_deg,
+                    blur.image_width_px,
+                    blur.feature_scale_px,
+                    blur.scene_depth_m,
+                )
+                .map_err(|e| config_error(e.to_string()))?,
+                estimate: MotionEstimate::new(blur.window_frames),
+                params: blur.clone(),
+                squares: std::collections::VecDeque::new(),
+            }),
+        };
+        let mut config = OptimizerConfig::new(space.clone());
+        config.max_evaluations = params.max_evaluations;
+        config.n_initial = params.n_initial.clamp(1, params.max_evaluations);
+        config.seed = params.seed;
+        let search = Search::new(
+            &params.score,
+            relighter,
+            config,
+            params.warm_start_noise,
+            params.power_penalty_rel,
+            motion.as_ref().map(|m| m.model.clone()),
+            params.seed,
+        )
+        .map_err(|e| config_error(format!("the virtual frames' scorer: {e}")))?;
+        let worker = if params.wait_for_decision {
+            Worker::Inline(Box::new(search))
+        } else {
+            let (jobs, inbox) = mpsc::channel::<Job>();
+            let (outbox, results) = mpsc::channel();
+            let mut search = search;
+            let handle = std::thread::Builder::new()
+                .name("single-shot-decisions".to_owned())
+                .spawn(move || {
+                    for job in inbox {
+                        if outbox.send(search.decide(&job)).is_err() {
+                            break;
+                        }
+                    }
+                })
+                .map_err(|e| {
+                    OperatorError::Failed(format!("cannot start the decision worker: {e}"))
+                })?;
+            Worker::Thread {
+                jobs,
+                results,
+                handle,
+            }
+        };
+        let limits = Limits {
+            led_power: [space.led_power().min, space.led_power().max],
+            exposure_us: [space.exposure_us().min, space.exposure_us().max],
+            gain_db: params.gain_db,
+        };
+        let commanded = Point {
+            led_power: params
+                .initial_led_power
+                .clamp(limits.led_power[0], limits.led_power[1]),
+            exposure_us: params
+                .initial_exposure_us
+                .clamp(limits.exposure_us[0], limits.exposure_us[1]),
+            gain_db: None,
+        };
+        info!(
+            max_exposure_us = limits.exposure_us[1],
+            decide_every_frames = params.decide_every_frames,
+            in_line = params.wait_for_decision,
+            "single-shot mode: the robot is never paused"
+        );
+        Ok(Self {
+            setpoints: ctx.output::<Output<Setpoint>>("setpoints")?,
+            status: ctx.output::<Output<OptimizerStatus>>("status")?,
+            optimum: ctx.output::<Output<OptimizerStatus>>("optimum")?,
+            noise: ScoreNoise::new(params.noise_window),
+            limits,
+            camera,
+            worker,
+            in_flight: false,
+            share: None,
+            previous: None,
+            current_pixels: Vec::new(),
+            target: None,
+            commanded,
+            motion,
+            last_observations: Vec::new(),
+            decisions: 0,
+            applied: 0,
+            frames: 0,
+            frames_since_pair: 0,
+            seq: 0,
+            params,
+        })
+    }
+
+    fn on_event(&mut self, event: Event<'_>, _ctx: &mut Context) -> Result<(), OperatorError> {
+        match event {
+            Event::Input {
+                input: "frames",
+                data: InputData::Frame(frame),
+            } => self.on_frame(*frame.header(), frame.pixels()),
+            Event::Input {
+                input: "scores",
+                data,
+            } => {
+                let score = expect_message::<Score>("scores", data)?;
+                self.noise.push(score.value);
+                Ok(())
+            }
+            Event::Input {
+                input: "motion",
+                data,
+            } => {
+                let sample = expect_message::<Motion>("motion", data)?;
+                if let Some(motion) = &mut self.motion {
+                    let rate = motion
+                        .model
+                        .image_rate_px_s(sample.angular_rate_rad_s, sample.velocity_m_s);
+                    if motion.estimate.push(rate) {
+                        motion
+                            .squares
+                            .push_back(sample.angular_rate_rad_s.map(|w| w * w));
+                        while motion.squares.len() > motion.params.window_frames.max(1) {
+                            motion.squares.pop_front();
+                        }
+                    }
+                }
+                Ok(())
+            }
+            Event::Stop => {
+                if let Worker::Thread {
+                    jobs,
+                    results,
+                    handle,
+                } = std::mem::replace(&mut self.worker, Worker::Gone)
+                {
+                    drop(jobs);
+                    drop(results);
+                    if handle.join().is_err() {
+                        warn!("the decision worker had panicked");
+                    }
+                }
+                info!(
+                    decisions = self.decisions,
+                    applied = self.applied,
+                    frames = self.frames,
+                    "single-shot mode stopped"
+                );
+                Ok(())
+            }
+            _ => Ok(()),
+        }
+    }
+}

@@ -1,0 +1,187 @@
+//! One decision of the single-shot mode: Bayesian optimisation of (P, Δt) over virtual exposures
+//! of one frame, each scored as the score operator would score the real frame, with the
+//! motion-aware discount for the blur the exposure would cause.
+
+use nighthawk_bayesopt::{
+    BlurModel, Observation, Optimizer, OptimizerConfig, Point, SearchSpace, WarmStart,
+};
+use nighthawk_relight::{Blur, Frame, LedShare, Relighter, Setting};
+use nighthawk_score::baseline::GrayImage;
+use nighthawk_score::r2d2::{R2d2, R2d2Config};
+use nighthawk_score::Scorer as _;
+
+/// What a decision needs, copied out of the frame loop so that it can run on another thread.
+pub struct Job {
+    pub number: u64,
+    pub frame_seq: u64,
+    pub width: usize,
+    pub height: usize,
+    pub pixels: Vec<u8>,
+    pub setting: Setting,
+    pub share: LedShare,
+    /// Image motion at the scored frames' size, for the virtual frames' blur.
+    pub blur: Option<Blur>,
+    /// RMS image motion at the camera's size, for the motion-aware discount, px/s.
+    pub rate_px_s: Option<f64>,
+    /// The last decision's observations: the warm start.
+    pub previous: Vec<Observation>,
+}
+
+/// What a decision found.
+#[derive(Debug, Clone)]
+pub struct Decision {
+    pub number: u64,
+    pub frame_seq: u64,
+    pub best: Observation,
+    /// The frame's own setting, scored the same way.
+    pub current: Observation,
+    /// The metering statistic of the best virtual frame: what the fast loop holds.
+    pub best_metering: f64,
+    pub observations: Vec<Observation>,
+    pub evaluations: usize,
+    pub elapsed_ms: f64,
+}
+
+/// The decision's fixed parts: scorer, relighter, search space.
+pub struct Search {
+    scorer: R2d2,
+    relighter: Relighter,
+    config: OptimizerConfig,
+    warm_start_noise: f64,
+    power_penalty_rel: f64,
+    blur_model: Option<BlurModel>,
+    seed: u64,
+    virtual_frame: Vec<u8>,
+}
+
+impl Search {
+    pub fn new(
+        score: &R2d2Config,
+        relighter: Relighter,
+        config: OptimizerConfig,
+        warm_start_noise: f64,
+        power_penalty_rel: f64,
+        blur_model: Option<BlurModel>,
+        seed: u64,
+    ) -> Result<Self, String> {
+        let scorer = R2d2::new(score).map_err(|e| e.to_string())?;
+        Ok(Self {
+            scorer,
+            relighter,
+            config,
+            warm_start_noise,
+            power_penalty_rel,
+            blur_model,
+            seed,
+            virtual_frame: Vec::new(),
+        })
+    }
+
+    pub fn space(&self) -> &SearchSpace {
+        &self.config.space
+    }
+
+    fn clamp_into_space(&self, setting: &Setting) -> Point {
+        let space = &self.config.space;
+        Point {
+            led_power: setting
+                .led_power
+                .clamp(space.led_power().min, space.led_power().max),
+            exposure_us: setting
+                .exposure_us
+                .clamp(space.exposure_us().min, space.exposure_us().max),
+            gain_db: None,
+        }
+    }
+
+    /// Scores the virtual frame at `point`; returns the value and the frame's metering.
+    fn evaluate(&mut self, job: &Job, point: &Point, salt: u64) -> Result<(f64, f64), String> {
+        let frame = Frame::new(job.width, job.height, &job.pixels, job.setting)
+            .map_err(|e| e.to_string())?;
+        let target = Setting {
+            led_power: point.led_power,
+            exposure_us: point.exposure_us,
+            gain_db: job.setting.gain_db,
+        };
+        self.virtual_frame.resize(job.width * job.height, 0);
+        let seed = self.seed ^ job.number.wrapping_mul(0x9E37_79B9) ^ salt;
+        let made = self
+            .relighter
+            .relight(
+                &frame,
+                &job.share,
+                &target,
+                job.blur,
+                seed,
+                &mut self.virtual_frame,
+            )
+            .map_err(|e| e.to_string())?;
+        let image = GrayImage::new(job.width, job.height, job.width, &self.virtual_frame)
+            .map_err(|e| e.to_string())?;
+        let value = self.scorer.score(&image).map_err(|e| e.to_string())?.value;
+        let retained = match (&self.blur_model, job.rate_px_s) {
+            (Some(model), Some(rate)) => model.retained(model.blur_px(rate, point.exposure_us)),
+            _ => 1.0,
+        };
+        Ok((value * retained, made.metering))
+    }
+
+    pub fn decide(&mut self, job: &Job) -> Result<Decision, String> {
+        let started = std::time::Instant::now();
+        let mut config = self.config.clone();
+        config.seed = self.config.seed.wrapping_add(job.number);
+        let current = self.clamp_into_space(&job.setting);
+        config.current_setting = Some(current);
+        // The frame's own setting first: its score sets the LED's price in score units.
+        let (current_value, current_metering) = self.evaluate(job, &current, 0)?;
+        config.power_penalty = self.power_penalty_rel * current_value.abs();
+        if !job.previous.is_empty() {
+            let mut warm = WarmStart::new(job.previous.clone());
+            warm.extra_noise_variance = self.warm_start_noise;
+            config.warm_start = Some(warm);
+        }
+        let mut optimizer = Optimizer::new(config).map_err(|e| e.to_string())?;
+        let first = optimizer.ask().map_err(|e| e.to_string())?;
+        if first != current {
+            return Err(format!(
+                "the optimiser asked {first:?} first, not the current setting {current:?}"
+            ));
+        }
+        optimizer
+            .tell(current, current_value)
+            .map_err(|e| e.to_string())?;
+        let mut meterings: Vec<(Point, f64)> = vec![(current, current_metering)];
+        let mut evaluations = 1;
+        while optimizer.should_stop().is_none() {
+            let point = optimizer.ask().map_err(|e| e.to_string())?;
+            let (value, metering) = self.evaluate(job, &point, evaluations as u64)?;
+            optimizer.tell(point, value).map_err(|e| e.to_string())?;
+            meterings.push((point, metering));
+            evaluations += 1;
+        }
+        let observations = optimizer.observations().to_vec();
+        let pick = |wanted: &dyn Fn(&Observation) -> bool| -> Option<Observation> {
+            observations
+                .iter()
+                .filter(|o| wanted(o))
+                .copied()
+                .max_by(|a, b| a.objective.total_cmp(&b.objective))
+        };
+        let best = pick(&|_| true).ok_or("the decision made no evaluation")?;
+        let current = pick(&|o| o.point == current).unwrap_or(best);
+        let best_metering = meterings
+            .iter()
+            .find(|(point, _)| *point == best.point)
+            .map_or(f64::NAN, |(_, metering)| *metering);
+        Ok(Decision {
+            number: job.number,
+            frame_seq: job.frame_seq,
+            best,
+            current,
+            best_metering,
+            observations,
+            evaluations,
+            elapsed_ms: started.elapsed().as_secs_f64() * 1e3,
+        })
+    }
+}
