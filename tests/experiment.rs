@@ -122,3 +122,41 @@ fn a_short_experiment_runs_every_configuration_and_writes_the_report() {
         "every mission (3 configurations × 2 seeds, 2 of the gait scale) reused: {stderr}"
     );
 }
+
+#[test]
+fn the_single_shot_configuration_never_pauses_and_is_reported_beside_ae() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("single-shot");
+    let output = Command::new(env!("CARGO_BIN_EXE_nighthawk"))
+        .args(["experiment", "culvert", "--seeds", "3"])
+        .args(["--configs", "ae-p1,nighthawk-single-shot"])
+        .args(["--no-sensitivity", "--sweep-positions", "0"])
+        .args(["--pipe-length-m", "1", "--width", "160", "--height", "120"])
+        .args(["--speed-m-s", "3", "--out"])
+        .arg(&out)
+        .output()
+        .expect("experiment runs");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    let results: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("results.json")).expect("results.json"),
+    )
+    .expect("results are JSON");
+    let measure = |config: &str, name: &str| -> f64 {
+        results["aggregate"][config]["cost"][name]["mean"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{config}: no {name} in {}", results["aggregate"][config]))
+    };
+    assert_eq!(measure("nighthawk-single-shot", "paused_s"), 0.0);
+    assert_eq!(measure("nighthawk-single-shot", "episodes"), 0.0);
+    assert_eq!(
+        measure("nighthawk-single-shot", "duration_s"),
+        measure("ae-p1", "duration_s"),
+        "the mission takes AE's time"
+    );
+    let graph = std::fs::read_to_string(out.join("seed-3/nighthawk-single-shot/graph.yaml"))
+        .expect("the mission's graph");
+    assert!(graph.contains("optimize/single-shot") && graph.contains("wait_for_decision: true"));
+    let report = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+    assert!(report.contains("NightHawk, single-shot"), "{report}");
+}
