@@ -10,12 +10,25 @@ fn virtual_exposures_track_the_true_frames_and_the_pair_of_frames_matters() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("relight");
     let output = Command::new(env!("CARGO_BIN_EXE_nighthawk"))
-        .args(["experiment", "relight", "--seeds", "1", "--width", "160", "--height", "120"])
+        .args([
+            "experiment",
+            "relight",
+            "--seeds",
+            "1",
+            "--width",
+            "160",
+            "--height",
+            "120",
+        ])
         .arg("--out")
         .arg(&out)
         .output()
         .expect("experiment runs");
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
     let csv = std::fs::read_to_string(out.join("relight.csv")).expect("relight.csv");
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().expect("header").split(',').collect();
@@ -32,11 +45,21 @@ fn virtual_exposures_track_the_true_frames_and_the_pair_of_frames_matters() {
         .map(|l| {
             l.split(',')
                 .enumerate()
-                .map(|(i, v)| if i == column("place") { 0.0 } else { v.parse().expect("a number") })
+                .map(|(i, v)| {
+                    if i == column("place") {
+                        0.0
+                    } else {
+                        v.parse().expect("a number")
+                    }
+                })
                 .collect()
         })
         .collect();
-    assert_eq!(rows.len(), 8 * 2 * 25, "every position, source and candidate");
+    assert_eq!(
+        rows.len(),
+        8 * 2 * 25,
+        "every position, source and candidate"
+    );
     let median = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
@@ -60,7 +83,12 @@ fn virtual_exposures_track_the_true_frames_and_the_pair_of_frames_matters() {
             .map(|r| (r[model] - r[truth]).abs() / r[truth].abs().max(1.0))
             .collect(),
     );
-    assert!(score_error < 0.1, "the source's own setting: score error {score_error:.3}");
+    assert!(
+        score_error < 0.1,
+        "the source's own setting: score error {score_error:.3}"
+    );
     let report = std::fs::read_to_string(out.join("report.md")).expect("report.md");
-    assert!(report.contains("By distance from the source's setting") && report.contains("| inside |"));
+    assert!(
+        report.contains("By distance from the source's setting") && report.contains("| inside |")
+    );
 }

@@ -461,7 +461,7 @@ impl SingleShot {
         }
 
         let mut ready = self.poll();
-        let due = (self.frames - 1) % u64::from(self.params.decide_every_frames) == 0;
+        let due = (self.frames - 1).is_multiple_of(u64::from(self.params.decide_every_frames));
         if due && !self.in_flight && !matches!(self.worker, Worker::Gone) {
             if let Some(job) = self.job(header.seq, setting) {
                 if let Some(result) = self.decide(job) {
