@@ -99,6 +99,11 @@ pub struct ProbeParams {
     pub after_frames: u32,
     /// LED power step of a probe frame (towards the middle of the range).
     pub step: f64,
+    /// Probe at once when the scene's light (the frame's brightness per unit of exposure, gain
+    /// and modelled LED light) has changed by more than this fraction since the last informative
+    /// pair, and decide on the next frame: at a portal the LED's share changes with the light
+    /// (0: off).
+    pub on_light_change: f64,
 }
 
 impl Default for ProbeParams {
@@ -106,6 +111,7 @@ impl Default for ProbeParams {
         Self {
             after_frames: 30,
             step: 0.15,
+            on_light_change: 0.3,
         }
     }
 }
@@ -248,6 +254,10 @@ pub struct SingleShot {
     applied: u64,
     frames: u64,
     frames_since_pair: u32,
+    /// The scene's light at the last informative pair ([`SingleShot::scene_light`]).
+    light_at_pair: Option<f64>,
+    /// A light-change probe went out: decide once its pair has been seen.
+    decide_after_pair: bool,
     seq: u64,
 }
 
@@ -401,6 +411,18 @@ impl SingleShot {
         }
     }
 
+    /// The frame's metering per unit of exposure, gain and modelled light: unchanged by the
+    /// setting under the model, so its change is the scene's.
+    fn scene_light(&self, setting: &Setting, share: &LedShare) -> f64 {
+        let unit = Setting {
+            led_power: 1.0,
+            exposure_us: 1.0,
+            gain_db: 0.0,
+        };
+        self.camera.metering(&self.current_pixels)
+            / LedShare::brightness_factor(share.mean(), &unit, setting).max(1e-12)
+    }
+
     fn on_frame(
         &mut self,
         header: nighthawk_messages::FrameHeader,
@@ -459,9 +481,26 @@ impl SingleShot {
                 }
             }
         }
+        let mut light_changed = false;
+        let mut paired_now = false;
+        if let Some(share) = &self.share {
+            let light = self.scene_light(&setting, share);
+            if self.frames_since_pair == 0 {
+                self.light_at_pair = Some(light);
+                paired_now = true;
+            } else if let Some(at_pair) = self.light_at_pair {
+                let change = self.params.probe.on_light_change;
+                light_changed =
+                    change > 0.0 && (light / at_pair.max(1e-12)).ln().abs() > (1.0 + change).ln();
+            }
+        }
 
         let mut ready = self.poll();
-        let due = (self.frames - 1).is_multiple_of(u64::from(self.params.decide_every_frames));
+        let cadence = (self.frames - 1).is_multiple_of(u64::from(self.params.decide_every_frames));
+        let due = cadence || (paired_now && self.decide_after_pair);
+        if paired_now {
+            self.decide_after_pair = false;
+        }
         if due && !self.in_flight && !matches!(self.worker, Worker::Gone) {
             if let Some(job) = self.job(header.seq, setting) {
                 if let Some(result) = self.decide(job) {
@@ -495,12 +534,15 @@ impl SingleShot {
             _ => self.commanded,
         };
         self.commanded = next;
-        let probe_due = self.params.probe.after_frames > 0
-            && self.frames_since_pair >= self.params.probe.after_frames
-            && decided.is_none();
+        let stale = self.params.probe.after_frames > 0
+            && self.frames_since_pair >= self.params.probe.after_frames;
+        // A decision's setting goes out as it is; a probe waits a frame for it.
+        let probe_due = (stale || light_changed) && decided.is_none();
         let out = match (&self.share, probe_due) {
             (Some(share), true) => {
                 self.frames_since_pair = 0;
+                self.light_at_pair = None;
+                self.decide_after_pair = light_changed;
                 self.probe(&next, share)
             }
             _ => next,
@@ -571,6 +613,7 @@ impl Operator for SingleShot {
             ("power_penalty_rel", params.power_penalty_rel),
             ("warm_start_noise", params.warm_start_noise),
             ("probe.step", params.probe.step),
+            ("probe.on_light_change", params.probe.on_light_change),
         ] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(config_error(format!("{name} {value} must be a number ≥ 0")));
@@ -681,6 +724,8 @@ impl Operator for SingleShot {
             applied: 0,
             frames: 0,
             frames_since_pair: 0,
+            light_at_pair: None,
+            decide_after_pair: false,
             seq: 0,
             params,
         })
