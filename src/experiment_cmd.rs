@@ -62,6 +62,9 @@ pub enum Which {
     /// The virtual-exposure model against the simulator's true frames at candidate settings
     /// (`--seeds`, `--width`, `--height`, `--model`): DIR/report.md and DIR/relight.csv.
     Relight,
+    /// The applied setting against the best reachable one, frame by frame across the portal, for
+    /// the recorded missions of DIR (`--out`, `--seeds`, `--configs`): DIR/portal/report.md.
+    Portal,
     /// A recorded mission (`--recording`: an MCAP from record/mcap, or a frames.csv) re-scored
     /// with every objective: DIR/scores.csv and DIR/report.md (means, rank correlations, and the
     /// setting of each objective's best frame).
@@ -521,6 +524,15 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
             &args.model,
             &args.out,
         );
+    }
+    if args.which == Which::Portal {
+        let dirs: Vec<PathBuf> = args
+            .seeds
+            .iter()
+            .map(|seed| args.out.join(format!("seed-{seed}")))
+            .collect();
+        let configs: Vec<&str> = args.configs.iter().map(|c| c.name()).collect();
+        return crate::portal_study::run(&dirs, &configs, &args.out.join("portal"));
     }
     if args.which == Which::Recording {
         let Some(recording) = &args.recording else {

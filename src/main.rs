@@ -12,6 +12,7 @@ use nighthawk_runtime::{
 
 mod bench;
 mod experiment_cmd;
+mod portal_study;
 mod relight_study;
 mod remote_cmd;
 mod rescore;

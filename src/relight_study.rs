@@ -332,7 +332,7 @@ fn report(rows: &[Row], seeds: &[u64], width: u32, height: u32, model: &str) -> 
         for group in cell.chunks(CANDIDATE_POWERS.len() * EXPOSURE_FACTORS.len()) {
             let truth: Vec<f64> = group.iter().map(|r| r.score_true).collect();
             let model: Vec<f64> = group.iter().map(|r| r.score_virtual).collect();
-            rhos.push(spearman(&truth, &model));
+            rhos.push(crate::rescore::spearman(&truth, &model));
         }
         let _ = writeln!(
             md,
@@ -347,35 +347,4 @@ fn report(rows: &[Row], seeds: &[u64], width: u32, height: u32, model: &str) -> 
     }
     let _ = writeln!(md, "\nEvery row: `relight.csv`.");
     md
-}
-
-fn ranks(values: &[f64]) -> Vec<f64> {
-    let mut order: Vec<usize> = (0..values.len()).collect();
-    order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
-    let mut ranks = vec![0.0; values.len()];
-    let mut i = 0;
-    while i < order.len() {
-        let mut j = i;
-        while j + 1 < order.len() && values[order[j + 1]] == values[order[i]] {
-            j += 1;
-        }
-        for k in i..=j {
-            ranks[order[k]] = (i + j) as f64 / 2.0;
-        }
-        i = j + 1;
-    }
-    ranks
-}
-
-fn spearman(a: &[f64], b: &[f64]) -> f64 {
-    let (ra, rb) = (ranks(a), ranks(b));
-    let n = ra.len() as f64;
-    let mean = (n - 1.0) / 2.0;
-    let (mut num, mut da, mut db) = (0.0, 0.0, 0.0);
-    for (x, y) in ra.iter().zip(&rb) {
-        num += (x - mean) * (y - mean);
-        da += (x - mean).powi(2);
-        db += (y - mean).powi(2);
-    }
-    num / (da * db).sqrt()
 }
