@@ -162,20 +162,39 @@ fn the_single_shot_configuration_never_pauses_and_is_reported_beside_ae() {
 
     // The portal study on that mission: every studied frame has a gap in [0, 1].
     let portal = Command::new(env!("CARGO_BIN_EXE_nighthawk"))
-        .args(["experiment", "portal", "--seeds", "3", "--configs", "nighthawk-single-shot"])
+        .args([
+            "experiment",
+            "portal",
+            "--seeds",
+            "3",
+            "--configs",
+            "nighthawk-single-shot",
+        ])
         .arg("--out")
         .arg(&out)
         .output()
         .expect("portal study runs");
-    assert!(portal.status.success(), "{}", String::from_utf8_lossy(&portal.stderr));
+    assert!(
+        portal.status.success(),
+        "{}",
+        String::from_utf8_lossy(&portal.stderr)
+    );
     let csv = std::fs::read_to_string(out.join("portal/portal.csv")).expect("portal.csv");
     let gaps: Vec<f64> = csv
         .lines()
         .skip(1)
-        .map(|l| l.rsplit(',').next().and_then(|g| g.parse().ok()).expect("a gap"))
+        .map(|l| {
+            l.rsplit(',')
+                .next()
+                .and_then(|g| g.parse().ok())
+                .expect("a gap")
+        })
         .collect();
     assert!(gaps.len() >= 10, "{csv}");
     assert!(gaps.iter().all(|g| (0.0..=1.0).contains(g)), "{csv}");
     let report = std::fs::read_to_string(out.join("portal/report.md")).expect("portal report");
-    assert!(report.contains("| nighthawk-single-shot | 0–4 |"), "{report}");
+    assert!(
+        report.contains("| nighthawk-single-shot | 0–4 |"),
+        "{report}"
+    );
 }

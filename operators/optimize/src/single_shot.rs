@@ -252,6 +252,7 @@ pub struct SingleShot {
     last_observations: Vec<Observation>,
     decisions: u64,
     applied: u64,
+    probes: u64,
     frames: u64,
     frames_since_pair: u32,
     /// The scene's light at the last informative pair ([`SingleShot::scene_light`]).
@@ -543,6 +544,7 @@ impl SingleShot {
                 self.frames_since_pair = 0;
                 self.light_at_pair = None;
                 self.decide_after_pair = light_changed;
+                self.probes += 1;
                 self.probe(&next, share)
             }
             _ => next,
@@ -722,6 +724,7 @@ impl Operator for SingleShot {
             last_observations: Vec::new(),
             decisions: 0,
             applied: 0,
+            probes: 0,
             frames: 0,
             frames_since_pair: 0,
             light_at_pair: None,
@@ -781,6 +784,7 @@ impl Operator for SingleShot {
                 info!(
                     decisions = self.decisions,
                     applied = self.applied,
+                    probes = self.probes,
                     frames = self.frames,
                     "single-shot mode stopped"
                 );
