@@ -139,6 +139,43 @@ fn a_polling_node_receives_every_frame_too() {
     run_pattern("polling", "isolated", "isolated", "poll");
 }
 
+#[test]
+fn two_launches_of_the_same_graph_at_once_do_not_share_services() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().expect("tempdir");
+    // The same name, one launch with isolated nodes: each launch's services carry its launcher's
+    // process id, which the isolated nodes are handed.
+    let launches: Vec<(PathBuf, std::process::Child)> = ["thread", "isolated"]
+        .iter()
+        .enumerate()
+        .map(|(i, process)| {
+            let report = dir.path().join(format!("report-{i}.json"));
+            let graph = write_graph(
+                dir.path(),
+                &format!("twin-{i}"),
+                &pattern_graph("twins", &report, process, process, "event"),
+            );
+            let child = nighthawk()
+                .arg("run")
+                .arg(&graph)
+                .stdout(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .expect("run nighthawk");
+            (report, child)
+        })
+        .collect();
+    for (report_path, child) in launches {
+        let output = child.wait_with_output().expect("nighthawk exits");
+        assert!(output.status.success(), "{}", text(&output));
+        let report: CheckReport =
+            serde_json::from_str(&std::fs::read_to_string(&report_path).expect("report written"))
+                .expect("report json");
+        assert_eq!(report.received, 1200, "{report:?}");
+        assert_eq!(report.content_errors, 0, "{report:?}");
+    }
+}
+
 fn children_of(pid: u32) -> Vec<u32> {
     let Ok(entries) = std::fs::read_dir("/proc") else {
         return Vec::new();

@@ -15,9 +15,9 @@ use crate::error::{NodeFailure, RunError, TransportError};
 use crate::graph::{Graph, ProcessMode, RestartPolicy};
 use crate::node::{run_node, StopFlag, MAX_RESTARTS};
 use crate::ports::{
-    control_service_name, create_node, wake_service_name, WakeListener, Waker,
-    CONTROL_CONNECTED_BASE, CONTROL_READY_BASE, CONTROL_STOP_REQUEST, WAKE_CONNECT, WAKE_GO,
-    WAKE_STOP,
+    control_service_name, create_node, graph_instance, launch_id, wake_service_name, WakeListener,
+    Waker, CONTROL_CONNECTED_BASE, CONTROL_READY_BASE, CONTROL_STOP_REQUEST, LAUNCHER_PID_ENV,
+    WAKE_CONNECT, WAKE_GO, WAKE_STOP,
 };
 use crate::registry::Registry;
 
@@ -113,6 +113,7 @@ fn spawn_process(exe: &PathBuf, graph: &Graph, id: &str) -> Result<Child, RunErr
         .arg(&graph.file)
         .arg("--node")
         .arg(id)
+        .env(LAUNCHER_PID_ENV, launch_id().to_string())
         // Its own process group: a terminal's Ctrl-C reaches the launcher only, which then
         // stops nodes in order instead of all at once.
         .process_group(0);
@@ -140,7 +141,7 @@ pub fn run_graph(
     options: &LaunchOptions,
 ) -> Result<StopCause, RunError> {
     let terminate = termination_flag()?;
-    let launcher = create_node(&format!("{}/_launcher", graph.name))?;
+    let launcher = create_node(&format!("{}/_launcher", graph_instance(&graph.name)))?;
     // Resources of processes that died without cleaning up (a crash, SIGKILL) would make our
     // services fail to open.
     let cleanup = launcher.try_cleanup_dead_nodes();

@@ -14,10 +14,10 @@ use crate::api::{Context, DynOperator, Event, Frame, InputData, OutputPort};
 use crate::error::{NodeFailure, OperatorError, TransportError};
 use crate::graph::{Graph, NodeSpec, QueuePolicy, RestartPolicy, WaitMode};
 use crate::ports::{
-    control_service_name, create_node, output_service_name, wake_service_name, FrameInput,
-    FrameOutput, IpcNode, MessageInput, Output, ServiceSettings, TypedInput, WakeListener, Waker,
-    CONTROL_CONNECTED_BASE, CONTROL_READY_BASE, CONTROL_STOP_REQUEST, WAKE_CONNECT, WAKE_GO,
-    WAKE_STOP,
+    control_service_name, create_node, graph_instance, output_service_name, wake_service_name,
+    FrameInput, FrameOutput, IpcNode, MessageInput, Output, ServiceSettings, TypedInput,
+    WakeListener, Waker, CONTROL_CONNECTED_BASE, CONTROL_READY_BASE, CONTROL_STOP_REQUEST,
+    WAKE_CONNECT, WAKE_GO, WAKE_STOP,
 };
 use crate::registry::{OperatorInfo, Registry};
 use crate::validate::effective_queue;
@@ -139,7 +139,7 @@ fn open_ports(
     spec: &NodeSpec,
     info: &OperatorInfo,
 ) -> Result<NodePorts, TransportError> {
-    let node = create_node(&format!("{}/{}", graph.name, spec.id))?;
+    let node = create_node(&format!("{}/{}", graph_instance(&graph.name), spec.id))?;
     let wake = WakeListener::open(&node, &wake_service_name(&graph.name, &spec.id))?;
     let control = Waker::open(&node, &control_service_name(&graph.name))?;
     let mut inputs = Vec::new();

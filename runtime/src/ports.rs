@@ -43,16 +43,35 @@ pub struct ServiceSettings {
     pub consumers: usize,
 }
 
+/// Carries the launcher's process id to the node processes it starts.
+pub(crate) const LAUNCHER_PID_ENV: &str = "NIGHTHAWK_LAUNCHER_PID";
+
+/// The launch this process belongs to: the launcher's process id (its own, or the one its
+/// launcher handed down).
+pub(crate) fn launch_id() -> u32 {
+    std::env::var(LAUNCHER_PID_ENV)
+        .ok()
+        .and_then(|pid| pid.parse().ok())
+        .unwrap_or_else(std::process::id)
+}
+
+/// One launch of a graph: its name and the launcher's process id. Two launches of the same
+/// graph on one machine (an experiment and a test beside it, two tests at once) would otherwise
+/// share their services and tear each other down.
+pub fn graph_instance(graph: &str) -> String {
+    format!("{graph}/{}", launch_id())
+}
+
 pub fn output_service_name(graph: &str, node: &str, output: &str) -> String {
-    format!("{graph}/{node}/{output}")
+    format!("{}/{node}/{output}", graph_instance(graph))
 }
 
 pub fn wake_service_name(graph: &str, node: &str) -> String {
-    format!("{graph}/{node}/_wake")
+    format!("{}/{node}/_wake", graph_instance(graph))
 }
 
 pub fn control_service_name(graph: &str) -> String {
-    format!("{graph}/_control")
+    format!("{}/_control", graph_instance(graph))
 }
 
 fn service_name(name: &str) -> Result<ServiceName, TransportError> {
