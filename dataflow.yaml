@@ -57,6 +57,10 @@ nodes:
     # stays off here. On five seeds (docs/experiments/culvert/five-seeds) its KLT VO fails less than
     # AE & P=1's at the entrance and inside (−6.2 ± 4.2 and −4.5 ± 3.7 points per seed); ORB and AKAZE
     # show no difference there that five seeds resolve.
+    # Not the single-shot mode (examples/culvert-single-shot.yaml, never pausing): on its three choosing
+    # seeds (docs/experiments/culvert/single-shot) it ties AE & P=1 on ORB and AKAZE at 88 % of its LED
+    # energy but shortens KLT's tracks (surface l̄ about 9 against 11), its setting changes making
+    # 4 % of consecutive frames differ by over 5 % in brightness, where AE's never do.
     params: { max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: 30, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000, motion_blur: { image_width_px: 640 } }
     inputs: { events: trigger/events, scores: trigger/scores, params: bridge/params, motion: camera/motion }
     outputs: [setpoints, optimum, status, robot]

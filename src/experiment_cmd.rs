@@ -734,8 +734,15 @@ mod tests {
                 has("motion_blur"),
                 matches!(
                     config,
-                    Config::NighthawkMotion | Config::NighthawkNoiseAware | Config::NighthawkPower
+                    Config::NighthawkMotion
+                        | Config::NighthawkNoiseAware
+                        | Config::NighthawkPower
+                        | Config::NighthawkSingleShot
                 )
+            );
+            assert_eq!(
+                has("optimize/single-shot") && has("wait_for_decision: true"),
+                config == Config::NighthawkSingleShot
             );
         }
         // The default λ is the one the committed λ = 1200 results used.

@@ -27,6 +27,7 @@ COST_KEYS = (("led_energy_wh", "LED energy (Wh)", 1, 3), ("mean_exposure_ms", "m
              ("mean_led_power", "mean LED power (%)", 100, 1), ("paused_s", "time paused (s)", 1, 1),
              ("duration_s", "mission time (s)", 1, 1), ("episodes", "episodes", 1, 1),
              ("mean_intensity", "mean grey", 1, 1), ("paused_fraction", "time paused (% of mission)", 100, 1),
+             ("brightness_jumps", "brightness jumps > 5 % (% of frame pairs)", 100, 1),
              ("evaluations_per_episode", "evaluations per episode", 1, 1),
              ("episodes_outside", "episodes triggered outside (after the start-up one)", 1, 1),
              ("episodes_entrance", "episodes triggered at the entrance", 1, 1),

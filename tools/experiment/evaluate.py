@@ -84,6 +84,8 @@ DEFINITIONS = {
                         "lengthen tracks for free); the frames before and after a pause are linked directly",
     "mean_exposure_ms, mean_led_power, mean_intensity": "means over all frames of frames.csv",
     "led_energy_wh": "sum over all frames of led_power * led_watts / fps / 3600",
+    "brightness_jumps": "fraction of consecutive frames of frames.csv whose mean grey differs by more than 5 % "
+                        "(of the first, at least 1 grey level): what breaks a tracker's brightness constancy",
     "episodes": "distinct episode ids among the OPTIMIZING rows of scores.csv",
     "episodes triggered": "episodes after the first (the start-up one), by the segment of the position "
                           "where their first OPTIMIZING frame was taken",
@@ -762,6 +764,8 @@ def summary_table(configs, results, detectors):
     ] + [
         ["time paused (s)"] + [fmt(results[c]["paused_s"], 1) for c in configs],
         ["time paused (% of mission)"] + [fmt(100 * results[c]["paused_fraction"], 1) for c in configs],
+        ["brightness jumps > 5 % (% of frame pairs)"] + [fmt(100 * results[c]["brightness_jumps"], 1)
+                                                         for c in configs],
         ["evaluations per episode"] + [fmt(results[c]["evaluations_per_episode"], 1)
                                        if results[c]["evaluations_per_episode"] is not None else "–"
                                        for c in configs],
@@ -897,8 +901,12 @@ def episode_starts(mission, pipe_length_m):
 def mission_facts(directory, config, result, mission, pipe_length_m):
     """Cheap facts read afresh even when the tracking numbers are reused: the optimiser's evaluations
     per episode (from the console's summary.json), where episodes began, the fraction of the mission
-    paused, and the commit that recorded the mission (its recording.json)."""
+    paused, how often the brightness jumps between frames, and the commit that recorded the mission
+    (its recording.json)."""
+    grey = [f["mean_intensity"] for f in mission.frames]
+    jumps = [abs(b - a) > 0.05 * max(a, 1.0) for a, b in zip(grey, grey[1:])]
     facts = {"paused_fraction": result["paused_s"] / result["duration_s"] if result["duration_s"] else 0.0,
+             "brightness_jumps": float(np.mean(jumps)) if jumps else 0.0,
              "evaluations_per_episode": None, "episode_evaluations": [], "recorded_by": None,
              **episode_starts(mission, pipe_length_m)}
     try:
