@@ -16,11 +16,13 @@ use std::path::Path;
 use anyhow::{bail, Context as _, Result};
 use nighthawk_bayesopt::BlurModel;
 use nighthawk_downsample::resize::Resizer;
-use nighthawk_messages::PixelFormat;
+use nighthawk_relight::Setting;
 use nighthawk_score::baseline::GrayImage;
 use nighthawk_score::r2d2::{R2d2, R2d2Config};
 use nighthawk_score::Scorer as _;
 use nighthawk_sim::{SimConfig, Simulator};
+
+use crate::relight_study::{percentile, take};
 
 struct Frame {
     position_m: f64,
@@ -119,11 +121,12 @@ pub fn run(seed_dirs: &[std::path::PathBuf], configs: &[&str], out: &Path) -> Re
                 |position_m: f64, led_power: f64, exposure_us: f64| -> Result<f64> {
                     sim.set_position_m(position_m);
                     sim.set_paused(true);
-                    sim.set_led(led_power as f32, sim.next_frame_time_s());
-                    sim.set_exposure(exposure_us, 0.0);
-                    sim.render(&mut pixels);
-                    sim.render(&mut pixels);
-                    resizer.gray(&pixels, width as usize, PixelFormat::Mono8, &mut small)?;
+                    let setting = Setting {
+                        led_power,
+                        exposure_us,
+                        gain_db: 0.0,
+                    };
+                    take(&mut sim, &resizer, &setting, &mut pixels, &mut small)?;
                     let value = scorer.score(&GrayImage::new(160, 120, 160, &small)?)?.value;
                     Ok(value * blur.retained(blur.blur_px(rate_px_s, exposure_us)))
                 };
@@ -172,10 +175,6 @@ pub fn run(seed_dirs: &[std::path::PathBuf], configs: &[&str], out: &Path) -> Re
     let _ = writeln!(md, "`nighthawk experiment portal` over {} seed folders: every frame of the first ten after the portal (z = 0), every fourth to 1.5 m inside, the camera standing where the frame was, the applied (P, Δt) against a grid of 6 LED powers × 8 exposures; objective: guarded Fast-R2D2 at 160x120 × the motion-aware blur discount at the mission's RMS gyro rate. Gap = 1 − applied / best. Every row: `portal.csv`.\n", seed_dirs.len());
     let _ = writeln!(md, "| configuration | frames after the portal | n | gap, median | gap, 90th pct | within 3 % |");
     let _ = writeln!(md, "|---|---|---|---|---|---|");
-    let quantile = |mut v: Vec<f64>, q: f64| {
-        v.sort_by(f64::total_cmp);
-        v[((v.len() - 1) as f64 * q).round() as usize]
-    };
     for &config in configs {
         for (from, to, name) in [
             (0, 5, "0–4"),
@@ -195,8 +194,8 @@ pub fn run(seed_dirs: &[std::path::PathBuf], configs: &[&str], out: &Path) -> Re
                 md,
                 "| {config} | {name} | {} | {:.1} % | {:.1} % | {:.0} % |",
                 cell.len(),
-                100.0 * quantile(cell.clone(), 0.5),
-                100.0 * quantile(cell, 0.9),
+                100.0 * percentile(cell.clone(), 0.5),
+                100.0 * percentile(cell, 0.9),
                 100.0 * within
             );
         }

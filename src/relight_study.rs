@@ -51,9 +51,9 @@ struct Row {
     score_prior: f64,
 }
 
-/// Renders frames standing at `position_m` with the given setting; returns the 160 × 120 grey
-/// frame the score would see and the setting its header reports.
-fn take(
+/// Renders a frame with the given setting, the camera standing where it is; returns the
+/// 160 × 120 grey frame the score would see (in `small`) and the setting its header reports.
+pub(crate) fn take(
     sim: &mut Simulator,
     resizer: &Resizer,
     setting: &Setting,
@@ -101,7 +101,7 @@ fn median(mut values: Vec<f64>) -> f64 {
     values[values.len() / 2]
 }
 
-fn percentile(mut values: Vec<f64>, p: f64) -> f64 {
+pub(crate) fn percentile(mut values: Vec<f64>, p: f64) -> f64 {
     if values.is_empty() {
         return f64::NAN;
     }

@@ -205,6 +205,16 @@ impl SearchSpace {
         }
     }
 
+    /// The setting nearest to (led_power, exposure_us, gain_db) inside the space; the gain is
+    /// kept only where the space has a gain axis.
+    pub fn clamp(&self, led_power: f64, exposure_us: f64, gain_db: f64) -> Point {
+        Point {
+            led_power: led_power.clamp(self.led_power.min, self.led_power.max),
+            exposure_us: exposure_us.clamp(self.exposure_us.min, self.exposure_us.max),
+            gain_db: self.gain_db.map(|b| gain_db.clamp(b.min, b.max)),
+        }
+    }
+
     /// Checks that `point` has the axes of this space and lies inside it (within a relative
     /// tolerance of 1e-9 of each axis's width).
     pub fn check(&self, point: &Point) -> Result<(), Error> {
@@ -338,6 +348,23 @@ mod tests {
             SearchSpace::new(p, Bounds::new(100.0, f64::INFINITY)),
             Err(Error::NonFiniteBound { .. })
         ));
+    }
+
+    #[test]
+    fn clamp_brings_a_setting_inside_and_keeps_gain_only_on_a_gain_axis() {
+        let space = SearchSpace::new(Bounds::new(0.1, 0.9), Bounds::new(100.0, 10_000.0)).unwrap();
+        let point = space.clamp(1.5, 50.0, 20.0);
+        assert_eq!(
+            (point.led_power, point.exposure_us, point.gain_db),
+            (0.9, 100.0, None)
+        );
+        let space = space.with_gain_db(Bounds::new(0.0, 12.0)).unwrap();
+        let point = space.clamp(0.5, 2000.0, 20.0);
+        assert_eq!(
+            (point.led_power, point.exposure_us, point.gain_db),
+            (0.5, 2000.0, Some(12.0))
+        );
+        assert!(space.check(&point).is_ok());
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! A frame re-exposed at another setting: the gain map of the LED share, the sensor's noise,
 //! clipping and response, and the extra blur of a longer exposure.
 
+use crate::share::light;
 use crate::{Camera, Frame, LedShare, RelightError, Setting};
 
 /// How fast the image moves, pixels per second of the frames modelled, along each image axis
@@ -93,8 +94,7 @@ impl Relighter {
         for (index, (&dn, &rho)) in frame.pixels.iter().zip(&self.share).enumerate() {
             clipped += usize::from(dn >= clip);
             let rho = rho as f64;
-            let light = |p: f64| (1.0 - rho + p * rho).max(1e-3);
-            let m = light(target.led_power) / light(source.led_power) * exposure_ratio;
+            let m = light(rho, target.led_power) / light(rho, source.led_power) * exposure_ratio;
             let linear = self.table[dn as usize] as f64 * m;
             // The source's own noise, scaled by m, is already there: add what is missing.
             let missing = variance(linear, gain_target)

@@ -198,17 +198,18 @@ impl LedShare {
 
     /// The mean ρ over the blocks (the prior before any pair).
     pub fn mean(&self) -> f64 {
-        let measured: Vec<f32> = self
+        let (sum, count) = self
             .share
             .iter()
             .zip(&self.measured)
-            .filter(|(_, &m)| m)
-            .map(|(&s, _)| s)
-            .collect();
-        if measured.is_empty() {
+            .filter(|(_, &measured)| measured)
+            .fold((0.0, 0usize), |(sum, count), (&s, _)| {
+                (sum + s as f64, count + 1)
+            });
+        if count == 0 {
             return self.prior as f64;
         }
-        measured.iter().map(|&s| s as f64).sum::<f64>() / measured.len() as f64
+        sum / count as f64
     }
 
     /// ρ at every pixel, bilinear between block centres, row by row into `out`.
@@ -236,7 +237,14 @@ impl LedShare {
 
     /// The frame's brightness factor from `from` to `to` where the LED's share is `rho`.
     pub fn brightness_factor(rho: f64, from: &crate::Setting, to: &crate::Setting) -> f64 {
-        let light = |p: f64| (1.0 - rho + p * rho).max(1e-3);
-        light(to.led_power) / light(from.led_power) * to.exposure_gain() / from.exposure_gain()
+        light(rho, to.led_power) / light(rho, from.led_power) * to.exposure_gain()
+            / from.exposure_gain()
     }
+}
+
+/// The light a pixel whose LED share is `rho` gets at LED power `led_power`, in units of its
+/// light at full power; floored so that a pixel lit by the LED alone, with the LED off, does not
+/// divide by nothing.
+pub(crate) fn light(rho: f64, led_power: f64) -> f64 {
+    (1.0 - rho + led_power * rho).max(1e-3)
 }

@@ -783,17 +783,11 @@ impl Operator for EpisodeDriver {
                 refused: 0,
             }),
         };
-        let current = Point {
-            led_power: params
-                .initial_led_power
-                .clamp(space.led_power().min, space.led_power().max),
-            exposure_us: params
-                .initial_exposure_us
-                .clamp(space.exposure_us().min, space.exposure_us().max),
-            gain_db: space
-                .gain_db()
-                .map(|gain| params.gain_db_fixed.clamp(gain.min, gain.max)),
-        };
+        let current = space.clamp(
+            params.initial_led_power,
+            params.initial_exposure_us,
+            params.gain_db_fixed,
+        );
         // The wall clock of episodes (budget, a quiet camera, renewals); idle between them.
         ctx.set_timer(Some(Duration::from_millis(100)));
         Ok(Self {

@@ -412,16 +412,15 @@ impl SingleShot {
         }
     }
 
-    /// The frame's metering per unit of exposure, gain and modelled light: unchanged by the
+    /// A frame's metering per unit of exposure, gain and modelled light: unchanged by the
     /// setting under the model, so its change is the scene's.
-    fn scene_light(&self, setting: &Setting, share: &LedShare) -> f64 {
+    fn scene_light(metering: f64, setting: &Setting, share: &LedShare) -> f64 {
         let unit = Setting {
             led_power: 1.0,
             exposure_us: 1.0,
             gain_db: 0.0,
         };
-        self.camera.metering(&self.current_pixels)
-            / LedShare::brightness_factor(share.mean(), &unit, setting).max(1e-12)
+        metering / LedShare::brightness_factor(share.mean(), &unit, setting).max(1e-12)
     }
 
     fn on_frame(
@@ -482,10 +481,11 @@ impl SingleShot {
                 }
             }
         }
+        let metering = self.camera.metering(&self.current_pixels);
         let mut light_changed = false;
         let mut paired_now = false;
         if let Some(share) = &self.share {
-            let light = self.scene_light(&setting, share);
+            let light = Self::scene_light(metering, &setting, share);
             if self.frames_since_pair == 0 {
                 self.light_at_pair = Some(light);
                 paired_now = true;
@@ -529,7 +529,7 @@ impl SingleShot {
                 target,
                 share,
                 &setting,
-                self.camera.metering(&self.current_pixels),
+                metering,
             )
             .unwrap_or(self.commanded),
             _ => self.commanded,
@@ -550,13 +550,13 @@ impl SingleShot {
             _ => next,
         };
         self.send(&out, header.seq)?;
+        // This frame becomes the previous one; the old buffer is refilled by the next frame.
         let mut previous = self
             .previous
             .take()
             .map(|(pixels, _)| pixels)
             .unwrap_or_default();
-        previous.clear();
-        previous.extend_from_slice(&self.current_pixels);
+        std::mem::swap(&mut previous, &mut self.current_pixels);
         self.previous = Some((previous, setting));
         Ok(())
     }
@@ -691,15 +691,11 @@ impl Operator for SingleShot {
             exposure_us: [space.exposure_us().min, space.exposure_us().max],
             gain_db: params.gain_db,
         };
-        let commanded = Point {
-            led_power: params
-                .initial_led_power
-                .clamp(limits.led_power[0], limits.led_power[1]),
-            exposure_us: params
-                .initial_exposure_us
-                .clamp(limits.exposure_us[0], limits.exposure_us[1]),
-            gain_db: None,
-        };
+        let commanded = space.clamp(
+            params.initial_led_power,
+            params.initial_exposure_us,
+            params.gain_db,
+        );
         info!(
             max_exposure_us = limits.exposure_us[1],
             decide_every_frames = params.decide_every_frames,

@@ -81,19 +81,6 @@ impl Search {
         &self.config.space
     }
 
-    fn clamp_into_space(&self, setting: &Setting) -> Point {
-        let space = &self.config.space;
-        Point {
-            led_power: setting
-                .led_power
-                .clamp(space.led_power().min, space.led_power().max),
-            exposure_us: setting
-                .exposure_us
-                .clamp(space.exposure_us().min, space.exposure_us().max),
-            gain_db: None,
-        }
-    }
-
     /// Scores the virtual frame at `point`; returns the value and the frame's metering.
     fn evaluate(&mut self, job: &Job, point: &Point, salt: u64) -> Result<(f64, f64), String> {
         let frame = Frame::new(job.width, job.height, &job.pixels, job.setting)
@@ -130,7 +117,11 @@ impl Search {
         let started = std::time::Instant::now();
         let mut config = self.config.clone();
         config.seed = self.config.seed.wrapping_add(job.number);
-        let current = self.clamp_into_space(&job.setting);
+        let setting = &job.setting;
+        let current =
+            self.config
+                .space
+                .clamp(setting.led_power, setting.exposure_us, setting.gain_db);
         config.current_setting = Some(current);
         // The frame's own setting first: its score sets the LED's price in score units.
         let (current_value, current_metering) = self.evaluate(job, &current, 0)?;
