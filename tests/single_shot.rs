@@ -126,6 +126,30 @@ fn single_shot_never_pauses_and_follows_the_light_at_the_portal() {
         "the setting barely moved: {settings:?}"
     );
 
+    // Decisions are walked to: the LED moves at most 0.05 a frame, except for a probe (a frame
+    // or two a probe step away, then back, the loop's own steps going on across it; two when
+    // a slow debug-build decision outlasts the lockstep clock's timeout and a setpoint lands a
+    // frame late).
+    let led: Vec<f64> = rows.iter().map(|r| r.led_power).collect();
+    let steps = |a: f64, b: f64, n: usize| (a - b).abs() <= n as f64 * 0.05 + 1e-3;
+    for i in 1..led.len() {
+        if steps(led[i], led[i - 1], 1) {
+            continue;
+        }
+        let probe = (i + 1..=i + 2).any(|j| {
+            led.get(j)
+                .is_none_or(|&after| steps(after, led[i - 1], j - i + 1))
+        });
+        let back = (2..=3).any(|k| i >= k && steps(led[i], led[i - k], k));
+        assert!(
+            probe || back,
+            "frame {i}: the LED jumped {:.3} → {:.3}, not a probe: {:?}",
+            led[i - 1],
+            led[i],
+            &led[i.saturating_sub(3)..(i + 4).min(led.len())]
+        );
+    }
+
     // No stale setting: past the portal, the frame is never left dark for more than a few
     // frames while the loop has headroom (the frame rate's bound and the full LED).
     let inside: Vec<&Row> = rows

@@ -454,6 +454,36 @@ impl Optimizer {
         })
     }
 
+    /// The model's posterior mean of the objective at each observation, in the order of
+    /// [`Optimizer::observations`]. The largest *observed* objective among many noisy values of
+    /// a flat landscape is biased upwards (the winner's curse); the posterior mean, which pools
+    /// neighbours and the warm start, is not.
+    pub fn posterior_means(&self) -> Result<Vec<f64>, Error> {
+        if self.observations.is_empty() {
+            return Err(Error::NoObservations);
+        }
+        let n = self.observations.len();
+        let fitted;
+        let gp = match &self.model {
+            Some((count, gp)) if *count == n => gp,
+            _ => {
+                fitted = self.fit_model()?;
+                &fitted
+            }
+        };
+        let space = &self.config.space;
+        let points: Vec<f64> = self
+            .observations
+            .iter()
+            .flat_map(|o| space.to_unit(&o.point))
+            .collect();
+        Ok(gp
+            .predict_normalised_batch(&points)
+            .into_iter()
+            .map(|(mean, std)| gp.denormalise(mean, std).mean)
+            .collect())
+    }
+
     fn improvement_stop(&self, proposal: Proposal, threshold: f64) -> Option<StopReason> {
         proposal
             .acquisition

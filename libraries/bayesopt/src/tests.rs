@@ -348,3 +348,51 @@ fn warm_start_seeds_the_design_from_the_previous_best() {
     assert_eq!(result.evaluations, 2);
     assert_eq!(result.best.value, 2.5);
 }
+
+#[test]
+fn posterior_means_do_not_share_the_winners_curse() {
+    // A flat landscape seen through unit noise: the best of 12 noisy values beats the first
+    // (the current setting) by about 1.6 σ on average, though nothing is better. The posterior
+    // means, which learn the noise, must claim much less.
+    let (mut observed_gain, mut posterior_gain) = (0.0, 0.0);
+    let seeds = 20;
+    for seed in 0..seeds {
+        let mut config = OptimizerConfig::new(camera_space());
+        config.max_evaluations = 12;
+        config.early_stop = None;
+        config.seed = seed;
+        config.current_setting = Some(Point {
+            led_power: 0.5,
+            exposure_us: 5000.0,
+            gain_db: None,
+        });
+        let mut noise = SplitMix64::new(1000 + seed);
+        let (_, optimizer) = run(config, |_| 10.0 + noise.next_normal());
+        let observations = optimizer.observations();
+        let means = optimizer.posterior_means().unwrap();
+        assert_eq!(means.len(), observations.len());
+        let best = observations
+            .iter()
+            .map(|o| o.objective)
+            .fold(f64::NEG_INFINITY, f64::max);
+        observed_gain += best - observations[0].objective;
+        let best_mean = means.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        posterior_gain += best_mean - means[0];
+    }
+    let (observed_gain, posterior_gain) =
+        (observed_gain / seeds as f64, posterior_gain / seeds as f64);
+    assert!(observed_gain > 1.0, "observed gain {observed_gain}");
+    assert!(
+        posterior_gain < 0.5 * observed_gain,
+        "posterior gain {posterior_gain} against observed {observed_gain}"
+    );
+}
+
+#[test]
+fn posterior_means_need_an_observation() {
+    let optimizer = Optimizer::new(OptimizerConfig::new(camera_space())).unwrap();
+    assert!(matches!(
+        optimizer.posterior_means(),
+        Err(Error::NoObservations)
+    ));
+}

@@ -1,6 +1,10 @@
 //! The fast loop between decisions: every frame it steers the metering statistic back to the one
 //! the optimiser chose, along a path that keeps the LED/exposure ratio it chose, so the setting
 //! never goes stale while the scene changes (the headwall darkening, the exit disc growing).
+//!
+//! A new decision only moves the target: the loop walks there in steps no larger than a
+//! frame-to-frame change the scene makes by itself, so trackers that assume brightness constancy
+//! (KLT) never see the setting jump.
 
 use nighthawk_bayesopt::Point;
 use nighthawk_relight::{LedShare, Setting};
@@ -13,8 +17,12 @@ pub struct FastLoopParams {
     /// Fraction of each correction withheld, as in a camera's auto-exposure (0: the full step;
     /// with one frame of latency, 0.5 settles without overshoot).
     pub damping: f64,
-    /// Largest brightness change per frame, a factor.
+    /// Largest brightness change per frame, a factor. Default 1.03: the largest frame-to-frame
+    /// change of mean grey AE & P=1 shows in the pipe (p99 3.1 %, choosing seeds 1–3).
     pub max_step: f64,
+    /// Largest LED power change per frame, the exposure making up the brightness: an error in
+    /// the learnt LED share then misjudges at most this step's light.
+    pub max_led_step: f64,
     /// Brightness errors below this fraction are left alone (the metering's own noise).
     pub deadband: f64,
 }
@@ -23,7 +31,8 @@ impl Default for FastLoopParams {
     fn default() -> Self {
         Self {
             damping: 0.5,
-            max_step: 2.0,
+            max_step: 1.03,
+            max_led_step: 0.05,
             deadband: 0.03,
         }
     }
@@ -41,6 +50,12 @@ impl FastLoopParams {
             return Err(format!(
                 "fast_loop.max_step {} must be a factor > 1",
                 self.max_step
+            ));
+        }
+        if !(self.max_led_step > 0.0 && self.max_led_step <= 1.0) {
+            return Err(format!(
+                "fast_loop.max_led_step {} must lie in (0, 1]",
+                self.max_led_step
             ));
         }
         if !(0.0..0.5).contains(&self.deadband) {
@@ -84,8 +99,13 @@ fn on_path(u: f64, target: &Target, limits: &Limits) -> Setting {
     }
 }
 
+/// LED power within this of the path's counts as on it.
+const ON_PATH_LED: f64 = 1e-3;
+
 /// The next setting for a frame exposed at `applied` whose metering statistic is `measured`, or
-/// `None` when it is within the deadband of the target.
+/// `None` when it is within the deadband of the target and on the target's path. The LED's step
+/// is counted from `from_led_power`, the last power the loop commanded: a probe frame's power
+/// is not where the loop stands.
 pub fn step(
     params: &FastLoopParams,
     limits: &Limits,
@@ -93,17 +113,20 @@ pub fn step(
     share: &LedShare,
     applied: &Setting,
     measured: f64,
+    from_led_power: f64,
 ) -> Option<Point> {
     if !(measured.is_finite() && target.metering.is_finite() && target.metering > 0.0) {
         return None;
     }
     let error = target.metering / measured.max(0.05);
-    if (error.ln()).abs() < (1.0 + params.deadband).ln() {
-        return None;
-    }
-    let wanted = error
-        .powf(1.0 - params.damping)
-        .clamp(1.0 / params.max_step, params.max_step);
+    let settled = error.ln().abs() < (1.0 + params.deadband).ln();
+    let wanted = if settled {
+        1.0
+    } else {
+        error
+            .powf(1.0 - params.damping)
+            .clamp(1.0 / params.max_step, params.max_step)
+    };
     let rho = share.mean();
     let brightness =
         |u: f64| LedShare::brightness_factor(rho, applied, &on_path(u, target, limits));
@@ -125,10 +148,30 @@ pub fn step(
             high = middle;
         }
     }
-    let setting = on_path((0.5 * (low + high)).exp(), target, limits);
+    let on = on_path((0.5 * (low + high)).exp(), target, limits);
+    let led_move = on.led_power - from_led_power;
+    if settled && led_move.abs() < ON_PATH_LED {
+        return None;
+    }
+    if led_move.abs() <= params.max_led_step {
+        return Some(Point {
+            led_power: on.led_power,
+            exposure_us: on.exposure_us,
+            gain_db: None,
+        });
+    }
+    // Off the path by more than a step: the LED moves one step towards it, the exposure makes
+    // the wanted brightness at that power.
+    let led_power = from_led_power + params.max_led_step.copysign(led_move);
+    let same_exposure = Setting {
+        led_power,
+        ..*applied
+    };
+    let factor = LedShare::brightness_factor(rho, applied, &same_exposure).max(1e-12);
     Some(Point {
-        led_power: setting.led_power,
-        exposure_us: setting.exposure_us,
+        led_power,
+        exposure_us: (applied.exposure_us * wanted / factor)
+            .clamp(limits.exposure_us[0], limits.exposure_us[1]),
         gain_db: None,
     })
 }
@@ -161,6 +204,7 @@ mod tests {
     fn in_daylight_it_acts_as_auto_exposure_towards_the_chosen_level() {
         let params = FastLoopParams {
             damping: 0.0,
+            max_step: 2.0,
             ..Default::default()
         };
         let target = Target {
@@ -175,6 +219,7 @@ mod tests {
             &share(0.0),
             &setting(0.0, 4000.0),
             160.0,
+            0.0,
         )
         .expect("a step");
         assert_eq!(next.led_power, 0.0);
@@ -186,7 +231,8 @@ mod tests {
             &target,
             &share(0.0),
             &setting(0.0, 4000.0),
-            81.0
+            81.0,
+            0.0,
         )
         .is_none());
     }
@@ -196,6 +242,7 @@ mod tests {
         let params = FastLoopParams {
             damping: 0.0,
             max_step: 4.0,
+            max_led_step: 1.0,
             deadband: 0.0,
         };
         let target = Target {
@@ -204,7 +251,16 @@ mod tests {
         };
         // All LED light (ρ = 1): brightness ∝ P·Δt ∝ u², so twice too dark is √2 on both.
         let applied = setting(0.5, 10_000.0);
-        let next = step(&params, &limits(), &target, &share(1.0), &applied, 50.0).expect("a step");
+        let next = step(
+            &params,
+            &limits(),
+            &target,
+            &share(1.0),
+            &applied,
+            50.0,
+            0.5,
+        )
+        .expect("a step");
         assert!(
             (next.exposure_us - 10_000.0 * 2f64.sqrt()).abs() < 5.0,
             "{next:?}"
@@ -223,6 +279,7 @@ mod tests {
             &share(1.0),
             &applied,
             80.0,
+            0.9,
         )
         .expect("a step");
         assert_eq!(next.exposure_us, 32_000.0);
@@ -239,6 +296,7 @@ mod tests {
             &share(0.8),
             &setting(0.0, 32_000.0),
             20.0,
+            0.0,
         )
         .expect("a step");
         assert!(next.led_power > 0.2, "{next:?}");
@@ -246,7 +304,10 @@ mod tests {
 
     #[test]
     fn steps_are_damped_and_bounded() {
-        let params = FastLoopParams::default();
+        let params = FastLoopParams {
+            max_step: 2.0,
+            ..Default::default()
+        };
         let target = Target {
             metering: 100.0,
             led_per_us: 0.0,
@@ -258,6 +319,7 @@ mod tests {
             &share(0.0),
             &setting(0.0, 1000.0),
             1.0,
+            0.0,
         )
         .expect("a step");
         assert!(
@@ -271,6 +333,7 @@ mod tests {
             &share(0.0),
             &setting(0.0, 1000.0),
             25.0,
+            0.0,
         )
         .expect("a step");
         assert!(
@@ -283,9 +346,81 @@ mod tests {
             &target,
             &share(0.0),
             &setting(0.0, 1000.0),
-            f64::NAN
+            f64::NAN,
+            0.0,
         )
         .is_none());
+    }
+
+    #[test]
+    fn a_new_target_is_walked_to_in_bounded_steps_at_constant_brightness() {
+        // The default steps: 3 % of brightness and 0.05 of LED power per frame.
+        let params = FastLoopParams::default();
+        let limits = limits();
+        // From AE & P=1's setting inside (all LED light) to a decision's darker, lower-LED one.
+        let target = Target {
+            metering: 100.0,
+            led_per_us: 0.5 / 20_000.0,
+        };
+        let rho = share(1.0);
+        let mut applied = setting(1.0, 10_000.0);
+        let mut brightness = 130.0;
+        let mut frames = 0;
+        while let Some(next) = step(
+            &params,
+            &limits,
+            &target,
+            &rho,
+            &applied,
+            brightness,
+            applied.led_power,
+        ) {
+            let next = Setting {
+                led_power: next.led_power,
+                exposure_us: next.exposure_us,
+                gain_db: 0.0,
+            };
+            let factor = LedShare::brightness_factor(1.0, &applied, &next);
+            assert!(
+                (factor.ln()).abs() <= 1.03f64.ln() + 1e-9,
+                "frame {frames}: brightness ×{factor}"
+            );
+            assert!(
+                (next.led_power - applied.led_power).abs() <= 0.05 + 1e-9,
+                "frame {frames}: LED {} → {}",
+                applied.led_power,
+                next.led_power
+            );
+            brightness *= factor;
+            applied = next;
+            frames += 1;
+            assert!(frames < 100, "no end: {applied:?} at {brightness}");
+        }
+        // It got there: within the deadband, on the chosen ratio.
+        assert!((brightness / 100.0 - 1.0).abs() < 0.03, "{brightness}");
+        assert!(
+            (applied.led_power - target.led_per_us * applied.exposure_us).abs() < 1e-3,
+            "{applied:?}"
+        );
+        assert!(frames > 10, "one step per frame: {frames} frames");
+
+        // After a probe frame (P 0 → 0.15, exposure compensated) the loop steps from where it
+        // stood, P = 0, not from the probe's power.
+        let daylight = Target {
+            metering: 100.0,
+            led_per_us: 0.0,
+        };
+        let next = step(
+            &params,
+            &limits,
+            &daylight,
+            &share(0.0),
+            &setting(0.15, 2000.0),
+            110.0,
+            0.0,
+        )
+        .expect("a step");
+        assert_eq!(next.led_power, 0.0, "{next:?}");
     }
 
     #[test]
@@ -301,6 +436,10 @@ mod tests {
             },
             FastLoopParams {
                 deadband: -0.1,
+                ..Default::default()
+            },
+            FastLoopParams {
+                max_led_step: 0.0,
                 ..Default::default()
             },
         ] {

@@ -4,11 +4,14 @@
 //! of (P, Δt) over *virtual exposures* of the latest frame (`nighthawk-relight`), each scored as
 //! the score operator scores a real frame, with the motion-aware discount for the blur that
 //! exposure would cause. The search warm-starts from the last decision's observations. A new
-//! setting is applied only when its predicted gain over the frame's own setting exceeds
-//! `apply_sigmas` × σ̂, the real scores' frame-to-frame noise (`scores` input).
+//! setting is chosen when the model's posterior mean there exceeds the current setting's by
+//! `apply_sigmas` × σ̂, the real scores' frame-to-frame noise (`scores` input): the posterior, not
+//! the best raw value, which beats the current one by chance on a flat landscape.
 //!
-//! Between decisions a fast loop holds the metering statistic the chosen virtual frame had, and
-//! the LED/exposure ratio it chose, within the frame rate's bound ([`crate::fast_loop`]).
+//! A chosen setting is not applied at once: it becomes the target of a fast loop, which walks
+//! to it in steps of at most 3 % brightness and 0.05 LED power per frame and then holds the
+//! metering statistic the chosen virtual frame had, and the LED/exposure ratio it chose, within
+//! the frame rate's bound ([`crate::fast_loop`]).
 //!
 //! The LED's share of the light is learnt from consecutive frames at different LED powers, which
 //! the fast loop makes whenever the light changes; when no such pair has come for
@@ -277,10 +280,11 @@ impl SingleShot {
         Ok(())
     }
 
-    /// Takes a decision's word; returns the setting to apply now, if it is applied.
-    fn on_decision(&mut self, decision: Decision) -> Result<Option<Point>, OperatorError> {
+    /// Takes a decision's word: an applied one becomes the fast loop's target, which the loop
+    /// walks to in bounded steps.
+    fn on_decision(&mut self, decision: Decision) -> Result<(), OperatorError> {
         self.in_flight = false;
-        let gain = decision.best.objective - decision.current.objective;
+        let gain = decision.gain;
         let sigma = self.noise.sigma();
         let threshold = self.params.apply_sigmas * sigma.unwrap_or(0.0);
         let apply = self.target.is_none() || gain > threshold;
@@ -315,7 +319,7 @@ impl SingleShot {
             output.send(status)?;
         }
         if !apply || !decision.best_metering.is_finite() {
-            return Ok(None);
+            return Ok(());
         }
         self.applied += 1;
         self.target = Some(Target {
@@ -325,7 +329,7 @@ impl SingleShot {
         if let Some(output) = &self.optimum {
             output.send(status)?;
         }
-        Ok(Some(best))
+        Ok(())
     }
 
     fn job(&self, frame_seq: u64, setting: Setting) -> Option<Job> {
@@ -509,7 +513,7 @@ impl SingleShot {
                 }
             }
         }
-        let decided = match ready {
+        match ready {
             Some(Ok(decision)) => self.on_decision(decision)?,
             Some(Err(reason)) => {
                 self.in_flight = false;
@@ -517,19 +521,18 @@ impl SingleShot {
                     frame = header.seq,
                     "decision failed: {reason}; the fast loop carries on"
                 );
-                None
             }
-            None => None,
-        };
-        let next = match (decided, &self.target, &self.share) {
-            (Some(point), _, _) => point,
-            (None, Some(target), Some(share)) => fast_loop::step(
+            None => {}
+        }
+        let next = match (&self.target, &self.share) {
+            (Some(target), Some(share)) => fast_loop::step(
                 &self.params.fast_loop,
                 &self.limits,
                 target,
                 share,
                 &setting,
                 metering,
+                self.commanded.led_power,
             )
             .unwrap_or(self.commanded),
             _ => self.commanded,
@@ -537,8 +540,7 @@ impl SingleShot {
         self.commanded = next;
         let stale = self.params.probe.after_frames > 0
             && self.frames_since_pair >= self.params.probe.after_frames;
-        // A decision's setting goes out as it is; a probe waits a frame for it.
-        let probe_due = (stale || light_changed) && decided.is_none();
+        let probe_due = stale || light_changed;
         let out = match (&self.share, probe_due) {
             (Some(share), true) => {
                 self.frames_since_pair = 0;

@@ -32,9 +32,12 @@ pub struct Job {
 pub struct Decision {
     pub number: u64,
     pub frame_seq: u64,
+    /// The evaluated setting with the largest posterior mean of the objective.
     pub best: Observation,
     /// The frame's own setting, scored the same way.
     pub current: Observation,
+    /// The posterior mean's gain of `best` over `current`: what applying it is predicted to buy.
+    pub gain: f64,
     /// The metering statistic of the best virtual frame: what the fast loop holds.
     pub best_metering: f64,
     pub observations: Vec<Observation>,
@@ -151,15 +154,19 @@ impl Search {
             evaluations += 1;
         }
         let observations = optimizer.observations().to_vec();
-        let pick = |wanted: &dyn Fn(&Observation) -> bool| -> Option<Observation> {
-            observations
-                .iter()
-                .filter(|o| wanted(o))
-                .copied()
-                .max_by(|a, b| a.objective.total_cmp(&b.objective))
-        };
-        let best = pick(&|_| true).ok_or("the decision made no evaluation")?;
-        let current = pick(&|o| o.point == current).unwrap_or(best);
+        // Judged by the model's posterior means, not the raw values: the best of a dozen noisy
+        // virtual scores of a flat landscape beats the current one by chance alone.
+        let means = optimizer.posterior_means().map_err(|e| e.to_string())?;
+        let current_index = observations
+            .iter()
+            .position(|o| o.point == current)
+            .ok_or("the decision lost the current setting's evaluation")?;
+        let best_index = (0..observations.len())
+            .max_by(|&a, &b| means[a].total_cmp(&means[b]))
+            .ok_or("the decision made no evaluation")?;
+        let best = observations[best_index];
+        let gain = means[best_index] - means[current_index];
+        let current = observations[current_index];
         let best_metering = meterings
             .iter()
             .find(|(point, _)| *point == best.point)
@@ -169,6 +176,7 @@ impl Search {
             frame_seq: job.frame_seq,
             best,
             current,
+            gain,
             best_metering,
             observations,
             evaluations,
