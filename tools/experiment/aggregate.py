@@ -110,17 +110,73 @@ def aggregate(seeds):
     return out
 
 
-def paired_difference(seeds, config, baseline, detector, pairing, segment):
-    """The interval of config − baseline VO failure rate across the seeds that have both (the same seed is
+def paired(seeds, config, baseline, value):
+    """The interval of value(config) − value(baseline) across the seeds that have both (the same seed is
     the same pipe and noise, so the pairing removes what the seeds share)."""
     differences = []
     for s in seeds:
         if config in s["configs"] and baseline in s["configs"]:
-            x = vo_value(s["configs"][config], detector, pairing, "failure_rate", segment)
-            y = vo_value(s["configs"][baseline], detector, pairing, "failure_rate", segment)
+            x, y = value(s["configs"][config]), value(s["configs"][baseline])
             if x is not None and y is not None:
                 differences.append(x - y)
     return interval(differences)
+
+
+def paired_difference(seeds, config, baseline, detector, pairing, segment):
+    """The paired interval of config − baseline VO failure rate."""
+    return paired(seeds, config, baseline, lambda r: vo_value(r, detector, pairing, "failure_rate", segment))
+
+
+# What "never worse, better over the mission" is judged on: (name, title, value, scale, digits, higher is better).
+PAIRED_MEASURES = (
+    ("vo_failure_walked", "VO failure (pp), walked pairs",
+     lambda r, d, seg: vo_value(r, d, "walked", "failure_rate", seg), 100, 1, False),
+    ("surface_track_length", "surface l̄ (frames)",
+     lambda r, d, seg: detector_value(r, d, "mean_surface_track_length", seg), 1, 2, True),
+)
+
+
+def paired_targets(configs, detectors, seeds):
+    """Every optimised configuration against every AE baseline: the paired difference of each measure
+    of PAIRED_MEASURES, over the whole mission and per segment, with which side its interval excludes."""
+    optimised = [c for c in configs if not seeds[0]["configs"][c]["auto_exposure"]]
+    baselines = [c for c in configs if seeds[0]["configs"][c]["auto_exposure"]]
+    out = {}
+    for c in optimised:
+        for b in baselines:
+            cells = {}
+            for name, _, value, _, _, higher_is_better in PAIRED_MEASURES:
+                for d in detectors:
+                    for seg in (None, *tracking.SEGMENTS):
+                        difference = paired(seeds, c, b, lambda r: value(r, d, seg))
+                        side = verdict(difference)
+                        if side in ("lower", "higher"):
+                            side = "better" if (side == "higher") == higher_is_better else "worse"
+                        cells[f"{name}/{d}/{seg or 'mission'}"] = {**difference, "verdict": side}
+            out[f"{c} vs {b}"] = cells
+    return out
+
+
+def paired_section(targets, detectors):
+    """Markdown tables of paired_targets."""
+    parts = []
+    columns = ("mission", *tracking.SEGMENTS)
+    for pair, cells in targets.items():
+        c, b = pair.split(" vs ")
+        rows = []
+        for name, title, _, scale, digits, _ in PAIRED_MEASURES:
+            for d in detectors:
+                row = [title, evaluate.DETECTOR_LABELS[d]]
+                for seg in columns:
+                    cell = cells[f"{name}/{d}/{seg}"]
+                    mark = {"better": " **better**", "worse": " **worse**"}.get(cell["verdict"], "")
+                    row.append(show(cell, scale, digits) + mark)
+                rows.append(row)
+        parts.append(f"### {evaluate.label(c)} − {evaluate.label(b)}, paired per seed\n\n"
+                     "Each cell: the mean over seeds of the per-seed difference ± its 95 % t half-width; "
+                     "**better** or **worse** where the interval excludes 0.\n\n"
+                     + evaluate.table(["measure", "detector", "whole mission", *tracking.SEGMENTS], rows))
+    return "\n\n".join(parts)
 
 
 def verdict(difference):
@@ -221,7 +277,7 @@ def plot_vo(path, configs, detectors, agg):
     plt.close(fig)
 
 
-def write_report(path, directory, seeds, sensitivity, agg, findings):
+def write_report(path, directory, seeds, sensitivity, agg, findings, targets):
     run = seeds[0]["run"]
     configs, detectors = run["configs"], seeds[0]["options"]["detectors"]
     labels = [evaluate.label(c) for c in configs]
@@ -275,6 +331,9 @@ def write_report(path, directory, seeds, sensitivity, agg, findings):
                        for s in tracking.SEGMENTS] for c in configs for d in detectors]
         parts.append(f"### {title} by segment\n\n" + table(["configuration", "detector", *tracking.SEGMENTS],
                                                             seg_rows))
+    if targets:
+        parts.append("## Paired differences: the whole mission and each segment\n\n"
+                     + paired_section(targets, detectors))
     first = os.path.relpath(os.path.join(directory, f"seed-{run['seed']}", "mission.png"), directory)
     per_seed = ", ".join(f"[seed {s['run']['seed']}](seed-{s['run']['seed']}/report.md)" for s in seeds)
     parts.append(f"## Along the pipe (seed {run['seed']})\n\nM, P and Δt of every configuration:\n\n"
@@ -316,17 +375,18 @@ def main(argv=None):
     configs, detectors = seeds[0]["run"]["configs"], seeds[0]["options"]["detectors"]
     agg = aggregate(seeds)
     findings = ratio_findings(configs, detectors, agg, seeds)
+    targets = paired_targets(configs, detectors, seeds)
     output = {"seeds": [s["run"]["seed"] for s in seeds], "aggregate": agg,
               "per_seed": {str(s["run"]["seed"]): s["configs"] for s in seeds},
               "sensitivity": {k: v["configs"] for k, v in sensitivity.items()},
               "runs": {str(s["run"]["seed"]): s["run"] for s in seeds}, "findings": findings,
-              "definitions": evaluate.DEFINITIONS, "paper": evaluate.PAPER}
+              "paired": targets, "definitions": evaluate.DEFINITIONS, "paper": evaluate.PAPER}
     with open(os.path.join(directory, "results.json"), "w") as f:
         json.dump(output, f, indent=2, ensure_ascii=False, allow_nan=False)
         f.write("\n")
     plot_tracks(os.path.join(directory, "tracks.png"), configs, detectors, agg)
     plot_vo(os.path.join(directory, "vo.png"), configs, detectors, agg)
-    write_report(os.path.join(directory, "report.md"), directory, seeds, sensitivity, agg, findings)
+    write_report(os.path.join(directory, "report.md"), directory, seeds, sensitivity, agg, findings, targets)
     evaluate.progress(f"wrote {os.path.join(directory, 'report.md')} and results.json")
     return 0
 

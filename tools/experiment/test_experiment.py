@@ -366,6 +366,31 @@ def test_vo_verdicts_come_from_the_per_seed_differences():
     assert aggregate.verdict(aggregate.interval([0.02, 0.03, 0.025])) == "higher"
 
 
+def test_paired_targets_say_better_or_worse_by_which_way_each_measure_points():
+    import aggregate
+    import tracking
+
+    def result(rate, length, auto_exposure):
+        per_segment = {seg: {"failure_rate": rate} for seg in tracking.SEGMENTS}
+        lengths = {seg: {"mean_surface_track_length": length} for seg in tracking.SEGMENTS}
+        return {"auto_exposure": auto_exposure,
+                "detectors": {"orb": {"mean_surface_track_length": length, "segments": lengths,
+                                      "vo": {"walked": {"all": {"failure_rate": rate}, "segments": per_segment}}}}}
+
+    # NightHawk fails VO less (better) and tracks shorter (worse) than AE on every seed.
+    seeds = [{"configs": {"nh": result(0.10 + k, 3.0 + k, False), "ae": result(0.12 + k, 3.5 + k, True)}}
+             for k in (0.0, 0.1, 0.25)]
+    seeds[1]["configs"]["nh"]["detectors"]["orb"]["vo"]["walked"]["segments"]["exit"]["failure_rate"] = 0.5
+    targets = aggregate.paired_targets(["ae", "nh"], ["orb"], seeds)
+    cells = targets["nh vs ae"]
+    assert cells["vo_failure_walked/orb/mission"]["verdict"] == "better"
+    assert cells["vo_failure_walked/orb/inside"]["mean"] == pytest.approx(-0.02)
+    assert cells["vo_failure_walked/orb/exit"]["verdict"] == "no difference resolved"
+    assert cells["surface_track_length/orb/mission"]["verdict"] == "worse"
+    section = aggregate.paired_section(targets, ["orb"])
+    assert "-2.0 ± 0.0 **better**" in section and "**worse**" in section
+
+
 def test_reuse_takes_unchanged_missions_from_results_json_and_redoes_changed_ones(experiment, monkeypatch):
     root, _ = experiment
     options = evaluate.parse_args([str(root), "--reuse", "--study-detectors", "orb"])
