@@ -212,6 +212,44 @@ impl LedShare {
         sum / count as f64
     }
 
+    /// The LED's share of `frame`'s light as its mean brightness sees it: the blocks' ρ weighted
+    /// by their light at full power. The frame mean is Σ R_b·(1 − ρ_b + P·ρ_b) over blocks of
+    /// full-power light R_b, linear in P, so `brightness_factor(effective, from, to)` is the
+    /// frame mean's own factor (of its unclipped pixels); the plain mean of ρ gives a dark
+    /// block's guess the weight of a bright block's measurement.
+    pub fn effective(&self, camera: &Camera, frame: &Frame<'_>) -> Result<f64, RelightError> {
+        self.check_size(frame)?;
+        let table = camera.linear_table();
+        let clip = camera.clip_dn;
+        let (mut weighted, mut total) = (0.0f64, 0.0f64);
+        for row in 0..self.rows {
+            for column in 0..self.columns {
+                let (mut sum, mut n) = (0.0f64, 0u32);
+                let xs = column * self.block_px..((column + 1) * self.block_px).min(self.width);
+                for y in row * self.block_px..((row + 1) * self.block_px).min(self.height) {
+                    for &v in &frame.pixels[y * self.width..][xs.clone()] {
+                        if v < clip {
+                            sum += table[v as usize] as f64;
+                            n += 1;
+                        }
+                    }
+                }
+                if n == 0 {
+                    continue;
+                }
+                let rho = self.share[row * self.columns + column] as f64;
+                let full_power = sum / n as f64 / light(rho, frame.setting.led_power);
+                weighted += full_power * rho;
+                total += full_power;
+            }
+        }
+        Ok(if total > 0.0 {
+            weighted / total
+        } else {
+            self.mean()
+        })
+    }
+
     /// ρ at every pixel, bilinear between block centres, row by row into `out`.
     pub fn per_pixel(&self, out: &mut Vec<f32>) {
         out.clear();

@@ -287,3 +287,61 @@ fn bad_input_is_an_error_naming_it() {
         Err(RelightError::SizeMismatch { .. })
     ));
 }
+
+#[test]
+fn the_effective_share_predicts_the_frame_means_change() {
+    // A pipe seen from inside: the left half dim and lit by daylight alone (ρ = 0), the right
+    // half ten times brighter and lit by the LED alone (ρ = 1).
+    let expose = |setting: &Setting| -> Vec<u8> {
+        (0..W * H)
+            .map(|i| {
+                let per_us = if i % W < W / 2 {
+                    0.002
+                } else {
+                    0.02 * setting.led_power
+                };
+                (setting.exposure_us * per_us + 0.5).min(255.0) as u8
+            })
+            .collect()
+    };
+    let camera = noiseless();
+    let (a, b) = (setting(1.0, 10_000.0), setting(0.5, 10_000.0));
+    let (pa, pb) = (expose(&a), expose(&b));
+    let mut share = LedShare::new(W, H, 8, 0.5, 1.0).unwrap();
+    share
+        .observe(
+            &camera,
+            &Frame::new(W, H, &pa, a).unwrap(),
+            &Frame::new(W, H, &pb, b).unwrap(),
+        )
+        .unwrap();
+    let mean = |pixels: &[u8]| pixels.iter().map(|&v| v as f64).sum::<f64>() / pixels.len() as f64;
+    let from = setting(1.0, 10_000.0);
+    let pixels = expose(&from);
+    let effective = share
+        .effective(&camera, &Frame::new(W, H, &pixels, from).unwrap())
+        .unwrap();
+    assert!((share.mean() - 0.5).abs() < 0.01, "{}", share.mean());
+    assert!((effective - 0.2 / 0.22).abs() < 0.01, "{effective}");
+    for to in [
+        setting(0.85, 10_000.0),
+        setting(0.5, 12_000.0),
+        setting(0.0, 5000.0),
+    ] {
+        let truth = mean(&expose(&to)) / mean(&pixels);
+        let predicted = LedShare::brightness_factor(effective, &from, &to);
+        assert!(
+            (predicted / truth - 1.0).abs() < 0.01,
+            "{to:?}: predicted ×{predicted:.4}, true ×{truth:.4}"
+        );
+        let plain = LedShare::brightness_factor(share.mean(), &from, &to);
+        assert!(
+            (plain / truth - 1.0).abs() > 0.05,
+            "{to:?}: the plain mean ×{plain:.4} should misjudge the true ×{truth:.4}"
+        );
+    }
+    let other = [0u8; 10];
+    assert!(share
+        .effective(&camera, &Frame::new(5, 2, &other, from).unwrap())
+        .is_err());
+}

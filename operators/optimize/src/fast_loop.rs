@@ -105,12 +105,13 @@ const ON_PATH_LED: f64 = 1e-3;
 /// The next setting for a frame exposed at `applied` whose metering statistic is `measured`, or
 /// `None` when it is within the deadband of the target and on the target's path. The LED's step
 /// is counted from `from_led_power`, the last power the loop commanded: a probe frame's power
-/// is not where the loop stands.
+/// is not where the loop stands. `rho` is the LED's share of the frame's light
+/// ([`LedShare::effective`]).
 pub fn step(
     params: &FastLoopParams,
     limits: &Limits,
     target: &Target,
-    share: &LedShare,
+    rho: f64,
     applied: &Setting,
     measured: f64,
     from_led_power: f64,
@@ -127,7 +128,6 @@ pub fn step(
             .powf(1.0 - params.damping)
             .clamp(1.0 / params.max_step, params.max_step)
     };
-    let rho = share.mean();
     let brightness =
         |u: f64| LedShare::brightness_factor(rho, applied, &on_path(u, target, limits));
     // The path's brightness grows with u: bisect on log u between its ends.
@@ -188,10 +188,6 @@ mod tests {
         }
     }
 
-    fn share(rho: f64) -> LedShare {
-        LedShare::new(16, 16, 16, rho, 1.0).expect("share")
-    }
-
     fn setting(led_power: f64, exposure_us: f64) -> Setting {
         Setting {
             led_power,
@@ -216,7 +212,7 @@ mod tests {
             &params,
             &limits(),
             &target,
-            &share(0.0),
+            0.0,
             &setting(0.0, 4000.0),
             160.0,
             0.0,
@@ -229,7 +225,7 @@ mod tests {
             &params,
             &limits(),
             &target,
-            &share(0.0),
+            0.0,
             &setting(0.0, 4000.0),
             81.0,
             0.0,
@@ -251,16 +247,7 @@ mod tests {
         };
         // All LED light (ρ = 1): brightness ∝ P·Δt ∝ u², so twice too dark is √2 on both.
         let applied = setting(0.5, 10_000.0);
-        let next = step(
-            &params,
-            &limits(),
-            &target,
-            &share(1.0),
-            &applied,
-            50.0,
-            0.5,
-        )
-        .expect("a step");
+        let next = step(&params, &limits(), &target, 1.0, &applied, 50.0, 0.5).expect("a step");
         assert!(
             (next.exposure_us - 10_000.0 * 2f64.sqrt()).abs() < 5.0,
             "{next:?}"
@@ -272,16 +259,8 @@ mod tests {
             metering: 100.0,
             led_per_us: 0.1 / 32_000.0,
         };
-        let next = step(
-            &params,
-            &limits(),
-            &dark_target,
-            &share(1.0),
-            &applied,
-            80.0,
-            0.9,
-        )
-        .expect("a step");
+        let next =
+            step(&params, &limits(), &dark_target, 1.0, &applied, 80.0, 0.9).expect("a step");
         assert_eq!(next.exposure_us, 32_000.0);
         assert!((next.led_power - 1.0).abs() < 1e-9, "{next:?}");
         // With no LED chosen and the scene dark past the bound, the LED comes on.
@@ -293,7 +272,7 @@ mod tests {
             &params,
             &limits(),
             &daylight,
-            &share(0.8),
+            0.8,
             &setting(0.0, 32_000.0),
             20.0,
             0.0,
@@ -316,7 +295,7 @@ mod tests {
             &params,
             &limits(),
             &target,
-            &share(0.0),
+            0.0,
             &setting(0.0, 1000.0),
             1.0,
             0.0,
@@ -330,7 +309,7 @@ mod tests {
             &params,
             &limits(),
             &target,
-            &share(0.0),
+            0.0,
             &setting(0.0, 1000.0),
             25.0,
             0.0,
@@ -344,7 +323,7 @@ mod tests {
             &params,
             &limits(),
             &target,
-            &share(0.0),
+            0.0,
             &setting(0.0, 1000.0),
             f64::NAN,
             0.0,
@@ -362,7 +341,7 @@ mod tests {
             metering: 100.0,
             led_per_us: 0.5 / 20_000.0,
         };
-        let rho = share(1.0);
+        let rho = 1.0;
         let mut applied = setting(1.0, 10_000.0);
         let mut brightness = 130.0;
         let mut frames = 0;
@@ -370,7 +349,7 @@ mod tests {
             &params,
             &limits,
             &target,
-            &rho,
+            rho,
             &applied,
             brightness,
             applied.led_power,
@@ -414,7 +393,7 @@ mod tests {
             &params,
             &limits,
             &daylight,
-            &share(0.0),
+            0.0,
             &setting(0.15, 2000.0),
             110.0,
             0.0,

@@ -389,7 +389,7 @@ impl SingleShot {
     }
 
     /// A probe of `point`: the LED a step towards the middle, the exposure compensated for it.
-    fn probe(&self, point: &Point, share: &LedShare) -> Point {
+    fn probe(&self, point: &Point, rho: f64) -> Point {
         let [low, high] = self.limits.led_power;
         let step = self.params.probe.step;
         let led_power = if point.led_power + step <= high {
@@ -407,7 +407,7 @@ impl SingleShot {
             exposure_us: point.exposure_us,
             gain_db: self.params.gain_db,
         };
-        let factor = LedShare::brightness_factor(share.mean(), &from, &unit);
+        let factor = LedShare::brightness_factor(rho, &from, &unit);
         Point {
             led_power,
             exposure_us: (point.exposure_us / factor)
@@ -418,13 +418,13 @@ impl SingleShot {
 
     /// A frame's metering per unit of exposure, gain and modelled light: unchanged by the
     /// setting under the model, so its change is the scene's.
-    fn scene_light(metering: f64, setting: &Setting, share: &LedShare) -> f64 {
+    fn scene_light(metering: f64, setting: &Setting, rho: f64) -> f64 {
         let unit = Setting {
             led_power: 1.0,
             exposure_us: 1.0,
             gain_db: 0.0,
         };
-        metering / LedShare::brightness_factor(share.mean(), &unit, setting).max(1e-12)
+        metering / LedShare::brightness_factor(rho, &unit, setting).max(1e-12)
     }
 
     fn on_frame(
@@ -486,10 +486,17 @@ impl SingleShot {
             }
         }
         let metering = self.camera.metering(&self.current_pixels);
+        // The LED's share of this frame's light, as its brightness sees it: what the fast
+        // loop's and the probe's exposure compensation need.
+        let rho = self.share.as_ref().map(|share| {
+            nighthawk_relight::Frame::new(width, height, &self.current_pixels, setting)
+                .and_then(|frame| share.effective(&self.camera, &frame))
+                .unwrap_or_else(|_| share.mean())
+        });
         let mut light_changed = false;
         let mut paired_now = false;
-        if let Some(share) = &self.share {
-            let light = Self::scene_light(metering, &setting, share);
+        if let Some(rho) = rho {
+            let light = Self::scene_light(metering, &setting, rho);
             if self.frames_since_pair == 0 {
                 self.light_at_pair = Some(light);
                 paired_now = true;
@@ -524,12 +531,12 @@ impl SingleShot {
             }
             None => {}
         }
-        let next = match (&self.target, &self.share) {
-            (Some(target), Some(share)) => fast_loop::step(
+        let next = match (&self.target, rho) {
+            (Some(target), Some(rho)) => fast_loop::step(
                 &self.params.fast_loop,
                 &self.limits,
                 target,
-                share,
+                rho,
                 &setting,
                 metering,
                 self.commanded.led_power,
@@ -541,13 +548,13 @@ impl SingleShot {
         let stale = self.params.probe.after_frames > 0
             && self.frames_since_pair >= self.params.probe.after_frames;
         let probe_due = stale || light_changed;
-        let out = match (&self.share, probe_due) {
-            (Some(share), true) => {
+        let out = match (rho, probe_due) {
+            (Some(rho), true) => {
                 self.frames_since_pair = 0;
                 self.light_at_pair = None;
                 self.decide_after_pair = light_changed;
                 self.probes += 1;
-                self.probe(&next, share)
+                self.probe(&next, rho)
             }
             _ => next,
         };
