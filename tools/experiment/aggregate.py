@@ -28,6 +28,9 @@ COST_KEYS = (("led_energy_wh", "LED energy (Wh)", 1, 3), ("mean_exposure_ms", "m
              ("duration_s", "mission time (s)", 1, 1), ("episodes", "episodes", 1, 1),
              ("mean_intensity", "mean grey", 1, 1), ("paused_fraction", "time paused (% of mission)", 100, 1),
              ("brightness_jumps", "brightness jumps > 5 % (% of frame pairs)", 100, 1),
+             *((f"grey_p{p}_{seg}", f"mean grey {seg}, {p}th percentile", 1, 1)
+               for seg in ("outside", "exit") for p in (10, 90)),
+             *((f"mean_score_{seg}", f"mean score M {seg}", 1, 0) for seg in ("outside", "exit")),
              ("evaluations_per_episode", "evaluations per episode", 1, 1),
              ("episodes_outside", "episodes triggered outside (after the start-up one)", 1, 1),
              ("episodes_entrance", "episodes triggered at the entrance", 1, 1),

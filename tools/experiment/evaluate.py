@@ -84,6 +84,9 @@ DEFINITIONS = {
                         "lengthen tracks for free); the frames before and after a pause are linked directly",
     "mean_exposure_ms, mean_led_power, mean_intensity": "means over all frames of frames.csv",
     "led_energy_wh": "sum over all frames of led_power * led_watts / fps / 3600",
+    "grey_p10_<segment>, grey_p90_<segment>, mean_score_<segment>": "10th and 90th percentiles of the "
+                                                                    "frames' mean grey in a segment, and the "
+                                                                    "mean of their scores (scores.csv value)",
     "brightness_jumps": "fraction of consecutive frames of frames.csv whose mean grey differs by more than 5 % "
                         "(of the first, at least 1 grey level): what breaks a tracker's brightness constancy",
     "episodes": "distinct episode ids among the OPTIMIZING rows of scores.csv",
@@ -901,12 +904,22 @@ def episode_starts(mission, pipe_length_m):
 def mission_facts(directory, config, result, mission, pipe_length_m):
     """Cheap facts read afresh even when the tracking numbers are reused: the optimiser's evaluations
     per episode (from the console's summary.json), where episodes began, the fraction of the mission
-    paused, how often the brightness jumps between frames, and the commit that recorded the mission
-    (its recording.json)."""
+    paused, how often the brightness jumps between frames, the spread of mean grey and the mean score per
+    segment, and the commit that recorded the mission (its recording.json)."""
     grey = [f["mean_intensity"] for f in mission.frames]
     jumps = [abs(b - a) > 0.05 * max(a, 1.0) for a, b in zip(grey, grey[1:])]
+    # Where the score's landscape is flat, an optimiser's brightness is free to wander: its spread per
+    # segment beside the score the frames got.
+    spread = {}
+    for seg in tracking.SEGMENTS:
+        frames = [f for f in mission.frames if tracking.segment(f["position_m"], pipe_length_m) == seg]
+        values = [f["mean_intensity"] for f in frames]
+        scored = [mission.scores[f["seq"]]["value"] for f in frames if f["seq"] in mission.scores]
+        spread[f"grey_p10_{seg}"] = float(np.percentile(values, 10)) if values else None
+        spread[f"grey_p90_{seg}"] = float(np.percentile(values, 90)) if values else None
+        spread[f"mean_score_{seg}"] = float(np.mean(scored)) if scored else None
     facts = {"paused_fraction": result["paused_s"] / result["duration_s"] if result["duration_s"] else 0.0,
-             "brightness_jumps": float(np.mean(jumps)) if jumps else 0.0,
+             "brightness_jumps": float(np.mean(jumps)) if jumps else 0.0, **spread,
              "evaluations_per_episode": None, "episode_evaluations": [], "recorded_by": None,
              **episode_starts(mission, pipe_length_m)}
     try:

@@ -4,6 +4,7 @@ Inputs are synthesised with numpy (a blurred-noise texture seen through a slidin
 need neither the nighthawk binary nor a simulator run, and stay small enough for a 2-core machine.
 """
 
+import csv
 import json
 import os
 import subprocess
@@ -231,6 +232,19 @@ def test_end_to_end_report_and_results(experiment):
     assert [nh[f"episodes_{s}"] for s in tracking.SEGMENTS] == [0, 0, 1, 1]
     assert ae_p1["episodes_inside"] == 0
     assert ae_p1["mean_exposure_ms"] == pytest.approx(15.0)
+    # The grey spread per segment, from frames.csv read here on its own.
+    with open(root / "nighthawk" / "frames.csv") as f:
+        frames = list(csv.DictReader(f))
+    length = results["run"]["pipe_length_m"]
+    for seg in tracking.SEGMENTS:
+        grey = [float(r["mean_intensity"]) for r in frames
+                if tracking.segment(float(r["position_m"]), length) == seg]
+        if grey:
+            assert nh[f"grey_p10_{seg}"] == pytest.approx(np.percentile(grey, 10))
+            assert nh[f"grey_p90_{seg}"] == pytest.approx(np.percentile(grey, 90))
+            assert nh[f"mean_score_{seg}"] is not None
+        else:
+            assert nh[f"grey_p10_{seg}"] is None
     assert ae_p1["detectors"]["klt"]["mean_track_length"] > results["configs"]["ae-p0"]["detectors"]["klt"][
         "mean_track_length"]
 
