@@ -432,21 +432,14 @@ impl Optimizer {
     pub fn result(&self) -> Result<OptimizationResult, Error> {
         let best = *self.best().ok_or(Error::NoObservations)?;
         let n = self.observations.len();
-        let fitted;
-        let gp = match &self.model {
-            Some((count, gp)) if *count == n => gp,
-            _ => {
-                fitted = self.fit_model()?;
-                &fitted
-            }
-        };
+        let gp = self.fitted_model()?;
         let stop_reason = self.cheap_stop_reason().or_else(|| {
             let threshold = self.config.min_expected_improvement?;
             self.improvement_stop(self.pending?, threshold)
         });
         Ok(OptimizationResult {
             best,
-            predicted_best: self.predicted_best(gp),
+            predicted_best: self.predicted_best(&gp),
             evaluations: n,
             stop_reason,
             hyperparameters: gp.hyperparameters().clone(),
@@ -462,15 +455,7 @@ impl Optimizer {
         if self.observations.is_empty() {
             return Err(Error::NoObservations);
         }
-        let n = self.observations.len();
-        let fitted;
-        let gp = match &self.model {
-            Some((count, gp)) if *count == n => gp,
-            _ => {
-                fitted = self.fit_model()?;
-                &fitted
-            }
-        };
+        let gp = self.fitted_model()?;
         let space = &self.config.space;
         let points: Vec<f64> = self
             .observations
@@ -482,6 +467,16 @@ impl Optimizer {
             .into_iter()
             .map(|(mean, std)| gp.denormalise(mean, std).mean)
             .collect())
+    }
+
+    /// The model of the current observations: the one `ask` fitted, or a new fit.
+    fn fitted_model(&self) -> Result<std::borrow::Cow<'_, GaussianProcess>, Error> {
+        match &self.model {
+            Some((count, gp)) if *count == self.observations.len() => {
+                Ok(std::borrow::Cow::Borrowed(gp))
+            }
+            _ => self.fit_model().map(std::borrow::Cow::Owned),
+        }
     }
 
     fn improvement_stop(&self, proposal: Proposal, threshold: f64) -> Option<StopReason> {
