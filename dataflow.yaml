@@ -57,10 +57,11 @@ nodes:
     # stays off here. On five seeds (docs/experiments/culvert/five-seeds) its KLT VO fails less than
     # AE & P=1's at the entrance and inside (−6.2 ± 4.2 and −4.5 ± 3.7 points per seed); ORB and AKAZE
     # show no difference there that five seeds resolve.
-    # Not the single-shot mode (examples/culvert-single-shot.yaml, never pausing): on its three choosing
-    # seeds (docs/experiments/culvert/single-shot) it ties AE & P=1 on ORB and AKAZE at 88 % of its LED
-    # energy but shortens KLT's tracks (surface l̄ about 9 against 11), its setting changes making
-    # 4 % of consecutive frames differ by over 5 % in brightness, where AE's never do.
+    # Not the single-shot mode (examples/culvert-single-shot.yaml, never pausing): on the held-out seeds
+    # 4–8 (docs/experiments/culvert/single-shot/held-out) its v1 is worse than AE & P=1 for KLT in every
+    # segment (l̄ 0.79×) and for ORB's VO outside (+18 points) at 88 % of its LED energy, and nothing is
+    # better over the mission; v3, chosen on seeds 1–3, narrows KLT's loss (0.92×) but still loses ORB's
+    # VO outside, where the score is flat over a brightness VO is not flat over.
     params: { max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: 30, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000, motion_blur: { image_width_px: 640 } }
     inputs: { events: trigger/events, scores: trigger/scores, params: bridge/params, motion: camera/motion }
     outputs: [setpoints, optimum, status, robot]
