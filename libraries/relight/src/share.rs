@@ -102,6 +102,14 @@ impl LedShare {
         self.measured.iter().filter(|&&m| m).count()
     }
 
+    /// The pixel rows and columns of block (`row`, `column`), cut at the frame's edges.
+    fn block(&self, row: usize, column: usize) -> (std::ops::Range<usize>, std::ops::Range<usize>) {
+        let span = |index: usize, size: usize| {
+            index * self.block_px..((index + 1) * self.block_px).min(size)
+        };
+        (span(row, self.height), span(column, self.width))
+    }
+
     fn check_size(&self, frame: &Frame<'_>) -> Result<(), RelightError> {
         if frame.width == self.width && frame.height == self.height {
             Ok(())
@@ -139,8 +147,7 @@ impl LedShare {
         for row in 0..self.rows {
             for column in 0..self.columns {
                 let (mut sum1, mut sum2, mut n) = (0.0f64, 0.0f64, 0u32);
-                let ys = row * self.block_px..((row + 1) * self.block_px).min(self.height);
-                let xs = column * self.block_px..((column + 1) * self.block_px).min(self.width);
+                let (ys, xs) = self.block(row, column);
                 for y in ys {
                     let line1 = &before.pixels[y * self.width..][xs.clone()];
                     let line2 = &after.pixels[y * self.width..][xs.clone()];
@@ -225,8 +232,8 @@ impl LedShare {
         for row in 0..self.rows {
             for column in 0..self.columns {
                 let (mut sum, mut n) = (0.0f64, 0u32);
-                let xs = column * self.block_px..((column + 1) * self.block_px).min(self.width);
-                for y in row * self.block_px..((row + 1) * self.block_px).min(self.height) {
+                let (ys, xs) = self.block(row, column);
+                for y in ys {
                     for &v in &frame.pixels[y * self.width..][xs.clone()] {
                         if v < clip {
                             sum += table[v as usize] as f64;

@@ -163,17 +163,26 @@ pub fn step(
     // Off the path by more than a step: the LED moves one step towards it, the exposure makes
     // the wanted brightness at that power.
     let led_power = from_led_power + params.max_led_step.copysign(led_move);
-    let same_exposure = Setting {
+    Some(at_led_power(limits, rho, applied, led_power, wanted))
+}
+
+/// `from` moved to `led_power`, its exposure set so the frame's brightness changes by `wanted`
+/// (within the exposure limits), where the LED's share of the light is `rho`.
+pub fn at_led_power(
+    limits: &Limits,
+    rho: f64,
+    from: &Setting,
+    led_power: f64,
+    wanted: f64,
+) -> Point {
+    let same_exposure = Setting { led_power, ..*from };
+    let factor = LedShare::brightness_factor(rho, from, &same_exposure).max(1e-12);
+    Point {
         led_power,
-        ..*applied
-    };
-    let factor = LedShare::brightness_factor(rho, applied, &same_exposure).max(1e-12);
-    Some(Point {
-        led_power,
-        exposure_us: (applied.exposure_us * wanted / factor)
+        exposure_us: (from.exposure_us * wanted / factor)
             .clamp(limits.exposure_us[0], limits.exposure_us[1]),
         gain_db: None,
-    })
+    }
 }
 
 #[cfg(test)]

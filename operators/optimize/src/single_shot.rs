@@ -402,18 +402,7 @@ impl SingleShot {
             exposure_us: point.exposure_us,
             gain_db: self.params.gain_db,
         };
-        let unit = Setting {
-            led_power,
-            exposure_us: point.exposure_us,
-            gain_db: self.params.gain_db,
-        };
-        let factor = LedShare::brightness_factor(rho, &from, &unit);
-        Point {
-            led_power,
-            exposure_us: (point.exposure_us / factor)
-                .clamp(self.limits.exposure_us[0], self.limits.exposure_us[1]),
-            gain_db: None,
-        }
+        fast_loop::at_led_power(&self.limits, rho, &from, led_power, 1.0)
     }
 
     /// A frame's metering per unit of exposure, gain and modelled light: unchanged by the
