@@ -2,6 +2,7 @@
 README's fault table, and prints the time to safe it measured."""
 
 import os
+import re
 import signal
 import subprocess
 import time
@@ -253,7 +254,14 @@ def test_a_link_cut_during_a_hold_expires_on_the_robot_and_alarms_the_graph(tmp_
         m.stop()
         sidecar.stop()
         proxy.cut()
-    rows = read_trace(m.trace)
-    assert rows[-1]["paused"] == "false", "walking again once the link is back"
+    # The simulated robot's pause and resume come from the sidecar through the cut link, so a walking
+    # frame after the hold's frames means the release arrived once the link was back. The trigger may
+    # open a second episode afterwards; the graph's stop then releases that hold too.
+    paused = [r["paused"] == "true" for r in read_trace(m.trace)]
+    held_from = paused.index(True)
+    walking_again = next((i for i in range(held_from, len(paused)) if not paused[i]), None)
+    assert walking_again is not None, "walking again once the link is back"
+    last_sent = re.findall(r"sent (pause|resume) to the simulated robot", sidecar.text())[-1]
+    assert last_sent == "resume", "the robot is left walking when the graph stops"
     report(capsys, "the Zenoh link cut during a hold", f"graph alarm after {alarm_s:.2f} s, robot-side expiry "
            f"after {expired_s:.2f} s, reconciled {reconciled_s:.1f} s after the cut")
