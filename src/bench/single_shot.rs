@@ -7,7 +7,7 @@ use anyhow::{Context as _, Result};
 use nighthawk_bayesopt::{BlurModel, Bounds, OptimizerConfig, SearchSpace};
 use nighthawk_downsample::resize::Resizer;
 use nighthawk_messages::PixelFormat;
-use nighthawk_optimize::{Job, Search};
+use nighthawk_optimize::{Choice, Job, Search};
 use nighthawk_relight::{Blur, Camera, LedShare, Relighter, Setting};
 use nighthawk_score::r2d2::R2d2Config;
 use nighthawk_sim::{SimConfig, Simulator};
@@ -93,10 +93,13 @@ pub fn bench_single_shot(decisions: usize, evaluations: &[usize], threads: &[usi
                     &score,
                     Relighter::new(camera)?,
                     config,
-                    0.1,
-                    0.05,
+                    Choice {
+                        warm_start_noise: 0.1,
+                        power_penalty_rel: 0.05,
+                        tie_metering: None,
+                        seed: 1,
+                    },
                     Some(blur_model.clone()),
-                    1,
                 )
                 .map_err(anyhow::Error::msg)?;
                 let mut previous = Vec::new();
@@ -114,6 +117,7 @@ pub fn bench_single_shot(decisions: usize, evaluations: &[usize], threads: &[usi
                         blur,
                         rate_px_s: Some(150.0),
                         previous: std::mem::take(&mut previous),
+                        tie_margin: 0.0,
                     };
                     let decision = search.decide(&job).map_err(anyhow::Error::msg)?;
                     if n > 0 {

@@ -11,4 +11,4 @@ mod virtual_search;
 
 pub use optimize::{EpisodeDriver, EpisodeParams, MotionBlurParams};
 pub use single_shot::{SingleShot, SingleShotParams};
-pub use virtual_search::{Decision, Job, Search};
+pub use virtual_search::{Choice, Decision, Job, Search};

@@ -40,7 +40,7 @@ use serde::Deserialize;
 use tracing::{debug, error, info, warn};
 
 use crate::fast_loop::{self, FastLoopParams, Limits, Target};
-use crate::virtual_search::{Decision, Job, Search};
+use crate::virtual_search::{Choice, Decision, Job, Search};
 use crate::MotionBlurParams;
 
 /// The camera's response and noise in the frames this node sees (see `nighthawk_relight::Camera`).
@@ -147,6 +147,14 @@ pub struct SingleShotParams {
     pub apply_sigmas: f64,
     /// Scores the noise σ̂ is estimated over.
     pub noise_window: usize,
+    /// Settings whose posterior means lie within the apply threshold of the best are a tie the
+    /// score cannot break; with this linear metering value (127.5: an auto-exposure's 50 % of
+    /// full scale) the tie nearest it is chosen, and replaces the target even without a gain
+    /// when it is nearer by more than `tie_hysteresis`. Omitted: the best mean alone decides.
+    pub tie_metering: Option<f64>,
+    /// How much nearer `tie_metering` (a factor of the metering) a tie must be to replace the
+    /// target without a gain.
+    pub tie_hysteresis: f64,
     /// The LED's price: a decision maximises value − λ·P with λ this fraction of the frame's own
     /// score, so full power must buy that much more score (in daylight, where the LED adds
     /// nothing, it goes off).
@@ -181,6 +189,8 @@ impl Default for SingleShotParams {
             warm_start_noise: 0.1,
             apply_sigmas: 1.0,
             noise_window: 30,
+            tie_metering: None,
+            tie_hysteresis: 1.03,
             power_penalty_rel: 0.05,
             wait_for_decision: false,
             seed: 1,
@@ -265,6 +275,14 @@ pub struct SingleShot {
     seq: u64,
 }
 
+/// Whether a tie's metering is nearer `grey` than the target's by more than the factor
+/// `hysteresis`: a move the score does not pay for, taken only when it brings the brightness
+/// clearly back towards mid-grey.
+fn nearer_metering(grey: f64, hysteresis: f64, tie: f64, target: f64) -> bool {
+    let distance = |metering: f64| (metering / grey).ln().abs();
+    tie.is_finite() && tie > 0.0 && distance(tie) + hysteresis.ln() < distance(target.max(1e-9))
+}
+
 impl SingleShot {
     fn send(&mut self, point: &Point, frame_seq: u64) -> Result<(), OperatorError> {
         self.seq += 1;
@@ -287,7 +305,16 @@ impl SingleShot {
         let gain = decision.gain;
         let sigma = self.noise.sigma();
         let threshold = self.params.apply_sigmas * sigma.unwrap_or(0.0);
-        let apply = self.target.is_none() || gain > threshold;
+        let nearer = match (self.params.tie_metering, &self.target) {
+            (Some(grey), Some(target)) => nearer_metering(
+                grey,
+                self.params.tie_hysteresis,
+                decision.best_metering,
+                target.metering,
+            ),
+            _ => false,
+        };
+        let apply = self.target.is_none() || gain > threshold || nearer;
         debug!(
             decision = decision.number,
             frame = decision.frame_seq,
@@ -295,6 +322,7 @@ impl SingleShot {
             ms = decision.elapsed_ms,
             gain,
             threshold,
+            nearer,
             apply,
             "decision"
         );
@@ -346,6 +374,7 @@ impl SingleShot {
             blur: self.motion.as_ref().and_then(|m| m.blur(width)),
             rate_px_s: self.motion.as_ref().and_then(|m| m.estimate.rms_px_s()),
             previous: self.last_observations.clone(),
+            tie_margin: self.params.apply_sigmas * self.noise.sigma().unwrap_or(0.0),
         })
     }
 
@@ -619,6 +648,19 @@ impl Operator for SingleShot {
                 return Err(config_error(format!("{name} {value} must be a number ≥ 0")));
             }
         }
+        if !(params.tie_hysteresis.is_finite() && params.tie_hysteresis >= 1.0) {
+            return Err(config_error(format!(
+                "tie_hysteresis {} must be a factor ≥ 1 (1.03: 3 % nearer)",
+                params.tie_hysteresis
+            )));
+        }
+        if let Some(grey) = params.tie_metering {
+            if !(grey.is_finite() && grey > 0.0 && grey < 255.0) {
+                return Err(config_error(format!(
+                    "tie_metering {grey} must be a linear value between 0 and 255 (127.5: mid-grey), or omitted"
+                )));
+            }
+        }
         let camera = Camera {
             gamma: params.camera.gamma,
             electrons_per_dn: params.camera.electrons_per_dn,
@@ -654,10 +696,13 @@ impl Operator for SingleShot {
             &params.score,
             relighter,
             config,
-            params.warm_start_noise,
-            params.power_penalty_rel,
+            Choice {
+                warm_start_noise: params.warm_start_noise,
+                power_penalty_rel: params.power_penalty_rel,
+                tie_metering: params.tie_metering,
+                seed: params.seed,
+            },
             motion.as_ref().map(|m| m.model.clone()),
-            params.seed,
         )
         .map_err(|e| config_error(format!("the virtual frames' scorer: {e}")))?;
         let worker = if params.wait_for_decision {
@@ -786,5 +831,23 @@ impl Operator for SingleShot {
             }
             _ => Ok(()),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::nearer_metering;
+
+    #[test]
+    fn a_tie_replaces_the_target_only_when_clearly_nearer_mid_grey() {
+        assert!(nearer_metering(127.5, 1.03, 130.0, 170.0));
+        assert!(nearer_metering(127.5, 1.03, 120.0, 80.0));
+        // Within the hysteresis, and on the other side by as much: no move.
+        assert!(!nearer_metering(127.5, 1.03, 127.5, 130.0));
+        assert!(!nearer_metering(127.5, 1.03, 170.0, 96.0));
+        assert!(!nearer_metering(127.5, 1.0, 150.0, 150.0));
+        // A tie without a usable metering never moves the target.
+        assert!(!nearer_metering(127.5, 1.03, f64::NAN, 200.0));
+        assert!(!nearer_metering(127.5, 1.03, 0.0, 200.0));
     }
 }

@@ -25,6 +25,9 @@ pub struct Job {
     pub rate_px_s: Option<f64>,
     /// The last decision's observations: the warm start.
     pub previous: Vec<Observation>,
+    /// Posterior means this close to the best are a tie the score cannot break (the apply
+    /// threshold, in score units).
+    pub tie_margin: f64,
 }
 
 /// What a decision found.
@@ -32,11 +35,12 @@ pub struct Job {
 pub struct Decision {
     pub number: u64,
     pub frame_seq: u64,
-    /// The evaluated setting with the largest posterior mean of the objective.
+    /// The evaluated setting chosen: the largest posterior mean of the objective, or with a
+    /// tie metering, the tie nearest it ([`tie_break`]).
     pub best: Observation,
     /// The frame's own setting, scored the same way.
     pub current: Observation,
-    /// The posterior mean's gain of `best` over `current`: what applying it is predicted to buy.
+    /// The largest posterior mean's gain over `current`'s: what a new setting is predicted to buy.
     pub gain: f64,
     /// The metering statistic of the best virtual frame: what the fast loop holds.
     pub best_metering: f64,
@@ -45,16 +49,49 @@ pub struct Decision {
     pub elapsed_ms: f64,
 }
 
+/// How a decision searches and chooses (`optimize/single-shot`'s params of the same names).
+#[derive(Debug, Clone, Copy)]
+pub struct Choice {
+    pub warm_start_noise: f64,
+    pub power_penalty_rel: f64,
+    pub tie_metering: Option<f64>,
+    pub seed: u64,
+}
+
 /// The decision's fixed parts: scorer, relighter, search space.
 pub struct Search {
     scorer: R2d2,
     relighter: Relighter,
     config: OptimizerConfig,
-    warm_start_noise: f64,
-    power_penalty_rel: f64,
+    choice: Choice,
     blur_model: Option<BlurModel>,
-    seed: u64,
     virtual_frame: Vec<u8>,
+}
+
+/// The index of the setting to choose: among those whose posterior mean is within `margin` of
+/// the largest, the one whose metering is nearest `tie_metering` (by ratio: brightness is
+/// multiplicative); without a tie metering, or without a usable metering among the ties, the
+/// largest mean. Where the score is flat (daylight outside the portal) the largest mean is
+/// chance, and its brightness wanders while the trackers' brightness constancy pays for it.
+pub fn tie_break(
+    means: &[f64],
+    meterings: &[f64],
+    margin: f64,
+    tie_metering: Option<f64>,
+) -> Option<usize> {
+    let top = (0..means.len()).max_by(|&a, &b| means[a].total_cmp(&means[b]))?;
+    let Some(grey) = tie_metering else {
+        return Some(top);
+    };
+    let distance = |i: usize| {
+        let metering = *meterings.get(i)?;
+        (metering.is_finite() && metering > 0.0).then(|| (metering / grey).ln().abs())
+    };
+    let nearest = (0..means.len())
+        .filter(|&i| means[i] >= means[top] - margin)
+        .filter_map(|i| distance(i).map(|d| (i, d)))
+        .min_by(|a, b| a.1.total_cmp(&b.1));
+    Some(nearest.map_or(top, |(i, _)| i))
 }
 
 impl Search {
@@ -62,20 +99,16 @@ impl Search {
         score: &R2d2Config,
         relighter: Relighter,
         config: OptimizerConfig,
-        warm_start_noise: f64,
-        power_penalty_rel: f64,
+        choice: Choice,
         blur_model: Option<BlurModel>,
-        seed: u64,
     ) -> Result<Self, String> {
         let scorer = R2d2::new(score).map_err(|e| e.to_string())?;
         Ok(Self {
             scorer,
             relighter,
             config,
-            warm_start_noise,
-            power_penalty_rel,
+            choice,
             blur_model,
-            seed,
             virtual_frame: Vec::new(),
         })
     }
@@ -94,7 +127,7 @@ impl Search {
             gain_db: job.setting.gain_db,
         };
         self.virtual_frame.resize(job.width * job.height, 0);
-        let seed = self.seed ^ job.number.wrapping_mul(0x9E37_79B9) ^ salt;
+        let seed = self.choice.seed ^ job.number.wrapping_mul(0x9E37_79B9) ^ salt;
         let made = self
             .relighter
             .relight(
@@ -128,10 +161,10 @@ impl Search {
         config.current_setting = Some(current);
         // The frame's own setting first: its score sets the LED's price in score units.
         let (current_value, current_metering) = self.evaluate(job, &current, 0)?;
-        config.power_penalty = self.power_penalty_rel * current_value.abs();
+        config.power_penalty = self.choice.power_penalty_rel * current_value.abs();
         if !job.previous.is_empty() {
             let mut warm = WarmStart::new(job.previous.clone());
-            warm.extra_noise_variance = self.warm_start_noise;
+            warm.extra_noise_variance = self.choice.warm_start_noise;
             config.warm_start = Some(warm);
         }
         let mut optimizer = Optimizer::new(config).map_err(|e| e.to_string())?;
@@ -144,16 +177,20 @@ impl Search {
         optimizer
             .tell(current, current_value)
             .map_err(|e| e.to_string())?;
-        let mut meterings: Vec<(Point, f64)> = vec![(current, current_metering)];
+        // In the order of the optimiser's observations: one per tell.
+        let mut meterings = vec![current_metering];
         let mut evaluations = 1;
         while optimizer.should_stop().is_none() {
             let point = optimizer.ask().map_err(|e| e.to_string())?;
             let (value, metering) = self.evaluate(job, &point, evaluations as u64)?;
             optimizer.tell(point, value).map_err(|e| e.to_string())?;
-            meterings.push((point, metering));
+            meterings.push(metering);
             evaluations += 1;
         }
         let observations = optimizer.observations().to_vec();
+        if observations.len() != meterings.len() {
+            return Err("the decision's meterings and observations differ in number".to_owned());
+        }
         // Judged by the model's posterior means, not the raw values: the best of a dozen noisy
         // virtual scores of a flat landscape beats the current one by chance alone.
         let means = optimizer.posterior_means().map_err(|e| e.to_string())?;
@@ -161,16 +198,13 @@ impl Search {
             .iter()
             .position(|o| o.point == current)
             .ok_or("the decision lost the current setting's evaluation")?;
-        let best_index = (0..observations.len())
-            .max_by(|&a, &b| means[a].total_cmp(&means[b]))
+        let top = means.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let best_index = tie_break(&means, &meterings, job.tie_margin, self.choice.tie_metering)
             .ok_or("the decision made no evaluation")?;
         let best = observations[best_index];
-        let gain = means[best_index] - means[current_index];
+        let gain = top - means[current_index];
         let current = observations[current_index];
-        let best_metering = meterings
-            .iter()
-            .find(|(point, _)| *point == best.point)
-            .map_or(f64::NAN, |(_, metering)| *metering);
+        let best_metering = meterings[best_index];
         Ok(Decision {
             number: job.number,
             frame_seq: job.frame_seq,
@@ -182,5 +216,37 @@ impl Search {
             evaluations,
             elapsed_ms: started.elapsed().as_secs_f64() * 1e3,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tie_break;
+
+    #[test]
+    fn a_tie_goes_to_the_metering_nearest_mid_grey_and_a_clear_winner_wins() {
+        let means = [100.0, 103.0, 102.5, 90.0];
+        let meterings = [60.0, 190.0, 120.0, 127.0];
+        // Without a tie metering, or with no margin, the largest mean.
+        assert_eq!(tie_break(&means, &meterings, 5.0, None), Some(1));
+        assert_eq!(tie_break(&means, &meterings, 0.0, Some(127.5)), Some(1));
+        // 103 and 102.5 (and 100) tie within 5: 120 is nearest 127.5; 90 is no tie.
+        assert_eq!(tie_break(&means, &meterings, 5.0, Some(127.5)), Some(2));
+        assert_eq!(tie_break(&means, &meterings, 20.0, Some(127.5)), Some(3));
+        // Nearness is a ratio: 60 is farther from 127.5 than 190 is (2.1× against 1.5×).
+        assert_eq!(
+            tie_break(&means[..2], &meterings[..2], 5.0, Some(127.5)),
+            Some(1)
+        );
+        // Unusable meterings are no candidates; none at all leaves the largest mean.
+        assert_eq!(
+            tie_break(&means, &[f64::NAN, 190.0, f64::NAN, 0.0], 20.0, Some(127.5)),
+            Some(1)
+        );
+        assert_eq!(
+            tie_break(&means, &[f64::NAN; 4], 20.0, Some(127.5)),
+            Some(1)
+        );
+        assert_eq!(tie_break(&[], &[], 1.0, Some(127.5)), None);
     }
 }
