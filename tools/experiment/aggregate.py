@@ -139,25 +139,26 @@ PAIRED_MEASURES = (
 )
 
 
+def paired_cells(seeds, config, baseline, detectors):
+    """config − baseline for each measure of PAIRED_MEASURES, over the whole mission and per segment, with
+    the side its interval excludes said as better or worse."""
+    cells = {}
+    for name, _, value, _, _, higher_is_better in PAIRED_MEASURES:
+        for d in detectors:
+            for seg in (None, *tracking.SEGMENTS):
+                difference = paired(seeds, config, baseline, lambda r: value(r, d, seg))
+                side = verdict(difference)
+                if side in ("lower", "higher"):
+                    side = "better" if (side == "higher") == higher_is_better else "worse"
+                cells[f"{name}/{d}/{seg or 'mission'}"] = {**difference, "verdict": side}
+    return cells
+
+
 def paired_targets(configs, detectors, seeds):
-    """Every optimised configuration against every AE baseline: the paired difference of each measure
-    of PAIRED_MEASURES, over the whole mission and per segment, with which side its interval excludes."""
+    """Every optimised configuration against every AE baseline (paired_cells)."""
     optimised = [c for c in configs if not seeds[0]["configs"][c]["auto_exposure"]]
     baselines = [c for c in configs if seeds[0]["configs"][c]["auto_exposure"]]
-    out = {}
-    for c in optimised:
-        for b in baselines:
-            cells = {}
-            for name, _, value, _, _, higher_is_better in PAIRED_MEASURES:
-                for d in detectors:
-                    for seg in (None, *tracking.SEGMENTS):
-                        difference = paired(seeds, c, b, lambda r: value(r, d, seg))
-                        side = verdict(difference)
-                        if side in ("lower", "higher"):
-                            side = "better" if (side == "higher") == higher_is_better else "worse"
-                        cells[f"{name}/{d}/{seg or 'mission'}"] = {**difference, "verdict": side}
-            out[f"{c} vs {b}"] = cells
-    return out
+    return {f"{c} vs {b}": paired_cells(seeds, c, b, detectors) for c in optimised for b in baselines}
 
 
 def paired_section(targets, detectors):

@@ -420,3 +420,41 @@ def test_reuse_takes_unchanged_missions_from_results_json_and_redoes_changed_one
     frames.write_text(frames.read_text())  # same rows, a new mtime: the mission counts as changed
     evaluate.evaluate(str(root), options)
     assert evaluated == ["nighthawk"]
+
+
+def test_compare_pairs_one_config_across_two_folders_on_the_seeds_both_have(tmp_path):
+    import compare
+    import tracking
+
+    def result(rate, jumps):
+        per_segment = {seg: {"failure_rate": rate} for seg in tracking.SEGMENTS}
+        lengths = {seg: {"mean_surface_track_length": 3.0} for seg in tracking.SEGMENTS}
+        return {"auto_exposure": False, "brightness_jumps": jumps,
+                "detectors": {"orb": {"mean_surface_track_length": 3.0, "segments": lengths,
+                                      "vo": {"walked": {"all": {"failure_rate": rate}, "segments": per_segment}}}}}
+
+    def folder(name, values):
+        for seed, (rate, jumps) in values.items():
+            (tmp_path / name / f"seed-{seed}").mkdir(parents=True)
+            (tmp_path / name / f"seed-{seed}" / "results.json").write_text(json.dumps(
+                {"run": {"seed": seed}, "options": {"detectors": ["orb"]},
+                 "configs": {"nighthawk-single-shot": result(rate, jumps)}}))
+        return str(tmp_path / name)
+
+    # The candidate fails VO 2–3 points less on seeds 1–3 and jumps more; seed 4 is only in the new folder.
+    new = folder("v4", {1: (0.10, 0.03), 2: (0.30, 0.05), 3: (0.20, 0.04), 4: (0.9, 0.9)})
+    old = folder("v3", {1: (0.12, 0.01), 2: (0.33, 0.02), 3: (0.225, 0.015)})
+    assert compare.main([new, old, "--names", "v4,v3"]) == 0
+    found = json.loads((tmp_path / "v4" / "against-v3.json").read_text())
+    assert found["seeds"] == [1, 2, 3]
+    cell = found["paired"]["vo_failure_walked/orb/mission"]
+    assert cell["mean"] == pytest.approx(-0.025) and cell["verdict"] == "better"
+    assert found["costs"]["brightness_jumps"]["verdict"] == "worse"
+    assert found["costs"]["led_energy_wh"]["n"] == 0
+    text = (tmp_path / "v4" / "against-v3.md").read_text()
+    assert "v4 − v3, paired per seed" in text and "-2.5 ± " in text and "**worse**" in text
+    # Nothing shared: a clear error, not an empty report.
+    lone = folder("v5", {9: (0.1, 0.1)})
+    assert compare.main([lone, old]) == 2
+    with pytest.raises(SystemExit):
+        compare.main([new, old, "--names", "same,same"])
