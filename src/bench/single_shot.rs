@@ -96,7 +96,7 @@ pub fn bench_single_shot(decisions: usize, evaluations: &[usize], threads: &[usi
                     Choice {
                         warm_start_noise: 0.1,
                         power_penalty_rel: 0.05,
-                        tie_metering: None,
+                        tie_grey: None,
                         seed: 1,
                     },
                     Some(blur_model.clone()),

@@ -148,11 +148,12 @@ pub struct SingleShotParams {
     /// Scores the noise σ̂ is estimated over.
     pub noise_window: usize,
     /// Settings whose posterior means lie within the apply threshold of the best are a tie the
-    /// score cannot break; with this linear metering value (127.5: an auto-exposure's 50 % of
-    /// full scale) the tie nearest it is chosen, and replaces the target even without a gain
-    /// when it is nearer by more than `tie_hysteresis`. Omitted: the best mean alone decides.
-    pub tie_metering: Option<f64>,
-    /// How much nearer `tie_metering` (a factor of the metering) a tie must be to replace the
+    /// score cannot break; with this mean grey (DN; 127.5: an auto-exposure's 50 % grey,
+    /// metered as it meters, over the whole frame) the tie whose virtual frame's mean is
+    /// nearest is chosen, and replaces the target even without a gain when it is nearer than
+    /// the target's by more than `tie_hysteresis`. Omitted: the best mean alone decides.
+    pub tie_grey: Option<f64>,
+    /// How much nearer `tie_grey` (a factor of the mean grey) a tie must be to replace the
     /// target without a gain.
     pub tie_hysteresis: f64,
     /// The LED's price: a decision maximises value − λ·P with λ this fraction of the frame's own
@@ -189,7 +190,7 @@ impl Default for SingleShotParams {
             warm_start_noise: 0.1,
             apply_sigmas: 1.0,
             noise_window: 30,
-            tie_metering: None,
+            tie_grey: None,
             tie_hysteresis: 1.03,
             power_penalty_rel: 0.05,
             wait_for_decision: false,
@@ -259,6 +260,8 @@ pub struct SingleShot {
     previous: Option<(Vec<u8>, Setting)>,
     current_pixels: Vec<u8>,
     target: Option<Target>,
+    /// The mean grey of the virtual frame the target came from.
+    target_grey: Option<f64>,
     commanded: Point,
     noise: ScoreNoise,
     motion: Option<WalkMotion>,
@@ -275,11 +278,11 @@ pub struct SingleShot {
     seq: u64,
 }
 
-/// Whether a tie's metering is nearer `grey` than the target's by more than the factor
+/// Whether a tie's mean grey is nearer `grey` than the target's by more than the factor
 /// `hysteresis`: a move the score does not pay for, taken only when it brings the brightness
 /// clearly back towards mid-grey.
-fn nearer_metering(grey: f64, hysteresis: f64, tie: f64, target: f64) -> bool {
-    let distance = |metering: f64| (metering / grey).ln().abs();
+fn nearer_grey(grey: f64, hysteresis: f64, tie: f64, target: f64) -> bool {
+    let distance = |mean: f64| (mean / grey).ln().abs();
     tie.is_finite() && tie > 0.0 && distance(tie) + hysteresis.ln() < distance(target.max(1e-9))
 }
 
@@ -305,12 +308,12 @@ impl SingleShot {
         let gain = decision.gain;
         let sigma = self.noise.sigma();
         let threshold = self.params.apply_sigmas * sigma.unwrap_or(0.0);
-        let nearer = match (self.params.tie_metering, &self.target) {
-            (Some(grey), Some(target)) => nearer_metering(
+        let nearer = match (self.params.tie_grey, self.target_grey) {
+            (Some(grey), Some(target)) => nearer_grey(
                 grey,
                 self.params.tie_hysteresis,
-                decision.best_metering,
-                target.metering,
+                decision.best_mean_grey,
+                target,
             ),
             _ => false,
         };
@@ -354,6 +357,7 @@ impl SingleShot {
             metering: decision.best_metering.max(0.5),
             led_per_us: best.led_power / best.exposure_us,
         });
+        self.target_grey = Some(decision.best_mean_grey);
         if let Some(output) = &self.optimum {
             output.send(status)?;
         }
@@ -654,10 +658,10 @@ impl Operator for SingleShot {
                 params.tie_hysteresis
             )));
         }
-        if let Some(grey) = params.tie_metering {
+        if let Some(grey) = params.tie_grey {
             if !(grey.is_finite() && grey > 0.0 && grey < 255.0) {
                 return Err(config_error(format!(
-                    "tie_metering {grey} must be a linear value between 0 and 255 (127.5: mid-grey), or omitted"
+                    "tie_grey {grey} must be a mean grey between 0 and 255 DN (127.5: mid-grey), or omitted"
                 )));
             }
         }
@@ -699,7 +703,7 @@ impl Operator for SingleShot {
             Choice {
                 warm_start_noise: params.warm_start_noise,
                 power_penalty_rel: params.power_penalty_rel,
-                tie_metering: params.tie_metering,
+                tie_grey: params.tie_grey,
                 seed: params.seed,
             },
             motion.as_ref().map(|m| m.model.clone()),
@@ -758,6 +762,7 @@ impl Operator for SingleShot {
             previous: None,
             current_pixels: Vec::new(),
             target: None,
+            target_grey: None,
             commanded,
             motion,
             last_observations: Vec::new(),
@@ -836,18 +841,18 @@ impl Operator for SingleShot {
 
 #[cfg(test)]
 mod tests {
-    use super::nearer_metering;
+    use super::nearer_grey;
 
     #[test]
     fn a_tie_replaces_the_target_only_when_clearly_nearer_mid_grey() {
-        assert!(nearer_metering(127.5, 1.03, 130.0, 170.0));
-        assert!(nearer_metering(127.5, 1.03, 120.0, 80.0));
+        assert!(nearer_grey(127.5, 1.03, 130.0, 170.0));
+        assert!(nearer_grey(127.5, 1.03, 120.0, 80.0));
         // Within the hysteresis, and on the other side by as much: no move.
-        assert!(!nearer_metering(127.5, 1.03, 127.5, 130.0));
-        assert!(!nearer_metering(127.5, 1.03, 170.0, 96.0));
-        assert!(!nearer_metering(127.5, 1.0, 150.0, 150.0));
+        assert!(!nearer_grey(127.5, 1.03, 127.5, 130.0));
+        assert!(!nearer_grey(127.5, 1.03, 170.0, 96.0));
+        assert!(!nearer_grey(127.5, 1.0, 150.0, 150.0));
         // A tie without a usable metering never moves the target.
-        assert!(!nearer_metering(127.5, 1.03, f64::NAN, 200.0));
-        assert!(!nearer_metering(127.5, 1.03, 0.0, 200.0));
+        assert!(!nearer_grey(127.5, 1.03, f64::NAN, 200.0));
+        assert!(!nearer_grey(127.5, 1.03, 0.0, 200.0));
     }
 }

@@ -36,7 +36,7 @@ pub struct Decision {
     pub number: u64,
     pub frame_seq: u64,
     /// The evaluated setting chosen: the largest posterior mean of the objective, or with a
-    /// tie metering, the tie nearest it ([`tie_break`]).
+    /// tie grey, the tie nearest it ([`tie_break`]).
     pub best: Observation,
     /// The frame's own setting, scored the same way.
     pub current: Observation,
@@ -44,6 +44,8 @@ pub struct Decision {
     pub gain: f64,
     /// The metering statistic of the best virtual frame: what the fast loop holds.
     pub best_metering: f64,
+    /// The best virtual frame's mean grey (DN), what an auto-exposure meters.
+    pub best_mean_grey: f64,
     pub observations: Vec<Observation>,
     pub evaluations: usize,
     pub elapsed_ms: f64,
@@ -54,7 +56,7 @@ pub struct Decision {
 pub struct Choice {
     pub warm_start_noise: f64,
     pub power_penalty_rel: f64,
-    pub tie_metering: Option<f64>,
+    pub tie_grey: Option<f64>,
     pub seed: u64,
 }
 
@@ -69,29 +71,37 @@ pub struct Search {
 }
 
 /// The index of the setting to choose: among those whose posterior mean is within `margin` of
-/// the largest, the one whose metering is nearest `tie_metering` (by ratio: brightness is
-/// multiplicative); without a tie metering, or without a usable metering among the ties, the
-/// largest mean. Where the score is flat (daylight outside the portal) the largest mean is
-/// chance, and its brightness wanders while the trackers' brightness constancy pays for it.
+/// the largest, the one whose virtual frame's mean grey is nearest `tie_grey` (by ratio:
+/// brightness is multiplicative); without a tie grey, or without a usable grey among the ties,
+/// the largest mean. Where the score is flat (daylight outside the portal) the largest mean is
+/// chance, and its brightness wanders while the trackers' brightness constancy pays for it; the
+/// tie goes to what an auto-exposure would hold, measured as it measures (the frame's mean).
 pub fn tie_break(
     means: &[f64],
-    meterings: &[f64],
+    greys: &[f64],
     margin: f64,
-    tie_metering: Option<f64>,
+    tie_grey: Option<f64>,
 ) -> Option<usize> {
     let top = (0..means.len()).max_by(|&a, &b| means[a].total_cmp(&means[b]))?;
-    let Some(grey) = tie_metering else {
+    let Some(target) = tie_grey else {
         return Some(top);
     };
     let distance = |i: usize| {
-        let metering = *meterings.get(i)?;
-        (metering.is_finite() && metering > 0.0).then(|| (metering / grey).ln().abs())
+        let grey = *greys.get(i)?;
+        (grey.is_finite() && grey > 0.0).then(|| (grey / target).ln().abs())
     };
     let nearest = (0..means.len())
         .filter(|&i| means[i] >= means[top] - margin)
         .filter_map(|i| distance(i).map(|d| (i, d)))
         .min_by(|a, b| a.1.total_cmp(&b.1));
     Some(nearest.map_or(top, |(i, _)| i))
+}
+
+/// A virtual frame's brightness: the median the fast loop holds, the mean an AE meters.
+#[derive(Debug, Clone, Copy)]
+struct Look {
+    metering: f64,
+    mean_grey: f64,
 }
 
 impl Search {
@@ -117,8 +127,8 @@ impl Search {
         &self.config.space
     }
 
-    /// Scores the virtual frame at `point`; returns the value and the frame's metering.
-    fn evaluate(&mut self, job: &Job, point: &Point, salt: u64) -> Result<(f64, f64), String> {
+    /// Scores the virtual frame at `point`; returns the value and how bright the frame is.
+    fn evaluate(&mut self, job: &Job, point: &Point, salt: u64) -> Result<(f64, Look), String> {
         let frame = Frame::new(job.width, job.height, &job.pixels, job.setting)
             .map_err(|e| e.to_string())?;
         let target = Setting {
@@ -146,7 +156,12 @@ impl Search {
             (Some(model), Some(rate)) => model.retained(model.blur_px(rate, point.exposure_us)),
             _ => 1.0,
         };
-        Ok((value * retained, made.metering))
+        let sum: u64 = self.virtual_frame.iter().map(|&p| u64::from(p)).sum();
+        let look = Look {
+            metering: made.metering,
+            mean_grey: sum as f64 / self.virtual_frame.len().max(1) as f64,
+        };
+        Ok((value * retained, look))
     }
 
     pub fn decide(&mut self, job: &Job) -> Result<Decision, String> {
@@ -160,7 +175,7 @@ impl Search {
                 .clamp(setting.led_power, setting.exposure_us, setting.gain_db);
         config.current_setting = Some(current);
         // The frame's own setting first: its score sets the LED's price in score units.
-        let (current_value, current_metering) = self.evaluate(job, &current, 0)?;
+        let (current_value, current_look) = self.evaluate(job, &current, 0)?;
         config.power_penalty = self.choice.power_penalty_rel * current_value.abs();
         if !job.previous.is_empty() {
             let mut warm = WarmStart::new(job.previous.clone());
@@ -178,18 +193,20 @@ impl Search {
             .tell(current, current_value)
             .map_err(|e| e.to_string())?;
         // In the order of the optimiser's observations: one per tell.
-        let mut meterings = vec![current_metering];
+        let mut looks = vec![current_look];
         let mut evaluations = 1;
         while optimizer.should_stop().is_none() {
             let point = optimizer.ask().map_err(|e| e.to_string())?;
-            let (value, metering) = self.evaluate(job, &point, evaluations as u64)?;
+            let (value, look) = self.evaluate(job, &point, evaluations as u64)?;
             optimizer.tell(point, value).map_err(|e| e.to_string())?;
-            meterings.push(metering);
+            looks.push(look);
             evaluations += 1;
         }
         let observations = optimizer.observations().to_vec();
-        if observations.len() != meterings.len() {
-            return Err("the decision's meterings and observations differ in number".to_owned());
+        if observations.len() != looks.len() {
+            return Err(
+                "the decision's virtual frames and observations differ in number".to_owned(),
+            );
         }
         // Judged by the model's posterior means, not the raw values: the best of a dozen noisy
         // virtual scores of a flat landscape beats the current one by chance alone.
@@ -199,19 +216,21 @@ impl Search {
             .position(|o| o.point == current)
             .ok_or("the decision lost the current setting's evaluation")?;
         let top = means.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let best_index = tie_break(&means, &meterings, job.tie_margin, self.choice.tie_metering)
+        let greys: Vec<f64> = looks.iter().map(|look| look.mean_grey).collect();
+        let best_index = tie_break(&means, &greys, job.tie_margin, self.choice.tie_grey)
             .ok_or("the decision made no evaluation")?;
         let best = observations[best_index];
         let gain = top - means[current_index];
         let current = observations[current_index];
-        let best_metering = meterings[best_index];
+        let best_look = looks[best_index];
         Ok(Decision {
             number: job.number,
             frame_seq: job.frame_seq,
             best,
             current,
             gain,
-            best_metering,
+            best_metering: best_look.metering,
+            best_mean_grey: best_look.mean_grey,
             observations,
             evaluations,
             elapsed_ms: started.elapsed().as_secs_f64() * 1e3,
@@ -224,21 +243,21 @@ mod tests {
     use super::tie_break;
 
     #[test]
-    fn a_tie_goes_to_the_metering_nearest_mid_grey_and_a_clear_winner_wins() {
+    fn a_tie_goes_to_the_grey_nearest_mid_grey_and_a_clear_winner_wins() {
         let means = [100.0, 103.0, 102.5, 90.0];
-        let meterings = [60.0, 190.0, 120.0, 127.0];
-        // Without a tie metering, or with no margin, the largest mean.
-        assert_eq!(tie_break(&means, &meterings, 5.0, None), Some(1));
-        assert_eq!(tie_break(&means, &meterings, 0.0, Some(127.5)), Some(1));
+        let greys = [60.0, 190.0, 120.0, 127.0];
+        // Without a tie grey, or with no margin, the largest mean.
+        assert_eq!(tie_break(&means, &greys, 5.0, None), Some(1));
+        assert_eq!(tie_break(&means, &greys, 0.0, Some(127.5)), Some(1));
         // 103 and 102.5 (and 100) tie within 5: 120 is nearest 127.5; 90 is no tie.
-        assert_eq!(tie_break(&means, &meterings, 5.0, Some(127.5)), Some(2));
-        assert_eq!(tie_break(&means, &meterings, 20.0, Some(127.5)), Some(3));
+        assert_eq!(tie_break(&means, &greys, 5.0, Some(127.5)), Some(2));
+        assert_eq!(tie_break(&means, &greys, 20.0, Some(127.5)), Some(3));
         // Nearness is a ratio: 60 is farther from 127.5 than 190 is (2.1× against 1.5×).
         assert_eq!(
-            tie_break(&means[..2], &meterings[..2], 5.0, Some(127.5)),
+            tie_break(&means[..2], &greys[..2], 5.0, Some(127.5)),
             Some(1)
         );
-        // Unusable meterings are no candidates; none at all leaves the largest mean.
+        // Unusable greys are no candidates; none at all leaves the largest mean.
         assert_eq!(
             tie_break(&means, &[f64::NAN, 190.0, f64::NAN, 0.0], 20.0, Some(127.5)),
             Some(1)
