@@ -6,7 +6,9 @@
 //! exposure would cause. The search warm-starts from the last decision's observations. A new
 //! setting is chosen when the model's posterior mean there exceeds the current setting's by
 //! `apply_sigmas` × σ̂, the real scores' frame-to-frame noise (`scores` input): the posterior, not
-//! the best raw value, which beats the current one by chance on a flat landscape.
+//! the best raw value, which beats the current one by chance on a flat landscape. With
+//! `tie_grey`, the settings within that threshold of the best are a tie, broken towards the mean
+//! grey an auto-exposure would hold.
 //!
 //! A chosen setting is not applied at once: it becomes the target of a fast loop, which walks
 //! to it in steps of at most 3 % brightness and 0.05 LED power per frame and then holds the
