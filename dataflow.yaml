@@ -61,7 +61,9 @@ nodes:
     # 4–8 (docs/experiments/culvert/single-shot/held-out) its v1 is worse than AE & P=1 for KLT in every
     # segment (l̄ 0.79×) and for ORB's VO outside (+18 points) at 88 % of its LED energy, and nothing is
     # better over the mission; v3, chosen on seeds 1–3, narrows KLT's loss (0.92×) but still loses ORB's
-    # VO outside, where the score is flat over a brightness VO is not flat over.
+    # VO outside, where the score is flat over a brightness VO is not flat over; v5 (its default now:
+    # ties broken towards AE's mean grey) is nowhere worse than v3 on the held-out seeds, but still
+    # loses ORB's VO outside (+10.1 ± 3.9 points) and uses 89 % of AE & P=1's LED energy.
     params: { max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: 30, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000, motion_blur: { image_width_px: 640 } }
     inputs: { events: trigger/events, scores: trigger/scores, params: bridge/params, motion: camera/motion }
     outputs: [setpoints, optimum, status, robot]

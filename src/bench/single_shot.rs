@@ -7,7 +7,7 @@ use anyhow::{Context as _, Result};
 use nighthawk_bayesopt::{BlurModel, Bounds, OptimizerConfig, SearchSpace};
 use nighthawk_downsample::resize::Resizer;
 use nighthawk_messages::PixelFormat;
-use nighthawk_optimize::{Choice, Job, Search};
+use nighthawk_optimize::{Choice, Job, Search, SingleShotParams};
 use nighthawk_relight::{Blur, Camera, LedShare, Relighter, Setting};
 use nighthawk_score::r2d2::R2d2Config;
 use nighthawk_sim::{SimConfig, Simulator};
@@ -51,6 +51,8 @@ pub fn bench_single_shot(decisions: usize, evaluations: &[usize], threads: &[usi
     let space = SearchSpace::for_frame_rate(Bounds::new(0.0, 1.0), 100.0, 30_000.0, 30.0, 1000.0)?
         .with_log_exposure(true);
     let blur_model = BlurModel::new(63.7, 320.0, 1.0, 1.0)?;
+    // The decision as the operator makes it by default.
+    let defaults = SingleShotParams::default();
     println!("| frames | evaluations | ORT threads | ms per decision (median) | ms (max) | decisions/s | relight ms per evaluation |");
     println!("|---|---|---|---|---|---|---|");
     for (place, position_m) in [("entrance (2 m)", 2.0), ("inside (30 m)", 30.0)] {
@@ -94,10 +96,10 @@ pub fn bench_single_shot(decisions: usize, evaluations: &[usize], threads: &[usi
                     Relighter::new(camera)?,
                     config,
                     Choice {
-                        warm_start_noise: 0.1,
-                        power_penalty_rel: 0.05,
-                        tie_grey: None,
-                        seed: 1,
+                        warm_start_noise: defaults.warm_start_noise,
+                        power_penalty_rel: defaults.power_penalty_rel,
+                        tie_grey: defaults.tie_grey,
+                        seed: defaults.seed,
                     },
                     Some(blur_model.clone()),
                 )

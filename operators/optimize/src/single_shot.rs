@@ -6,9 +6,9 @@
 //! exposure would cause. The search warm-starts from the last decision's observations. A new
 //! setting is chosen when the model's posterior mean there exceeds the current setting's by
 //! `apply_sigmas` × σ̂, the real scores' frame-to-frame noise (`scores` input): the posterior, not
-//! the best raw value, which beats the current one by chance on a flat landscape. With
-//! `tie_grey`, the settings within that threshold of the best are a tie, broken towards the mean
-//! grey an auto-exposure would hold.
+//! the best raw value, which beats the current one by chance on a flat landscape. The settings
+//! within that threshold of the best are a tie, broken towards the mean grey an auto-exposure
+//! would hold (`tie_grey`).
 //!
 //! A chosen setting is not applied at once: it becomes the target of a fast loop, which walks
 //! to it in steps of at most 3 % brightness and 0.05 LED power per frame and then holds the
@@ -153,7 +153,8 @@ pub struct SingleShotParams {
     /// score cannot break; with this mean grey (DN; 127.5: an auto-exposure's 50 % grey,
     /// metered as it meters, over the whole frame) the tie whose virtual frame's mean is
     /// nearest is chosen, and replaces the target even without a gain when it is nearer than
-    /// the target's by more than `tie_hysteresis`. Omitted: the best mean alone decides.
+    /// the target's by more than `tie_hysteresis`. `null`: the best mean alone decides (v3 in
+    /// docs/experiments/culvert/single-shot/).
     pub tie_grey: Option<f64>,
     /// How much nearer `tie_grey` (a factor of the mean grey) a tie must be to replace the
     /// target without a gain.
@@ -192,7 +193,7 @@ impl Default for SingleShotParams {
             warm_start_noise: 0.1,
             apply_sigmas: 1.0,
             noise_window: 30,
-            tie_grey: None,
+            tie_grey: Some(127.5),
             tie_hysteresis: 1.03,
             power_penalty_rel: 0.05,
             wait_for_decision: false,
