@@ -261,7 +261,8 @@ def test_a_link_cut_during_a_hold_expires_on_the_robot_and_alarms_the_graph(tmp_
     held_from = paused.index(True)
     walking_again = next((i for i in range(held_from, len(paused)) if not paused[i]), None)
     assert walking_again is not None, "walking again once the link is back"
-    last_sent = re.findall(r"sent (pause|resume) to the simulated robot", sidecar.text())[-1]
-    assert last_sent == "resume", "the robot is left walking when the graph stops"
+    # The sidecar's hold events in order: its last hold ended, by expiry or by the graph's release.
+    holds = re.findall(r"pause: held|resume: released|expired unrenewed: released", sidecar.text())
+    assert holds and holds[-1] != "pause: held", f"the robot is left walking when the graph stops: {holds}"
     report(capsys, "the Zenoh link cut during a hold", f"graph alarm after {alarm_s:.2f} s, robot-side expiry "
            f"after {expired_s:.2f} s, reconciled {reconciled_s:.1f} s after the cut")
