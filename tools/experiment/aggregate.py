@@ -147,11 +147,17 @@ def paired_cells(seeds, config, baseline, detectors):
         for d in detectors:
             for seg in (None, *tracking.SEGMENTS):
                 difference = paired(seeds, config, baseline, lambda r: value(r, d, seg))
-                side = verdict(difference)
-                if side in ("lower", "higher"):
-                    side = "better" if (side == "higher") == higher_is_better else "worse"
-                cells[f"{name}/{d}/{seg or 'mission'}"] = {**difference, "verdict": side}
+                cells[f"{name}/{d}/{seg or 'mission'}"] = judged(difference, higher_is_better)
     return cells
+
+
+def judged(difference, higher_is_better):
+    """The difference with its verdict, lower or higher said as better or worse (as it stays when neither
+    way is better: higher_is_better None)."""
+    side = verdict(difference)
+    if side in ("lower", "higher") and higher_is_better is not None:
+        side = "better" if (side == "higher") == higher_is_better else "worse"
+    return {**difference, "verdict": side}
 
 
 def paired_targets(configs, detectors, seeds):

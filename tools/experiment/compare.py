@@ -19,14 +19,12 @@ sys.path.insert(0, HERE)
 import aggregate  # noqa: E402
 import evaluate  # noqa: E402
 
-# (key, title, scale, digits, higher is better); None: neither way is better.
-COSTS = (("led_energy_wh", "LED energy (Wh)", 1, 3, False),
-         ("brightness_jumps", "brightness jumps > 5 % (% of frame pairs)", 100, 2, False),
-         ("mean_exposure_ms", "mean Δt (ms)", 1, 2, None),
-         ("paused_s", "time paused (s)", 1, 1, False),
-         *((f"grey_p{p}_{seg}", f"mean grey {seg}, {p}th percentile", 1, 1, None)
-           for seg in ("outside", "exit") for p in (10, 90)),
-         *((f"mean_score_{seg}", f"mean score M {seg}", 1, 0, True) for seg in ("outside", "exit")))
+# The costs compared, and whether higher is better (None: neither way is); shown as aggregate.COST_KEYS shows them.
+DIRECTIONS = {"led_energy_wh": False, "brightness_jumps": False, "mean_exposure_ms": None, "paused_s": False,
+              **{f"grey_p{p}_{seg}": None for seg in ("outside", "exit") for p in (10, 90)},
+              **{f"mean_score_{seg}": True for seg in ("outside", "exit")}}
+SHOWN = {key: (title, scale, digits) for key, title, scale, digits in aggregate.COST_KEYS}
+COSTS = tuple((key, *SHOWN[key], higher_is_better) for key, higher_is_better in DIRECTIONS.items())
 
 
 def paired_seeds(new_seeds, old_seeds, config, names):
@@ -52,10 +50,7 @@ def compare(new_dir, old_dir, config, names):
     costs = {}
     for key, _, _, _, higher_is_better in COSTS:
         difference = aggregate.paired(seeds, names[0], names[1], lambda r: r.get(key))
-        side = aggregate.verdict(difference)
-        if side in ("lower", "higher") and higher_is_better is not None:
-            side = "better" if (side == "higher") == higher_is_better else "worse"
-        costs[key] = {**difference, "verdict": side}
+        costs[key] = aggregate.judged(difference, higher_is_better)
     return {"config": config, "new": new_dir, "old": old_dir, "names": list(names),
             "seeds": [s["seed"] for s in seeds], "paired": cells, "costs": costs}, detectors
 

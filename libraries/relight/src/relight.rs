@@ -20,6 +20,8 @@ pub struct Virtual {
     pub clipped_source: f64,
     /// The virtual frame's metering statistic ([`Camera::metering`]).
     pub metering: f64,
+    /// The virtual frame's mean grey (DN), the statistic an auto-exposure meters.
+    pub mean_dn: f64,
 }
 
 /// Turns frames into virtual exposures; holds its scratch buffers between calls.
@@ -133,12 +135,15 @@ impl Relighter {
                 false,
             );
         }
+        let mut sum_dn = 0u64;
         for (value, out) in self.linear.iter().zip(out.iter_mut()) {
             *out = (self.camera.dn(*value as f64) + 0.5).min(255.0) as u8;
+            sum_dn += u64::from(*out);
         }
         Ok(Virtual {
             clipped_source: clipped as f64 / (width * height) as f64,
             metering: self.camera.metering(out),
+            mean_dn: sum_dn as f64 / (width * height) as f64,
         })
     }
 }

@@ -102,9 +102,15 @@ fn a_virtual_exposure_matches_the_frame_taken_at_that_setting() {
         setting(0.0, 16000.0),
         setting(0.6, 9000.0),
     ] {
-        relighter
+        let made = relighter
             .relight(&frame, &share, &target, None, 1, &mut out)
             .unwrap();
+        let mean = out.iter().map(|&v| f64::from(v)).sum::<f64>() / out.len() as f64;
+        assert!(
+            (made.mean_dn - mean).abs() < 1e-9,
+            "{} against {mean}",
+            made.mean_dn
+        );
         let truth = expose(&target);
         let error = mean_abs_error(&out, &truth);
         // The DN quantisation of the source, scaled, and ρ's interpolation between blocks.

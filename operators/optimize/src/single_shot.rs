@@ -262,9 +262,7 @@ pub struct SingleShot {
     share: Option<LedShare>,
     previous: Option<(Vec<u8>, Setting)>,
     current_pixels: Vec<u8>,
-    target: Option<Target>,
-    /// The mean grey of the virtual frame the target came from.
-    target_grey: Option<f64>,
+    target: Option<Chosen>,
     commanded: Point,
     noise: ScoreNoise,
     motion: Option<WalkMotion>,
@@ -279,6 +277,12 @@ pub struct SingleShot {
     /// A light-change probe went out: decide once its pair has been seen.
     decide_after_pair: bool,
     seq: u64,
+}
+
+/// The fast loop's target and the mean grey of the virtual frame it came from.
+struct Chosen {
+    target: Target,
+    mean_grey: f64,
 }
 
 /// Whether a tie's mean grey is nearer `grey` than the target's by more than the factor
@@ -309,14 +313,13 @@ impl SingleShot {
     fn on_decision(&mut self, decision: Decision) -> Result<(), OperatorError> {
         self.in_flight = false;
         let gain = decision.gain;
-        let sigma = self.noise.sigma();
-        let threshold = self.params.apply_sigmas * sigma.unwrap_or(0.0);
-        let nearer = match (self.params.tie_grey, self.target_grey) {
-            (Some(grey), Some(target)) => nearer_grey(
+        let threshold = self.apply_threshold();
+        let nearer = match (self.params.tie_grey, &self.target) {
+            (Some(grey), Some(chosen)) => nearer_grey(
                 grey,
                 self.params.tie_hysteresis,
                 decision.best_mean_grey,
-                target,
+                chosen.mean_grey,
             ),
             _ => false,
         };
@@ -356,15 +359,23 @@ impl SingleShot {
             return Ok(());
         }
         self.applied += 1;
-        self.target = Some(Target {
-            metering: decision.best_metering.max(0.5),
-            led_per_us: best.led_power / best.exposure_us,
+        self.target = Some(Chosen {
+            target: Target {
+                metering: decision.best_metering.max(0.5),
+                led_per_us: best.led_power / best.exposure_us,
+            },
+            mean_grey: decision.best_mean_grey,
         });
-        self.target_grey = Some(decision.best_mean_grey);
         if let Some(output) = &self.optimum {
             output.send(status)?;
         }
         Ok(())
+    }
+
+    /// The posterior gain a decision must exceed to be applied: `apply_sigmas` × σ̂ (0 before
+    /// σ̂ is known); also the margin within which settings tie.
+    fn apply_threshold(&self) -> f64 {
+        self.params.apply_sigmas * self.noise.sigma().unwrap_or(0.0)
     }
 
     fn job(&self, frame_seq: u64, setting: Setting) -> Option<Job> {
@@ -381,7 +392,7 @@ impl SingleShot {
             blur: self.motion.as_ref().and_then(|m| m.blur(width)),
             rate_px_s: self.motion.as_ref().and_then(|m| m.estimate.rms_px_s()),
             previous: self.last_observations.clone(),
-            tie_margin: self.params.apply_sigmas * self.noise.sigma().unwrap_or(0.0),
+            tie_margin: self.apply_threshold(),
         })
     }
 
@@ -557,10 +568,10 @@ impl SingleShot {
             None => {}
         }
         let next = match (&self.target, rho) {
-            (Some(target), Some(rho)) => fast_loop::step(
+            (Some(chosen), Some(rho)) => fast_loop::step(
                 &self.params.fast_loop,
                 &self.limits,
-                target,
+                &chosen.target,
                 rho,
                 &setting,
                 metering,
@@ -765,7 +776,6 @@ impl Operator for SingleShot {
             previous: None,
             current_pixels: Vec::new(),
             target: None,
-            target_grey: None,
             commanded,
             motion,
             last_observations: Vec::new(),

@@ -5,7 +5,7 @@
 use nighthawk_bayesopt::{
     BlurModel, Observation, Optimizer, OptimizerConfig, Point, SearchSpace, WarmStart,
 };
-use nighthawk_relight::{Blur, Frame, LedShare, Relighter, Setting};
+use nighthawk_relight::{Blur, Frame, LedShare, Relighter, Setting, Virtual};
 use nighthawk_score::baseline::GrayImage;
 use nighthawk_score::r2d2::{R2d2, R2d2Config};
 use nighthawk_score::Scorer as _;
@@ -82,7 +82,7 @@ pub fn tie_break(
     margin: f64,
     tie_grey: Option<f64>,
 ) -> Option<usize> {
-    let top = (0..means.len()).max_by(|&a, &b| means[a].total_cmp(&means[b]))?;
+    let top = largest(means)?;
     let Some(target) = tie_grey else {
         return Some(top);
     };
@@ -97,11 +97,9 @@ pub fn tie_break(
     Some(nearest.map_or(top, |(i, _)| i))
 }
 
-/// A virtual frame's brightness: the median the fast loop holds, the mean an AE meters.
-#[derive(Debug, Clone, Copy)]
-struct Look {
-    metering: f64,
-    mean_grey: f64,
+/// The index of the largest posterior mean.
+fn largest(means: &[f64]) -> Option<usize> {
+    (0..means.len()).max_by(|&a, &b| means[a].total_cmp(&means[b]))
 }
 
 impl Search {
@@ -127,8 +125,8 @@ impl Search {
         &self.config.space
     }
 
-    /// Scores the virtual frame at `point`; returns the value and how bright the frame is.
-    fn evaluate(&mut self, job: &Job, point: &Point, salt: u64) -> Result<(f64, Look), String> {
+    /// Scores the virtual frame at `point`; returns the value and how the frame came out.
+    fn evaluate(&mut self, job: &Job, point: &Point, salt: u64) -> Result<(f64, Virtual), String> {
         let frame = Frame::new(job.width, job.height, &job.pixels, job.setting)
             .map_err(|e| e.to_string())?;
         let target = Setting {
@@ -156,12 +154,7 @@ impl Search {
             (Some(model), Some(rate)) => model.retained(model.blur_px(rate, point.exposure_us)),
             _ => 1.0,
         };
-        let sum: u64 = self.virtual_frame.iter().map(|&p| u64::from(p)).sum();
-        let look = Look {
-            metering: made.metering,
-            mean_grey: sum as f64 / self.virtual_frame.len().max(1) as f64,
-        };
-        Ok((value * retained, look))
+        Ok((value * retained, made))
     }
 
     pub fn decide(&mut self, job: &Job) -> Result<Decision, String> {
@@ -215,12 +208,12 @@ impl Search {
             .iter()
             .position(|o| o.point == current)
             .ok_or("the decision lost the current setting's evaluation")?;
-        let top = means.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let greys: Vec<f64> = looks.iter().map(|look| look.mean_grey).collect();
+        let top = largest(&means).ok_or("the decision made no evaluation")?;
+        let greys: Vec<f64> = looks.iter().map(|look| look.mean_dn).collect();
         let best_index = tie_break(&means, &greys, job.tie_margin, self.choice.tie_grey)
             .ok_or("the decision made no evaluation")?;
         let best = observations[best_index];
-        let gain = top - means[current_index];
+        let gain = means[top] - means[current_index];
         let current = observations[current_index];
         let best_look = looks[best_index];
         Ok(Decision {
@@ -230,7 +223,7 @@ impl Search {
             current,
             gain,
             best_metering: best_look.metering,
-            best_mean_grey: best_look.mean_grey,
+            best_mean_grey: best_look.mean_dn,
             observations,
             evaluations,
             elapsed_ms: started.elapsed().as_secs_f64() * 1e3,
