@@ -130,6 +130,9 @@ impl Waker {
     }
 }
 
+/// The shortest wait handed to iceoryx2: its socket timeout's resolution.
+const MIN_TIMED_WAIT: Duration = Duration::from_micros(1);
+
 /// A node's own wake listener.
 pub struct WakeListener {
     listener: Listener<ipc::Service>,
@@ -157,8 +160,13 @@ impl WakeListener {
         let result = if timeout.is_zero() {
             self.listener.try_wait(|activation| on_id(activation.id))
         } else {
-            self.listener
-                .timed_wait(|activation| on_id(activation.id), timeout)
+            // iceoryx2 waits on a socket with SO_RCVTIMEO in whole microseconds, and a timeout
+            // that truncates to zero there means *no* timeout: a timer due in 0.4 µs would block
+            // the node until the next event (a robot relay without one stood still for 30 s).
+            self.listener.timed_wait(
+                |activation| on_id(activation.id),
+                timeout.max(MIN_TIMED_WAIT),
+            )
         };
         match result {
             // A signal interrupted the wait; the caller looks at its stop flag next.
@@ -491,6 +499,40 @@ mod tests {
             pixel_format: PixelFormat::Mono8 as u32,
             ..FrameHeader::default()
         }
+    }
+
+    /// A wait shorter than a microsecond ends like any other timed wait, with no event to end it.
+    #[test]
+    fn a_sub_microsecond_wait_returns_without_an_event() {
+        let node =
+            create_node(&format!("nighthawk-test-wait-{}", std::process::id())).expect("node");
+        let service = format!("nighthawk-test/{}/wait", std::process::id());
+        let listener = WakeListener::open(&node, &service).expect("listener");
+        let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
+        std::thread::scope(|scope| {
+            // A watchdog ends a wait that blocked, so that the test fails instead of hanging.
+            let service = service.as_str();
+            let watchdog = scope.spawn(move || {
+                if done_rx.recv_timeout(Duration::from_secs(10)).is_ok() {
+                    return false;
+                }
+                let node = create_node(&format!("nighthawk-test-dog-{}", std::process::id()))
+                    .expect("node");
+                let waker = Waker::open(&node, service).expect("waker");
+                while done_rx.recv_timeout(Duration::from_millis(100)).is_err() {
+                    waker.notify(EventId::new(0)).expect("notify");
+                }
+                true
+            });
+            for nanos in [1, 400, 999] {
+                listener
+                    .wait(Duration::from_nanos(nanos), |_| {})
+                    .expect("wait");
+            }
+            done_tx.send(()).expect("done");
+            let woken = watchdog.join().expect("watchdog");
+            assert!(!woken, "a 1-999 ns wait blocked until an event came");
+        });
     }
 
     /// A publisher that fills the queue before its subscriber first receives must wait, not drop:
