@@ -6,8 +6,9 @@
 # cause; between decisions a fast loop holds the chosen brightness and LED/exposure ratio.
 # Whether it beats AE & P=1: docs/experiments/culvert/single-shot/.
 #
-# wait_for_decision: the frame waits for its decision, so the same seed gives the same mission
-# (lockstep); on a robot leave it false and the decisions run beside the frame loop.
+# wait_for_decision: the frame waits for its decision (and for the score σ̂ needs), so the same
+# seed gives the same mission (lockstep); on a robot leave it false and the decisions run beside
+# the frame loop.
 name: culvert-single-shot
 nodes:
   - id: camera

@@ -1,16 +1,20 @@
 //! `optimize/single-shot` on a short simulated culvert, in lockstep (examples/culvert-single-shot.yaml):
 //! the robot never stops, decisions come every 15 frames, the LED's share of the light is
 //! learnt, and when the light collapses at the portal the setting follows within a few frames
-//! instead of holding a stale one.
+//! instead of holding a stale one. Two missions of the same seed, run side by side on a loaded
+//! machine, take the same settings frame for frame.
 
 mod common;
 
 use common::{csv_columns, edited_graph, start_graph};
 use std::time::Duration;
 
+// The lockstep clock waits as long as a debug-build decision takes: a frame rendered on its
+// timeout would make the mission depend on the machine's speed.
 const CAMERA: &str =
     "mode: lockstep, width: 320, height: 240, fps: 30, seed: 5, exposure_us: 2000, led_power: 1, \
-                      pipe_length_m: 6, speed_m_s: 1.0, start_before_m: 1.5, end_after_m: 0.5";
+                      pipe_length_m: 6, speed_m_s: 1.0, start_before_m: 1.5, end_after_m: 0.5, \
+                      lockstep_timeout_ms: 120000";
 
 struct Row {
     position_m: f64,
@@ -38,14 +42,14 @@ fn strip_colours(line: &str) -> String {
     out
 }
 
-#[test]
-fn single_shot_never_pauses_and_follows_the_light_at_the_portal() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let graph = dir.path().join("single-shot.yaml");
-    let trace = dir.path().join("trace.csv");
+/// One mission of examples/culvert-single-shot.yaml in `dir`: its frames, its log and its summary.
+fn mission(dir: &std::path::Path, name: &str) -> (Vec<Row>, String, serde_json::Value) {
+    let graph = dir.join("single-shot.yaml");
+    let trace = dir.join("trace.csv");
     edited_graph(
         "examples/culvert-single-shot.yaml",
         &[
+            format!("name={name}"),
             format!(
                 "camera.params={{ {CAMERA}, trace: \"{}\" }}",
                 trace.display()
@@ -53,14 +57,14 @@ fn single_shot_never_pauses_and_follows_the_light_at_the_portal() {
             "optimize.params.motion_blur={ image_width_px: 320 }".to_owned(),
             format!(
                 "console.params={{ refresh_ms: 0, summary_json: \"{}\" }}",
-                dir.path().join("summary.json").display()
+                dir.join("summary.json").display()
             ),
         ],
         &graph,
     );
-    let log = dir.path().join("graph.log");
+    let log = dir.join("graph.log");
     let mut run = start_graph(&graph, &log);
-    let status = run.wait_for_exit(Duration::from_secs(600), &log);
+    let status = run.wait_for_exit(Duration::from_secs(900), &log);
     let stderr = std::fs::read_to_string(&log).unwrap_or_default();
     assert!(status.success(), "{stderr}");
     assert!(stderr.contains("single-shot mode stopped"), "{stderr}");
@@ -84,29 +88,68 @@ fn single_shot_never_pauses_and_follows_the_light_at_the_portal() {
         paused: r[4] == "true",
     })
     .collect();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).expect("summary"))
+            .expect("json");
+    (rows, stderr, summary)
+}
+
+/// A count `key=N` from the single-shot stop line.
+fn stop_count(line: &str, key: &str) -> u64 {
+    line.split(&format!("{key}="))
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no {key} in {line}"))
+}
+
+#[test]
+fn single_shot_never_pauses_and_follows_the_light_at_the_portal() {
+    let dirs = [
+        tempfile::tempdir().expect("tempdir"),
+        tempfile::tempdir().expect("tempdir"),
+    ];
+    let tag = std::process::id();
+    let [(rows, stderr, summary), (again, _, _)] = std::thread::scope(|scope| {
+        let runs = [0, 1].map(|k| {
+            let dir = dirs[k].path();
+            scope.spawn(move || mission(dir, &format!("single-shot-{tag}-{k}")))
+        });
+        runs.map(|run| run.join().expect("mission"))
+    });
+    let settings_of = |rows: &[Row]| -> Vec<(f64, f64)> {
+        rows.iter().map(|r| (r.led_power, r.exposure_us)).collect()
+    };
+    let first_difference = settings_of(&rows)
+        .iter()
+        .zip(settings_of(&again).iter())
+        .position(|(a, b)| a != b);
+    assert!(
+        first_difference.is_none() && rows.len() == again.len(),
+        "the same seed gave another mission: first different frame {first_difference:?} ({} and {} frames)",
+        rows.len(),
+        again.len()
+    );
     assert!(rows.len() > 200, "{} frames", rows.len());
     assert!(
         rows.iter().all(|r| !r.paused),
         "single-shot paused the robot"
     );
 
-    // Decisions: one every 15 frames, and they moved the setting away from the initial one.
-    let summary: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.path().join("summary.json")).expect("summary"),
-    )
-    .expect("json");
+    // Decisions: one every 15 frames, each with the σ̂ its frame was due, and they moved the
+    // setting away from the initial one.
     let line = strip_colours(
         stderr
             .lines()
             .find(|l| l.contains("single-shot mode stopped"))
             .expect("the stop line"),
     );
-    let decisions: u64 = line
-        .split("decisions=")
-        .nth(1)
-        .and_then(|rest| rest.split_whitespace().next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no decision count in {line}"));
+    let decisions = stop_count(&line, "decisions");
+    assert_eq!(
+        stop_count(&line, "decisions_before_their_scores"),
+        0,
+        "{line}"
+    );
     assert!(
         decisions + 1 >= rows.len() as u64 / 15,
         "{decisions} decisions over {} frames: {summary}",

@@ -5,6 +5,7 @@
 //! holds the chosen brightness in between. The optimiser itself lives in `libraries/bayesopt`.
 
 mod fast_loop;
+mod lagged_noise;
 mod optimize;
 mod single_shot;
 mod virtual_search;

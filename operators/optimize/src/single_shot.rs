@@ -27,7 +27,7 @@
 use std::sync::mpsc;
 
 use nighthawk_bayesopt::{
-    BlurModel, Bounds, MotionEstimate, Observation, OptimizerConfig, Point, ScoreNoise, SearchSpace,
+    BlurModel, Bounds, MotionEstimate, Observation, OptimizerConfig, Point, SearchSpace,
 };
 use nighthawk_messages::{
     MessageKind, Motion, OptimizerState, OptimizerStatus, PixelFormat, Score, Setpoint,
@@ -42,6 +42,7 @@ use serde::Deserialize;
 use tracing::{debug, error, info, warn};
 
 use crate::fast_loop::{self, FastLoopParams, Limits, Target};
+use crate::lagged_noise::LaggedNoise;
 use crate::virtual_search::{Choice, Decision, Job, Search};
 use crate::MotionBlurParams;
 
@@ -149,6 +150,11 @@ pub struct SingleShotParams {
     pub apply_sigmas: f64,
     /// Scores the noise σ̂ is estimated over.
     pub noise_window: usize,
+    /// σ̂ at frame n is made of the scores of frames up to n − this, in frame order, whenever
+    /// they arrived: the same seed gives the same σ̂ (and decisions) however loaded the machine.
+    /// A decision taken before such a score came is reported (`decisions_before_their_scores`
+    /// at the stop); `wait_for_decision` makes the frame wait for it instead.
+    pub noise_lag_frames: u32,
     /// Settings whose posterior means lie within the apply threshold of the best are a tie the
     /// score cannot break; with this mean grey (DN; 127.5: an auto-exposure's 50 % grey,
     /// metered as it meters, over the whole frame) the tie whose virtual frame's mean is
@@ -163,7 +169,9 @@ pub struct SingleShotParams {
     /// score, so full power must buy that much more score (in daylight, where the LED adds
     /// nothing, it goes off).
     pub power_penalty_rel: f64,
-    /// Run each decision in line, the frame waiting for it: reproducible lockstep missions.
+    /// Run each decision in line, the frame waiting for it, and let a frame that may bring a
+    /// decision wait for the score σ̂ needs (`noise_lag_frames` behind it): reproducible
+    /// lockstep missions.
     pub wait_for_decision: bool,
     pub seed: u64,
     /// The scorer of virtual frames: the score operator's params (score/r2d2).
@@ -193,6 +201,7 @@ impl Default for SingleShotParams {
             warm_start_noise: 0.1,
             apply_sigmas: 1.0,
             noise_window: 30,
+            noise_lag_frames: 8,
             tie_grey: Some(127.5),
             tie_hysteresis: 1.03,
             power_penalty_rel: 0.05,
@@ -264,7 +273,15 @@ pub struct SingleShot {
     current_pixels: Vec<u8>,
     target: Option<Chosen>,
     commanded: Point,
-    noise: ScoreNoise,
+    noise: LaggedNoise,
+    scores_wired: bool,
+    /// Frames wait for their σ̂'s score (`wait_for_decision` with `scores` wired).
+    wait_for_scores: bool,
+    /// A frame that may bring a decision, waiting for the score σ̂ needs.
+    held: Option<(nighthawk_messages::FrameHeader, Vec<u8>)>,
+    held_frames: u64,
+    /// Decisions whose σ̂ lacked a score that had not come yet.
+    early_decisions: u64,
     motion: Option<WalkMotion>,
     last_observations: Vec<Observation>,
     decisions: u64,
@@ -333,6 +350,9 @@ impl SingleShot {
             threshold,
             nearer,
             apply,
+            mean_grey = decision.best_mean_grey,
+            led_power = decision.best.point.led_power,
+            exposure_us = decision.best.point.exposure_us,
             "decision"
         );
         self.last_observations = decision.observations.clone();
@@ -463,6 +483,13 @@ impl SingleShot {
         metering / LedShare::brightness_factor(rho, &unit, setting).max(1e-12)
     }
 
+    fn release_held(&mut self) -> Result<(), OperatorError> {
+        match self.held.take() {
+            Some((header, pixels)) => self.on_frame(header, &pixels),
+            None => Ok(()),
+        }
+    }
+
     fn on_frame(
         &mut self,
         header: nighthawk_messages::FrameHeader,
@@ -485,6 +512,7 @@ impl SingleShot {
         self.current_pixels.clear();
         self.current_pixels.extend_from_slice(&rows);
         self.frames += 1;
+        let sigma_complete = self.noise.at_frame(header.seq);
         let setting = Setting {
             led_power: f64::from(header.led_power),
             exposure_us: header.exposure_us,
@@ -550,6 +578,16 @@ impl SingleShot {
             self.decide_after_pair = false;
         }
         if due && !self.in_flight && !matches!(self.worker, Worker::Gone) {
+            if !sigma_complete && self.scores_wired {
+                self.early_decisions += 1;
+                if self.early_decisions == 1 {
+                    warn!(
+                        frame = header.seq,
+                        lag_frames = self.params.noise_lag_frames,
+                        "a decision before the score its σ̂ needs had come: decisions depend on the score node's timing (wait_for_decision: true makes a lockstep mission reproducible)"
+                    );
+                }
+            }
             if let Some(job) = self.job(header.seq, setting) {
                 if let Some(result) = self.decide(job) {
                     ready = Some(result);
@@ -767,7 +805,12 @@ impl Operator for SingleShot {
             setpoints: ctx.output::<Output<Setpoint>>("setpoints")?,
             status: ctx.output::<Output<OptimizerStatus>>("status")?,
             optimum: ctx.output::<Output<OptimizerStatus>>("optimum")?,
-            noise: ScoreNoise::new(params.noise_window),
+            noise: LaggedNoise::new(params.noise_window, params.noise_lag_frames),
+            scores_wired: ctx.is_wired("scores"),
+            wait_for_scores: params.wait_for_decision && ctx.is_wired("scores"),
+            held: None,
+            held_frames: 0,
+            early_decisions: 0,
             limits,
             camera,
             worker,
@@ -796,13 +839,35 @@ impl Operator for SingleShot {
             Event::Input {
                 input: "frames",
                 data: InputData::Frame(frame),
-            } => self.on_frame(*frame.header(), frame.pixels()),
+            } => {
+                // A frame came while one waits (the camera's lockstep timeout, or a score that
+                // never came): the waiting one is answered first, with the σ̂ there is.
+                self.release_held()?;
+                let header = *frame.header();
+                let may_decide = self
+                    .frames
+                    .is_multiple_of(u64::from(self.params.decide_every_frames))
+                    || self.decide_after_pair;
+                if self.wait_for_scores && may_decide && !self.noise.ready_for(header.seq) {
+                    self.held = Some((header, frame.pixels().to_vec()));
+                    self.held_frames += 1;
+                    return Ok(());
+                }
+                self.on_frame(header, frame.pixels())
+            }
             Event::Input {
                 input: "scores",
                 data,
             } => {
                 let score = expect_message::<Score>("scores", data)?;
-                self.noise.push(score.value);
+                self.noise.push(score.frame_seq, score.value);
+                if self
+                    .held
+                    .as_ref()
+                    .is_some_and(|(header, _)| self.noise.ready_for(header.seq))
+                {
+                    self.release_held()?;
+                }
                 Ok(())
             }
             Event::Input {
@@ -826,6 +891,7 @@ impl Operator for SingleShot {
                 Ok(())
             }
             Event::Stop => {
+                self.release_held()?;
                 if let Worker::Thread {
                     jobs,
                     results,
@@ -843,6 +909,8 @@ impl Operator for SingleShot {
                     applied = self.applied,
                     probes = self.probes,
                     frames = self.frames,
+                    decisions_before_their_scores = self.early_decisions,
+                    frames_waited_for_scores = self.held_frames,
                     "single-shot mode stopped"
                 );
                 Ok(())
