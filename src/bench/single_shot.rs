@@ -99,6 +99,7 @@ pub fn bench_single_shot(decisions: usize, evaluations: &[usize], threads: &[usi
                         warm_start_noise: defaults.warm_start_noise,
                         power_penalty_rel: defaults.power_penalty_rel,
                         tie_grey: defaults.tie_grey,
+                        margin_rel: defaults.apply_min_rel,
                         seed: defaults.seed,
                     },
                     Some(blur_model.clone()),

@@ -5,7 +5,8 @@
 //! the score operator scores a real frame, with the motion-aware discount for the blur that
 //! exposure would cause. The search warm-starts from the last decision's observations. A new
 //! setting is chosen when the model's posterior mean there exceeds the current setting's by
-//! `apply_sigmas` × σ̂, the real scores' frame-to-frame noise (`scores` input): the posterior, not
+//! `apply_sigmas` × σ̂, the real scores' frame-to-frame noise (`scores` input), and
+//! `apply_min_rel` of the frame's own virtual score (the model's error): the posterior, not
 //! the best raw value, which beats the current one by chance on a flat landscape. The settings
 //! within that threshold of the best are a tie, broken towards the mean grey an auto-exposure
 //! would hold (`tie_grey`).
@@ -148,6 +149,11 @@ pub struct SingleShotParams {
     pub warm_start_noise: f64,
     /// A decision is applied when its predicted gain exceeds this many σ̂ of the real scores.
     pub apply_sigmas: f64,
+    /// …and this fraction of the frame's own virtual score: the virtual score's error against
+    /// the true frame is 4.2 % (median) for a move of up to an octave in Δt at the same LED
+    /// power (docs/experiments/relight), so a smaller gain may be the model's. 0: σ̂ alone.
+    /// Also the tie margin's floor.
+    pub apply_min_rel: f64,
     /// Scores the noise σ̂ is estimated over.
     pub noise_window: usize,
     /// σ̂ at frame n is made of the scores of frames up to n − this, in frame order, whenever
@@ -200,6 +206,7 @@ impl Default for SingleShotParams {
             n_initial: 4,
             warm_start_noise: 0.1,
             apply_sigmas: 1.0,
+            apply_min_rel: 0.0,
             noise_window: 30,
             noise_lag_frames: 8,
             tie_grey: Some(127.5),
@@ -330,7 +337,7 @@ impl SingleShot {
     fn on_decision(&mut self, decision: Decision) -> Result<(), OperatorError> {
         self.in_flight = false;
         let gain = decision.gain;
-        let threshold = self.apply_threshold();
+        let threshold = decision.threshold;
         let nearer = match (self.params.tie_grey, &self.target) {
             (Some(grey), Some(chosen)) => nearer_grey(
                 grey,
@@ -392,9 +399,9 @@ impl SingleShot {
         Ok(())
     }
 
-    /// The posterior gain a decision must exceed to be applied: `apply_sigmas` × σ̂ (0 before
-    /// σ̂ is known); also the margin within which settings tie.
-    fn apply_threshold(&self) -> f64 {
+    /// σ̂'s part of the posterior gain a decision must exceed to be applied, and of the margin
+    /// within which settings tie: `apply_sigmas` × σ̂ (0 before σ̂ is known).
+    fn sigma_margin(&self) -> f64 {
         self.params.apply_sigmas * self.noise.sigma().unwrap_or(0.0)
     }
 
@@ -412,7 +419,7 @@ impl SingleShot {
             blur: self.motion.as_ref().and_then(|m| m.blur(width)),
             rate_px_s: self.motion.as_ref().and_then(|m| m.estimate.rms_px_s()),
             previous: self.last_observations.clone(),
-            tie_margin: self.apply_threshold(),
+            tie_margin: self.sigma_margin(),
         })
     }
 
@@ -695,6 +702,7 @@ impl Operator for SingleShot {
         }
         for (name, value) in [
             ("apply_sigmas", params.apply_sigmas),
+            ("apply_min_rel", params.apply_min_rel),
             ("power_penalty_rel", params.power_penalty_rel),
             ("warm_start_noise", params.warm_start_noise),
             ("probe.step", params.probe.step),
@@ -756,6 +764,7 @@ impl Operator for SingleShot {
                 warm_start_noise: params.warm_start_noise,
                 power_penalty_rel: params.power_penalty_rel,
                 tie_grey: params.tie_grey,
+                margin_rel: params.apply_min_rel,
                 seed: params.seed,
             },
             motion.as_ref().map(|m| m.model.clone()),

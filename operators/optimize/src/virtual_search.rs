@@ -25,8 +25,8 @@ pub struct Job {
     pub rate_px_s: Option<f64>,
     /// The last decision's observations: the warm start.
     pub previous: Vec<Observation>,
-    /// Posterior means this close to the best are a tie the score cannot break (the apply
-    /// threshold, in score units).
+    /// Posterior means this close to the best are a tie the score cannot break (σ̂'s part of
+    /// the apply threshold, in score units; the decision adds the model's part, [`Choice`]).
     pub tie_margin: f64,
 }
 
@@ -42,6 +42,9 @@ pub struct Decision {
     pub current: Observation,
     /// The largest posterior mean's gain over `current`'s: what a new setting is predicted to buy.
     pub gain: f64,
+    /// The gain a new setting must exceed, and the margin of a tie: the job's `tie_margin` or
+    /// `Choice::margin_rel` of the frame's own virtual score, whichever is larger.
+    pub threshold: f64,
     /// The metering statistic of the best virtual frame: what the fast loop holds.
     pub best_metering: f64,
     /// The best virtual frame's mean grey (DN), what an auto-exposure meters.
@@ -57,6 +60,9 @@ pub struct Choice {
     pub warm_start_noise: f64,
     pub power_penalty_rel: f64,
     pub tie_grey: Option<f64>,
+    /// The smallest margin as a fraction of the frame's own virtual score: a gain within the
+    /// virtual score's own error is no evidence.
+    pub margin_rel: f64,
     pub seed: u64,
 }
 
@@ -68,6 +74,12 @@ pub struct Search {
     choice: Choice,
     blur_model: Option<BlurModel>,
     virtual_frame: Vec<u8>,
+}
+
+/// The gain to exceed and the margin of a tie: σ̂'s part, or `margin_rel` of the frame's own
+/// virtual score, whichever is larger.
+fn margin(sigma_margin: f64, margin_rel: f64, current_value: f64) -> f64 {
+    sigma_margin.max(margin_rel * current_value.abs())
 }
 
 /// The index of the setting to choose: among those whose posterior mean is within `margin` of
@@ -210,7 +222,8 @@ impl Search {
             .ok_or("the decision lost the current setting's evaluation")?;
         let top = largest(&means).ok_or("the decision made no evaluation")?;
         let greys: Vec<f64> = looks.iter().map(|look| look.mean_dn).collect();
-        let best_index = tie_break(&means, &greys, job.tie_margin, self.choice.tie_grey)
+        let threshold = margin(job.tie_margin, self.choice.margin_rel, current_value);
+        let best_index = tie_break(&means, &greys, threshold, self.choice.tie_grey)
             .ok_or("the decision made no evaluation")?;
         let best = observations[best_index];
         let gain = means[top] - means[current_index];
@@ -222,6 +235,7 @@ impl Search {
             best,
             current,
             gain,
+            threshold,
             best_metering: best_look.metering,
             best_mean_grey: best_look.mean_dn,
             observations,
@@ -233,7 +247,15 @@ impl Search {
 
 #[cfg(test)]
 mod tests {
-    use super::tie_break;
+    use super::{margin, tie_break};
+
+    #[test]
+    fn the_margin_is_the_larger_of_the_noise_and_the_models_error() {
+        assert_eq!(margin(200.0, 0.0, 6000.0), 200.0);
+        assert_eq!(margin(200.0, 0.04, 6000.0), 240.0);
+        assert_eq!(margin(300.0, 0.04, 6000.0), 300.0);
+        assert_eq!(margin(0.0, 0.04, -500.0), 20.0);
+    }
 
     #[test]
     fn a_tie_goes_to_the_grey_nearest_mid_grey_and_a_clear_winner_wins() {
