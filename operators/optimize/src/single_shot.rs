@@ -282,8 +282,6 @@ pub struct SingleShot {
     commanded: Point,
     noise: LaggedNoise,
     scores_wired: bool,
-    /// Frames wait for their σ̂'s score (`wait_for_decision` with `scores` wired).
-    wait_for_scores: bool,
     /// A frame that may bring a decision, waiting for the score σ̂ needs.
     held: Option<(nighthawk_messages::FrameHeader, Vec<u8>)>,
     held_frames: u64,
@@ -490,6 +488,22 @@ impl SingleShot {
         metering / LedShare::brightness_factor(rho, &unit, setting).max(1e-12)
     }
 
+    /// Whether the `number`th frame (from 1) is one of the regular decisions'.
+    fn on_cadence(&self, number: u64) -> bool {
+        (number - 1).is_multiple_of(u64::from(self.params.decide_every_frames))
+    }
+
+    /// Whether a frame arriving now must wait for its σ̂'s score: with `wait_for_decision`, a
+    /// frame that may bring a decision (on the cadence, or after a light-change probe) whose
+    /// score has not come.
+    fn must_wait_for_score(&self, seq: u64) -> bool {
+        let may_decide = self.on_cadence(self.frames + 1) || self.decide_after_pair;
+        self.params.wait_for_decision
+            && self.scores_wired
+            && may_decide
+            && !self.noise.ready_for(seq)
+    }
+
     fn release_held(&mut self) -> Result<(), OperatorError> {
         match self.held.take() {
             Some((header, pixels)) => self.on_frame(header, &pixels),
@@ -579,8 +593,7 @@ impl SingleShot {
         }
 
         let mut ready = self.poll();
-        let cadence = (self.frames - 1).is_multiple_of(u64::from(self.params.decide_every_frames));
-        let due = cadence || (paired_now && self.decide_after_pair);
+        let due = self.on_cadence(self.frames) || (paired_now && self.decide_after_pair);
         if paired_now {
             self.decide_after_pair = false;
         }
@@ -816,7 +829,6 @@ impl Operator for SingleShot {
             optimum: ctx.output::<Output<OptimizerStatus>>("optimum")?,
             noise: LaggedNoise::new(params.noise_window, params.noise_lag_frames),
             scores_wired: ctx.is_wired("scores"),
-            wait_for_scores: params.wait_for_decision && ctx.is_wired("scores"),
             held: None,
             held_frames: 0,
             early_decisions: 0,
@@ -853,11 +865,7 @@ impl Operator for SingleShot {
                 // never came): the waiting one is answered first, with the σ̂ there is.
                 self.release_held()?;
                 let header = *frame.header();
-                let may_decide = self
-                    .frames
-                    .is_multiple_of(u64::from(self.params.decide_every_frames))
-                    || self.decide_after_pair;
-                if self.wait_for_scores && may_decide && !self.noise.ready_for(header.seq) {
+                if self.must_wait_for_score(header.seq) {
                     self.held = Some((header, frame.pixels().to_vec()));
                     self.held_frames += 1;
                     return Ok(());
