@@ -62,6 +62,11 @@ pub enum Which {
     /// The virtual-exposure model against the simulator's true frames at candidate settings
     /// (`--seeds`, `--width`, `--height`, `--model`): DIR/report.md and DIR/relight.csv.
     Relight,
+    /// The same on walking frames, as `optimize/single-shot` uses the model (the simulator
+    /// renders each source frame again at each candidate), with a standing control
+    /// (`--seeds`, `--width`, `--height`, `--model`, `--pipe-length-m`, `--speed-m-s`):
+    /// DIR/walking.md and DIR/walking.csv.
+    RelightWalking,
     /// The applied setting against the best reachable one, frame by frame across the portal, for
     /// the recorded missions of DIR (`--out`, `--seeds`, `--configs`): DIR/portal/report.md.
     Portal,
@@ -151,9 +156,14 @@ struct World {
 const SCORE_SIZE: (usize, usize) = (160, 120);
 const FPS: f64 = 30.0;
 
+/// How long the lockstep camera waits for the graph before it renders anyway. A frame rendered
+/// on a timeout keeps the old setting, so a mission would depend on the machine's load; two
+/// minutes is longer than any decision takes, and still ends a graph that hangs.
+const LOCKSTEP_TIMEOUT_MS: u64 = 120_000;
+
 fn camera_params(args: &ExperimentArgs, world: World) -> String {
     let mut params = format!(
-        "mode: lockstep, width: {}, height: {}, fps: {FPS}, seed: {}, pipe_length_m: {}, speed_m_s: {}",
+        "mode: lockstep, lockstep_timeout_ms: {LOCKSTEP_TIMEOUT_MS}, width: {}, height: {}, fps: {FPS}, seed: {}, pipe_length_m: {}, speed_m_s: {}",
         args.width, args.height, world.seed, args.pipe_length_m, args.speed_m_s
     );
     if world.gait_scale != 1.0 {
@@ -524,6 +534,16 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
             &args.model,
             &args.out,
         );
+    }
+    if args.which == Which::RelightWalking {
+        let walk = crate::relight_walking::Walk {
+            seeds: &args.seeds,
+            width: args.width,
+            height: args.height,
+            pipe_length_m: args.pipe_length_m,
+            speed_m_s: args.speed_m_s,
+        };
+        return crate::relight_walking::run(&walk, &args.model, &args.out);
     }
     if args.which == Which::Portal {
         let dirs: Vec<PathBuf> = args

@@ -14,6 +14,7 @@ mod bench;
 mod experiment_cmd;
 mod portal_study;
 mod relight_study;
+mod relight_walking;
 mod remote_cmd;
 mod rescore;
 mod score_cmd;

@@ -12,6 +12,20 @@ pub struct Blur {
     pub vertical_px_s: f64,
 }
 
+impl Blur {
+    /// The image motion at `width_px` from a gyro's RMS rates (rad/s about the camera's x, y and
+    /// z axes): f·rms(ω_yaw) across, f·rms(ω_pitch) up and down, plus the roll's term at a
+    /// quarter of the width (a feature's mean distance from the centre) on both.
+    pub fn from_gyro_rms(rms_rad_s: [f64; 3], width_px: usize, hfov_deg: f64) -> Self {
+        let focal = width_px as f64 / 2.0 / (hfov_deg.to_radians() / 2.0).tan();
+        let roll = width_px as f64 / 4.0 * rms_rad_s[2];
+        Blur {
+            horizontal_px_s: focal * rms_rad_s[1] + roll,
+            vertical_px_s: focal * rms_rad_s[0] + roll,
+        }
+    }
+}
+
 /// What one virtual exposure came out as.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Virtual {

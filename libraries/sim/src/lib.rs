@@ -408,7 +408,46 @@ impl Simulator {
             self.gain_db = gain_db;
             self.pending_exposure.pop_front();
         }
-        let exposure_s = self.exposure_us / 1e6;
+        let t0 = self.frame_time_s(self.frame);
+        let led_power = self.led.mean(t0, t0 + self.exposure_us / 1e6);
+        let info = self.expose(self.exposure_us, self.gain_db, led_power, pixels);
+        self.last_mid_pose = Some(ray_pose(&info.pose, self.config.led_offset_m));
+        if self.auto_exposure {
+            let metered = self.metered_mean(pixels);
+            let next = self.auto_exposure_step(metered);
+            let first = self.frame + self.config.pipeline_latency_frames as u64;
+            self.pending_exposure.push_back((first, next, self.gain_db));
+        }
+        self.frame += 1;
+        info
+    }
+
+    /// The next frame as it would come out at another exposure, gain and steady LED power
+    /// (clamped as [`Simulator::set_exposure`] and [`Simulator::set_led`] clamp them), with the
+    /// same pose, motion and noise; the world does not advance. A real camera takes each frame
+    /// once: this is the truth a virtual exposure of a walking frame is judged against.
+    pub fn render_instead(
+        &self,
+        exposure_us: f64,
+        gain_db: f32,
+        led_power: f32,
+        pixels: &mut [u8],
+    ) -> FrameInfo {
+        let exposure_us =
+            exposure_us.clamp(self.config.exposure_min_us, self.config.max_exposure_us());
+        let gain_db = gain_db.clamp(0.0, physics::BFS_U3_16S2M.gain_max_db as f32);
+        self.expose(exposure_us, gain_db, led_power.clamp(0.0, 1.0), pixels)
+    }
+
+    /// Renders frame `self.frame` at the given setting without changing the world.
+    fn expose(
+        &self,
+        exposure_us: f64,
+        gain_db: f32,
+        led_power: f32,
+        pixels: &mut [u8],
+    ) -> FrameInfo {
+        let exposure_s = exposure_us / 1e6;
         let t0 = self.frame_time_s(self.frame);
         let samples = self.blur_samples(t0, exposure_s);
         let config = &self.config;
@@ -421,7 +460,6 @@ impl Simulator {
         let z_samples: Vec<f32> = poses.iter().map(|pose| pose.z_m).collect();
         let start_z_m = self.gait.z_m(t0);
         let motion_m = self.gait.z_m(t0 + exposure_s) - start_z_m;
-        let led_power = self.led.mean(t0, t0 + exposure_s);
         let lighting = Lighting {
             outdoor_lx: config.outdoor_lx,
             led_cd: led_power * self.led_cd,
@@ -433,7 +471,7 @@ impl Simulator {
             dark_current_e_s: self.sensor.dark_current_e_s as f32,
             electrons_per_dn: self.sensor.electrons_per_dn as f32,
             adc_bits: physics::BFS_U3_16S2M.adc_bits,
-            gain_db: self.gain_db,
+            gain_db,
             gamma: config.gamma,
         };
         let rgb = config.pixel_format == SimPixelFormat::Rgb8;
@@ -504,14 +542,13 @@ impl Simulator {
 
         let mid_t = t0 + exposure_s / 2.0;
         let pose = self.gait.pose(mid_t);
-        self.last_mid_pose = Some(ray_pose(&pose, config.led_offset_m));
         let mid_z = pose.position_m[2];
         let ambient_lx = if mid_z < 0.0 || mid_z > config.pipe_length_m as f64 {
             config.outdoor_lx
         } else {
             ambient_lx(config, self.ground_albedo, mid_z) as f32
         };
-        let info = FrameInfo {
+        FrameInfo {
             header: FrameHeader {
                 seq: self.frame,
                 capture_time_ns: (t0 * 1e9) as u64,
@@ -519,8 +556,8 @@ impl Simulator {
                 height: config.height,
                 stride_bytes: row_bytes as u32,
                 pixel_format: config.pixel_format().code(),
-                exposure_us: self.exposure_us,
-                gain_db: self.gain_db,
+                exposure_us,
+                gain_db,
                 led_power,
             },
             time_s: t0,
@@ -532,16 +569,7 @@ impl Simulator {
             mean_intensity,
             paused: !self.gait.walking(),
             auto_exposure: self.auto_exposure,
-        };
-
-        if self.auto_exposure {
-            let metered = self.metered_mean(pixels);
-            let next = self.auto_exposure_step(metered);
-            let first = self.frame + self.config.pipeline_latency_frames as u64;
-            self.pending_exposure.push_back((first, next, self.gain_db));
         }
-        self.frame += 1;
-        info
     }
 
     /// Which pixels of the last rendered frame saw a surface at mid-exposure (255) and which the

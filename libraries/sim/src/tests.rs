@@ -709,3 +709,44 @@ fn the_surface_mask_leaves_out_exactly_the_exit_disc() {
     assert!(middle > 0.0 && middle < 0.01, "{middle}");
     assert!(near_exit > 5.0 * middle, "{near_exit} vs {middle}");
 }
+
+#[test]
+fn a_frame_rendered_instead_is_the_next_frame_at_another_setting_and_the_world_stays() {
+    let mut sim = Simulator::new(SimConfig {
+        led_power: 0.5,
+        exposure_us: 4000.0,
+        auto_exposure: false,
+        ..small()
+    })
+    .expect("sim");
+    sim.set_position_m(2.0);
+    for _ in 0..5 {
+        render(&mut sim);
+    }
+    let mut same = vec![0u8; sim.frame_bytes()];
+    let mut longer = vec![0u8; sim.frame_bytes()];
+    let same_info = sim.render_instead(4000.0, 0.0, 0.5, &mut same);
+    let longer_info = sim.render_instead(8000.0, 0.0, 0.5, &mut longer);
+    assert_eq!(
+        sim.frames_rendered(),
+        5,
+        "rendering instead must not advance"
+    );
+    let (next, info) = render(&mut sim);
+    // The same setting is the frame itself, pixel for pixel, pose and noise included.
+    assert_eq!(same, next);
+    assert_eq!(same_info.header.seq, info.header.seq);
+    assert_eq!(same_info.pose.position_m, info.pose.position_m);
+    // Twice the exposure is brighter and reports the setting it was rendered at.
+    assert_eq!(longer_info.header.exposure_us, 8000.0);
+    assert!(
+        mean(&longer) > mean(&next) * 1.3,
+        "{} vs {}",
+        mean(&longer),
+        mean(&next)
+    );
+    // Clamped as a request would be.
+    let clamped = sim.render_instead(1e9, 99.0, 3.0, &mut longer);
+    assert_eq!(clamped.header.exposure_us, sim.config().max_exposure_us());
+    assert_eq!(clamped.header.led_power, 1.0);
+}

@@ -249,20 +249,18 @@ struct WalkMotion {
 }
 
 impl WalkMotion {
-    /// The image motion at `width_px`: f·rms(ω_yaw) across, f·rms(ω_pitch) up and down, plus
-    /// the roll's mean radius term on both.
+    /// The image motion at `width_px`, from the window's RMS rates.
     fn blur(&self, width_px: usize) -> Option<Blur> {
         if self.squares.is_empty() {
             return None;
         }
         let n = self.squares.len() as f64;
         let rms = |k: usize| (self.squares.iter().map(|s| s[k]).sum::<f64>() / n).sqrt();
-        let focal = width_px as f64 / 2.0 / (self.params.hfov_deg.to_radians() / 2.0).tan();
-        let roll = width_px as f64 / 4.0 * rms(2);
-        Some(Blur {
-            horizontal_px_s: focal * rms(1) + roll,
-            vertical_px_s: focal * rms(0) + roll,
-        })
+        Some(Blur::from_gyro_rms(
+            [rms(0), rms(1), rms(2)],
+            width_px,
+            self.params.hfov_deg,
+        ))
     }
 }
 
