@@ -84,6 +84,10 @@ struct Row {
     /// The true score at the candidate, and at the source's setting, `LATER_FRAMES` on.
     score_later: f64,
     score_later_source: f64,
+    /// The LED's share of the source frame's light by the learnt map, and the fraction of its
+    /// pixels that were clipped.
+    share_effective: f64,
+    clipped_source: f64,
 }
 
 impl Row {
@@ -281,6 +285,7 @@ pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
                         &Frame::new(sw, sh, &probe_px, probe)?,
                     )?;
                     let source_frame = Frame::new(sw, sh, &source_px, source)?;
+                    let share_effective = share.effective(&camera, &source_frame)?;
                     let blur = gyro.blur(sw);
                     let score_source = score(&source_px)?;
                     let score_later_source = score(&later[own])?;
@@ -330,6 +335,8 @@ pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
                             score_virtual_no_blur: score(&virtual_px)?,
                             score_later: score(&later[k])?,
                             score_later_source,
+                            share_effective,
+                            clipped_source: made.clipped_source,
                         });
                     }
                     source_index += 1;
@@ -339,11 +346,11 @@ pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
         }
     }
     eprintln!();
-    let mut csv = "seed,walking,source,position_m,place,source_led_power,source_exposure_us,source_grey,led_power,exposure_us,discount,grey_true,grey_virtual,score_source,score_true,score_virtual,score_virtual_no_blur,score_later_source,score_later\n".to_owned();
+    let mut csv = "seed,walking,source,position_m,place,source_led_power,source_exposure_us,source_grey,led_power,exposure_us,discount,grey_true,grey_virtual,score_source,score_true,score_virtual,score_virtual_no_blur,score_later_source,score_later,share_effective,clipped_source\n".to_owned();
     for r in &rows {
         let _ = writeln!(
             csv,
-            "{},{},{},{:.3},{},{:.4},{:.1},{:.1},{:.4},{:.1},{:.4},{:.1},{:.1},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2}",
+            "{},{},{},{:.3},{},{:.4},{:.1},{:.1},{:.4},{:.1},{:.4},{:.1},{:.1},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.4},{:.4}",
             r.seed,
             r.walking,
             r.source_index,
@@ -362,7 +369,9 @@ pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
             r.score_virtual,
             r.score_virtual_no_blur,
             r.score_later_source,
-            r.score_later
+            r.score_later,
+            r.share_effective,
+            r.clipped_source
         );
     }
     let path = out.join("walking.csv");
@@ -552,6 +561,6 @@ fn report(rows: &[Row], walk: &Walk<'_>, model: &str, candidates: usize) -> Stri
             );
         }
     }
-    let _ = writeln!(md, "\nEvery row: `walking.csv` (`grey_virtual` is the virtual frame's mean, `discount` the candidate's blur discount over the source's).");
+    let _ = writeln!(md, "\nEvery row: `walking.csv` (`grey_virtual` is the virtual frame's mean, `discount` the candidate's blur discount over the source's, `share_effective` the LED's share of the source's light by the learnt map, `clipped_source` the source's clipped fraction).");
     md
 }
