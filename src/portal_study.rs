@@ -17,12 +17,9 @@ use anyhow::{bail, Context as _, Result};
 use nighthawk_bayesopt::BlurModel;
 use nighthawk_downsample::resize::Resizer;
 use nighthawk_relight::Setting;
-use nighthawk_score::baseline::GrayImage;
-use nighthawk_score::r2d2::{R2d2, R2d2Config};
-use nighthawk_score::Scorer as _;
 use nighthawk_sim::{SimConfig, Simulator};
 
-use crate::relight_study::{percentile, take};
+use crate::relight_study::{percentile, take, ThumbnailScorer, THUMBNAIL};
 
 struct Frame {
     position_m: f64,
@@ -76,11 +73,7 @@ fn read_frames(path: &Path) -> Result<Vec<Frame>> {
 
 pub fn run(seed_dirs: &[std::path::PathBuf], configs: &[&str], out: &Path) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let mut scorer = R2d2::new(&R2d2Config {
-        model: "faster2d2".to_owned(),
-        threads: 2,
-        ..R2d2Config::default()
-    })?;
+    let mut scorer = ThumbnailScorer::new("faster2d2")?;
     let mut csv = "seed,config,frame_after_portal,position_m,led_power,exposure_us,objective_applied,objective_best,best_led_power,best_exposure_us,gap\n".to_owned();
     let mut gaps: Vec<(String, usize, f64)> = Vec::new();
     for dir in seed_dirs {
@@ -102,10 +95,11 @@ pub fn run(seed_dirs: &[std::path::PathBuf], configs: &[&str], out: &Path) -> Re
         )?;
         let max_exposure_us = config.max_exposure_us().min(30_000.0);
         let mut sim = Simulator::new(config)?;
-        let resizer = Resizer::new(width as usize, height as usize, 160, 120)?;
+        let (sw, sh) = THUMBNAIL;
+        let resizer = Resizer::new(width as usize, height as usize, sw, sh)?;
         let blur = BlurModel::new(63.7, width as f64, 1.0, 1.0)?;
         let mut pixels = vec![0u8; sim.frame_bytes()];
-        let mut small = vec![0u8; 160 * 120];
+        let mut small = vec![0u8; sw * sh];
         for &config in configs {
             let frames = read_frames(&dir.join(config).join("frames.csv"))?;
             let rms_rad_s =
@@ -127,7 +121,7 @@ pub fn run(seed_dirs: &[std::path::PathBuf], configs: &[&str], out: &Path) -> Re
                         gain_db: 0.0,
                     };
                     take(&mut sim, &resizer, &setting, &mut pixels, &mut small)?;
-                    let value = scorer.score(&GrayImage::new(160, 120, 160, &small)?)?.value;
+                    let value = scorer.score(&small)?;
                     Ok(value * blur.retained(blur.blur_px(rate_px_s, exposure_us)))
                 };
             for (index, frame) in frames.iter().enumerate() {

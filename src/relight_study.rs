@@ -109,20 +109,34 @@ pub(crate) fn percentile(mut values: Vec<f64>, p: f64) -> f64 {
     values[((values.len() - 1) as f64 * p).round() as usize]
 }
 
+/// The size the optimisers score at, and the scorer the relight studies judge frames with.
+pub(crate) const THUMBNAIL: (usize, usize) = (160, 120);
+
+pub(crate) struct ThumbnailScorer(R2d2);
+
+impl ThumbnailScorer {
+    pub(crate) fn new(model: &str) -> Result<Self> {
+        Ok(Self(R2d2::new(&R2d2Config {
+            model: model.to_owned(),
+            threads: 2,
+            ..R2d2Config::default()
+        })?))
+    }
+
+    /// The guarded score of a `THUMBNAIL`-sized grey frame.
+    pub(crate) fn score(&mut self, pixels: &[u8]) -> Result<f64> {
+        let (w, h) = THUMBNAIL;
+        Ok(self.0.score(&GrayImage::new(w, h, w, pixels)?)?.value)
+    }
+}
+
 pub fn run(seeds: &[u64], width: u32, height: u32, model: &str, out: &Path) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let (sw, sh) = (160usize, 120usize);
-    let mut scorer = R2d2::new(&R2d2Config {
-        model: model.to_owned(),
-        threads: 2,
-        ..R2d2Config::default()
-    })?;
+    let (sw, sh) = THUMBNAIL;
+    let mut scorer = ThumbnailScorer::new(model)?;
     let camera = Camera::blackfly_160x120();
     let mut relighter = Relighter::new(camera)?;
-    let mut score = |pixels: &[u8]| -> Result<f64> {
-        let image = GrayImage::new(sw, sh, sw, pixels)?;
-        Ok(scorer.score(&image)?.value)
-    };
+    let mut score = |pixels: &[u8]| scorer.score(pixels);
     let mut rows = Vec::new();
     for &seed in seeds {
         let config: SimConfig = marked_yaml::from_yaml(

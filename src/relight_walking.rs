@@ -23,12 +23,9 @@ use nighthawk_bayesopt::{BlurModel, MotionEstimate};
 use nighthawk_downsample::resize::Resizer;
 use nighthawk_messages::PixelFormat;
 use nighthawk_relight::{Blur, Camera, Frame, LedShare, Relighter, Setting};
-use nighthawk_score::baseline::GrayImage;
-use nighthawk_score::r2d2::{R2d2, R2d2Config};
-use nighthawk_score::Scorer as _;
 use nighthawk_sim::{FrameInfo, SimConfig, Simulator};
 
-use crate::relight_study::percentile;
+use crate::relight_study::{percentile, ThumbnailScorer, THUMBNAIL};
 
 /// The stretches walked (m, 0 = the entrance): the approach through the portal, and from 4 m
 /// before the exit to 2 m beyond it.
@@ -159,18 +156,11 @@ pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
         speed_m_s,
     } = *walk;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let (sw, sh) = (160usize, 120usize);
-    let mut scorer = R2d2::new(&R2d2Config {
-        model: model.to_owned(),
-        threads: 2,
-        ..R2d2Config::default()
-    })?;
+    let (sw, sh) = THUMBNAIL;
+    let mut scorer = ThumbnailScorer::new(model)?;
     let camera = Camera::blackfly_160x120();
     let mut relighter = Relighter::new(camera)?;
-    let mut score = |pixels: &[u8]| -> Result<f64> {
-        let image = GrayImage::new(sw, sh, sw, pixels)?;
-        Ok(scorer.score(&image)?.value)
-    };
+    let mut score = |pixels: &[u8]| scorer.score(pixels);
     let candidates = CANDIDATE_POWERS.len() * EXPOSURE_FACTORS.len();
     // The candidate at the source's own setting.
     let own = CANDIDATE_POWERS

@@ -302,8 +302,7 @@ impl Simulator {
     /// Requests an exposure (clamped to what the camera and frame rate allow); it takes effect
     /// `pipeline_latency_frames` frames from now. Turns auto-exposure off. Returns the clamped value.
     pub fn set_exposure(&mut self, exposure_us: f64, gain_db: f32) -> f64 {
-        let clamped = exposure_us.clamp(self.config.exposure_min_us, self.config.max_exposure_us());
-        let gain_db = gain_db.clamp(0.0, physics::BFS_U3_16S2M.gain_max_db as f32);
+        let (clamped, gain_db) = self.clamp_exposure(exposure_us, gain_db);
         let first = self.frame + self.config.pipeline_latency_frames as u64 - 1;
         self.pending_exposure.push_back((first, clamped, gain_db));
         self.auto_exposure = false;
@@ -433,10 +432,16 @@ impl Simulator {
         led_power: f32,
         pixels: &mut [u8],
     ) -> FrameInfo {
-        let exposure_us =
-            exposure_us.clamp(self.config.exposure_min_us, self.config.max_exposure_us());
-        let gain_db = gain_db.clamp(0.0, physics::BFS_U3_16S2M.gain_max_db as f32);
+        let (exposure_us, gain_db) = self.clamp_exposure(exposure_us, gain_db);
         self.expose(exposure_us, gain_db, led_power.clamp(0.0, 1.0), pixels)
+    }
+
+    /// An exposure and gain within what the camera and the frame rate allow.
+    fn clamp_exposure(&self, exposure_us: f64, gain_db: f32) -> (f64, f32) {
+        (
+            exposure_us.clamp(self.config.exposure_min_us, self.config.max_exposure_us()),
+            gain_db.clamp(0.0, physics::BFS_U3_16S2M.gain_max_db as f32),
+        )
     }
 
     /// Renders frame `self.frame` at the given setting without changing the world.
