@@ -22,7 +22,7 @@ use anyhow::{Context as _, Result};
 use nighthawk_bayesopt::{BlurModel, MotionEstimate};
 use nighthawk_downsample::resize::Resizer;
 use nighthawk_messages::PixelFormat;
-use nighthawk_relight::{Blur, Camera, Frame, LedShare, Relighter, Setting};
+use nighthawk_relight::{Camera, Frame, GyroWindow, LedShare, Relighter, Setting};
 use nighthawk_sim::{FrameInfo, SimConfig, Simulator};
 
 use crate::relight_study::{percentile, ThumbnailScorer, THUMBNAIL};
@@ -108,9 +108,9 @@ fn mean_grey(pixels: &[u8]) -> f64 {
     pixels.iter().map(|&p| p as f64).sum::<f64>() / pixels.len() as f64
 }
 
-/// The walk's gyro window, as the single-shot mode keeps it.
+/// The walk's gyro window and motion estimate, as the single-shot mode keeps them.
 struct Gyro {
-    squares: std::collections::VecDeque<[f64; 3]>,
+    window: GyroWindow,
     estimate: MotionEstimate,
     model: BlurModel,
 }
@@ -121,21 +121,33 @@ impl Gyro {
             self.model
                 .image_rate_px_s(info.angular_rate_rad_s, info.velocity_m_s),
         );
-        self.squares
-            .push_back(info.angular_rate_rad_s.map(|w| w * w));
-        while self.squares.len() > WINDOW_FRAMES {
-            self.squares.pop_front();
-        }
-    }
-    fn blur(&self, width_px: usize) -> Blur {
-        let n = self.squares.len().max(1) as f64;
-        let rms = |k: usize| (self.squares.iter().map(|s| s[k]).sum::<f64>() / n).sqrt();
-        Blur::from_gyro_rms([rms(0), rms(1), rms(2)], width_px, HFOV_DEG)
+        self.window.push(info.angular_rate_rad_s);
     }
     fn discount(&self, exposure_us: f64) -> f64 {
         let rate = self.estimate.rms_px_s().unwrap_or(0.0);
         self.model.retained(self.model.blur_px(rate, exposure_us))
     }
+}
+
+/// The next frame rendered at each of `settings`, scaled to the score's size into `out`.
+fn render_candidates(
+    sim: &Simulator,
+    settings: &[Setting],
+    resizer: &Resizer,
+    frame: &mut [u8],
+    out: &mut [Vec<u8>],
+) -> Result<()> {
+    let width = sim.config().width as usize;
+    for (setting, small) in settings.iter().zip(out) {
+        sim.render_instead(
+            setting.exposure_us,
+            setting.gain_db as f32,
+            setting.led_power as f32,
+            frame,
+        );
+        resizer.gray(frame, width, PixelFormat::Mono8, small)?;
+    }
+    Ok(())
 }
 
 /// The walk: its seeds, camera size, pipe length (m) and speed (m/s).
@@ -161,13 +173,15 @@ pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
     let camera = Camera::blackfly_160x120();
     let mut relighter = Relighter::new(camera)?;
     let mut score = |pixels: &[u8]| scorer.score(pixels);
-    let candidates = CANDIDATE_POWERS.len() * EXPOSURE_FACTORS.len();
-    // The candidate at the source's own setting.
-    let own = CANDIDATE_POWERS
+    // (LED power, factor on the source's Δt) of each candidate.
+    let grid: Vec<(f64, f64)> = CANDIDATE_POWERS
         .iter()
-        .position(|&p| p == SOURCE_POWER)
-        .zip(EXPOSURE_FACTORS.iter().position(|&f| f == 1.0))
-        .map(|(p, f)| p * EXPOSURE_FACTORS.len() + f)
+        .flat_map(|&p| EXPOSURE_FACTORS.iter().map(move |&f| (p, f)))
+        .collect();
+    let candidates = grid.len();
+    let own = grid
+        .iter()
+        .position(|&(p, f)| p == SOURCE_POWER && f == 1.0)
         .context("the candidates must include the source's own setting")?;
     let mut rows = Vec::new();
     for &seed in seeds {
@@ -189,7 +203,7 @@ pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
                 (vec![0u8; sw * sh], vec![0u8; sw * sh], vec![0u8; sw * sh]);
             let mut share = LedShare::new(sw, sh, 16, 0.5, 0.5)?;
             let mut gyro = Gyro {
-                squares: Default::default(),
+                window: GyroWindow::new(WINDOW_FRAMES),
                 estimate: MotionEstimate::new(WINDOW_FRAMES),
                 model: BlurModel::new(HFOV_DEG, width as f64, 1.0, 1.0)?,
             };
@@ -228,14 +242,16 @@ pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
                     let mut last = sim.render(&mut frame);
                     gyro.push(&last);
                     let held_us = last.header.exposure_us;
-                    for (k, (&power, &factor)) in CANDIDATE_POWERS
+                    let settings: Vec<Setting> = grid
                         .iter()
-                        .flat_map(|p| EXPOSURE_FACTORS.iter().map(move |f| (p, f)))
-                        .enumerate()
-                    {
-                        sim.render_instead(held_us * factor, 0.0, power as f32, &mut frame);
-                        resizer.gray(&frame, width as usize, PixelFormat::Mono8, &mut truth[k])?;
-                    }
+                        .map(|&(led_power, factor)| Setting {
+                            led_power,
+                            exposure_us: (held_us * factor)
+                                .clamp(config.exposure_min_us, config.max_exposure_us()),
+                            gain_db: 0.0,
+                        })
+                        .collect();
+                    render_candidates(&sim, &settings, &resizer, &mut frame, &mut truth)?;
                     last = sim.render(&mut frame);
                     gyro.push(&last);
                     resizer.gray(&frame, width as usize, PixelFormat::Mono8, &mut source_px)?;
@@ -256,41 +272,27 @@ pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
                     for _ in 0..LATER_FRAMES - 2 {
                         gyro.push(&sim.render(&mut frame));
                     }
-                    for (k, (&power, &factor)) in CANDIDATE_POWERS
-                        .iter()
-                        .flat_map(|p| EXPOSURE_FACTORS.iter().map(move |f| (p, f)))
-                        .enumerate()
-                    {
-                        sim.render_instead(held_us * factor, 0.0, power as f32, &mut frame);
-                        resizer.gray(&frame, width as usize, PixelFormat::Mono8, &mut later[k])?;
-                    }
+                    render_candidates(&sim, &settings, &resizer, &mut frame, &mut later)?;
                     let probe = Setting {
                         led_power: probe_info.header.led_power as f64,
                         exposure_us: probe_info.header.exposure_us,
                         gain_db: probe_info.header.gain_db as f64,
                     };
+                    let source_frame = Frame::new(sw, sh, &source_px, source)?;
                     share.observe(
                         &camera,
-                        &Frame::new(sw, sh, &source_px, source)?,
+                        &source_frame,
                         &Frame::new(sw, sh, &probe_px, probe)?,
                     )?;
-                    let source_frame = Frame::new(sw, sh, &source_px, source)?;
                     let share_effective = share.effective(&camera, &source_frame)?;
-                    let blur = gyro.blur(sw);
+                    let blur = gyro
+                        .window
+                        .blur(sw, HFOV_DEG)
+                        .context("no gyro sample before the first source")?;
                     let score_source = score(&source_px)?;
                     let score_later_source = score(&later[own])?;
                     let source_discount = gyro.discount(source.exposure_us);
-                    for (k, (&power, &factor)) in CANDIDATE_POWERS
-                        .iter()
-                        .flat_map(|p| EXPOSURE_FACTORS.iter().map(move |f| (p, f)))
-                        .enumerate()
-                    {
-                        let candidate = Setting {
-                            led_power: power,
-                            exposure_us: (held_us * factor)
-                                .clamp(config.exposure_min_us, config.max_exposure_us()),
-                            gain_db: 0.0,
-                        };
+                    for (k, &candidate) in settings.iter().enumerate() {
                         let made = relighter.relight(
                             &source_frame,
                             &share,

@@ -1,6 +1,8 @@
 //! A frame re-exposed at another setting: the gain map of the LED share, the sensor's noise,
 //! clipping and response, and the extra blur of a longer exposure.
 
+use std::collections::VecDeque;
+
 use crate::share::light;
 use crate::{Camera, Frame, LedShare, RelightError, Setting};
 
@@ -12,17 +14,44 @@ pub struct Blur {
     pub vertical_px_s: f64,
 }
 
-impl Blur {
-    /// The image motion at `width_px` from a gyro's RMS rates (rad/s about the camera's x, y and
-    /// z axes): f·rms(ω_yaw) across, f·rms(ω_pitch) up and down, plus the roll's term at a
-    /// quarter of the width (a feature's mean distance from the centre) on both.
-    pub fn from_gyro_rms(rms_rad_s: [f64; 3], width_px: usize, hfov_deg: f64) -> Self {
-        let focal = width_px as f64 / 2.0 / (hfov_deg.to_radians() / 2.0).tan();
-        let roll = width_px as f64 / 4.0 * rms_rad_s[2];
-        Blur {
-            horizontal_px_s: focal * rms_rad_s[1] + roll,
-            vertical_px_s: focal * rms_rad_s[0] + roll,
+/// A gyro's last `window` samples, for the image motion a longer virtual exposure adds.
+#[derive(Debug, Clone)]
+pub struct GyroWindow {
+    window: usize,
+    /// Recent (ω_x², ω_y², ω_z²), rad²/s², about the camera's axes.
+    squares: VecDeque<[f64; 3]>,
+}
+
+impl GyroWindow {
+    pub fn new(window: usize) -> Self {
+        Self {
+            window: window.max(1),
+            squares: VecDeque::new(),
         }
+    }
+
+    pub fn push(&mut self, angular_rate_rad_s: [f64; 3]) {
+        self.squares.push_back(angular_rate_rad_s.map(|w| w * w));
+        while self.squares.len() > self.window {
+            self.squares.pop_front();
+        }
+    }
+
+    /// The image motion at `width_px` from the window's RMS rates: f·rms(ω_yaw) across,
+    /// f·rms(ω_pitch) up and down, plus the roll's term at a quarter of the width (a feature's
+    /// mean distance from the centre) on both. None before the first sample.
+    pub fn blur(&self, width_px: usize, hfov_deg: f64) -> Option<Blur> {
+        if self.squares.is_empty() {
+            return None;
+        }
+        let n = self.squares.len() as f64;
+        let rms = |k: usize| (self.squares.iter().map(|s| s[k]).sum::<f64>() / n).sqrt();
+        let focal = width_px as f64 / 2.0 / (hfov_deg.to_radians() / 2.0).tan();
+        let roll = width_px as f64 / 4.0 * rms(2);
+        Some(Blur {
+            horizontal_px_s: focal * rms(1) + roll,
+            vertical_px_s: focal * rms(0) + roll,
+        })
     }
 }
 

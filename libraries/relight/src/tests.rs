@@ -351,3 +351,32 @@ fn the_effective_share_predicts_the_frame_means_change() {
         .effective(&camera, &Frame::new(5, 2, &other, from).unwrap())
         .is_err());
 }
+
+#[test]
+fn the_gyro_window_keeps_its_last_samples_and_turns_their_rms_into_image_motion() {
+    let mut gyro = GyroWindow::new(2);
+    assert_eq!(gyro.blur(160, 90.0), None);
+    // An old roll that the window must forget, then pitch and yaw alone.
+    gyro.push([0.0, 0.0, 5.0]);
+    gyro.push([0.3, 0.0, 0.0]);
+    gyro.push([0.0, 0.4, 0.0]);
+    let blur = gyro.blur(160, 90.0).expect("samples");
+    // 90° across 160 px: f = 80 px; rms over the two kept samples is |ω| / √2.
+    let f = 80.0;
+    assert!(
+        (blur.vertical_px_s - f * 0.3 / 2f64.sqrt()).abs() < 1e-9,
+        "{blur:?}"
+    );
+    assert!(
+        (blur.horizontal_px_s - f * 0.4 / 2f64.sqrt()).abs() < 1e-9,
+        "{blur:?}"
+    );
+    // Roll moves a feature a quarter of the width from the centre, on both axes.
+    let mut rolling = GyroWindow::new(4);
+    rolling.push([0.0, 0.0, 0.2]);
+    let blur = rolling.blur(160, 90.0).expect("a sample");
+    assert!(
+        (blur.horizontal_px_s - 40.0 * 0.2).abs() < 1e-9
+            && (blur.vertical_px_s - 40.0 * 0.2).abs() < 1e-9
+    );
+}

@@ -33,7 +33,7 @@ use nighthawk_bayesopt::{
 use nighthawk_messages::{
     MessageKind, Motion, OptimizerState, OptimizerStatus, PixelFormat, Score, Setpoint,
 };
-use nighthawk_relight::{Blur, Camera, LedShare, Relighter, Setting};
+use nighthawk_relight::{Camera, GyroWindow, LedShare, Relighter, Setting};
 use nighthawk_runtime::{
     expect_message, Context, Event, InputData, Operator, OperatorError, Output, PortDecl,
 };
@@ -244,24 +244,7 @@ struct WalkMotion {
     model: BlurModel,
     estimate: MotionEstimate,
     params: MotionBlurParams,
-    /// Recent (ω_x², ω_y², ω_z²).
-    squares: std::collections::VecDeque<[f64; 3]>,
-}
-
-impl WalkMotion {
-    /// The image motion at `width_px`, from the window's RMS rates.
-    fn blur(&self, width_px: usize) -> Option<Blur> {
-        if self.squares.is_empty() {
-            return None;
-        }
-        let n = self.squares.len() as f64;
-        let rms = |k: usize| (self.squares.iter().map(|s| s[k]).sum::<f64>() / n).sqrt();
-        Some(Blur::from_gyro_rms(
-            [rms(0), rms(1), rms(2)],
-            width_px,
-            self.params.hfov_deg,
-        ))
-    }
+    gyro: GyroWindow,
 }
 
 pub struct SingleShot {
@@ -412,7 +395,10 @@ impl SingleShot {
             pixels: self.current_pixels.clone(),
             setting,
             share,
-            blur: self.motion.as_ref().and_then(|m| m.blur(width)),
+            blur: self
+                .motion
+                .as_ref()
+                .and_then(|m| m.gyro.blur(width, m.params.hfov_deg)),
             rate_px_s: self.motion.as_ref().and_then(|m| m.estimate.rms_px_s()),
             previous: self.last_observations.clone(),
             tie_margin: self.sigma_margin(),
@@ -759,8 +745,8 @@ impl Operator for SingleShot {
                 )
                 .map_err(|e| config_error(e.to_string()))?,
                 estimate: MotionEstimate::new(blur.window_frames),
+                gyro: GyroWindow::new(blur.window_frames),
                 params: blur.clone(),
-                squares: std::collections::VecDeque::new(),
             }),
         };
         let mut config = OptimizerConfig::new(space.clone());
@@ -895,12 +881,7 @@ impl Operator for SingleShot {
                         .model
                         .image_rate_px_s(sample.angular_rate_rad_s, sample.velocity_m_s);
                     if motion.estimate.push(rate) {
-                        motion
-                            .squares
-                            .push_back(sample.angular_rate_rad_s.map(|w| w * w));
-                        while motion.squares.len() > motion.params.window_frames.max(1) {
-                            motion.squares.pop_front();
-                        }
+                        motion.gyro.push(sample.angular_rate_rad_s);
                     }
                 }
                 Ok(())
