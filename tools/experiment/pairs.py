@@ -1,0 +1,177 @@
+"""Walked-pair VO of one segment, pair by pair, split by what changed between the two frames.
+
+    python tools/experiment/pairs.py DIR [DIR ...] --configs ae-p1,nighthawk-single-shot
+        [--segment outside] [--detector orb] [--out FILE]
+
+DIR is a seed folder of `nighthawk experiment culvert` (run.json and one folder per configuration) or an
+experiment folder holding seed-* folders. Every walked pair whose first frame lies in the segment is made and
+judged exactly as evaluate.py makes and judges it (the same frames, detections, pairing and RANSAC seed), so
+the failure rate over all classes is evaluate.py's walked-pair rate of that segment. Each pair is then put in
+one class:
+
+- *LED step*: the LED power differs between the two frames (a probe, or a setting being applied);
+- *steady*: the same LED power and mean grey within 2 % (what the controller holds between its moves);
+- *grey change*: the same LED power, the mean grey changed by more.
+
+Writes FILE.md (failure rate, median matches and inliers per seed, configuration and class) and FILE.csv
+(one row per pair). A configuration's frames failing more often even in steady pairs points at the frames
+themselves, not at the controller's moves.
+"""
+
+import argparse
+import collections
+import csv
+import glob
+import os
+import sys
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import evaluate  # noqa: E402
+import features  # noqa: E402
+import tracking  # noqa: E402
+import vo  # noqa: E402
+
+CLASSES = ("steady", "grey change", "LED step")
+# LED powers closer than this are the same power (frames.csv writes four decimals).
+LED_STEP = 5e-4
+# Mean greys within this ratio of each other are the same brightness.
+STEADY_GREY = 0.02
+
+
+def pair_class(a, b):
+    if abs(b["led_power"] - a["led_power"]) > LED_STEP:
+        return "LED step"
+    grey_a, grey_b = a["mean_intensity"], b["mean_intensity"]
+    if grey_a > 0 and abs(grey_b / grey_a - 1) <= STEADY_GREY:
+        return "steady"
+    return "grey change"
+
+
+def mission_pairs(directory, config, segment, detector, settings=features.DEFAULT):
+    """The walked pairs of ``config``'s mission in ``directory`` whose first frame lies in ``segment``, as
+    evaluate.evaluate_mission makes them, each with its VO verdict and the two frames' settings."""
+    run = evaluate.load_run(directory)
+    walking_frame_m = evaluate.walking_frame(run)
+    if walking_frame_m is None:
+        raise evaluate.ExperimentError(f"{directory}/run.json: no walking speed, so no walked pairs")
+    mission = evaluate.load_mission(directory, config, None)
+    sequence = [f for f in mission.frames if f["file"] and not f["paused"]]
+    if any(f["pose"] is None for f in sequence):
+        raise evaluate.ExperimentError(f"{directory}/{config}/frames.csv: no poses (x_m, y_m, qw, …), so no VO")
+    k = vo.intrinsics(run["width"], run["height"], run.get("hfov_deg", evaluate.DEFAULT_HFOV_DEG))
+    shape = (run["height"], run["width"])
+    walked = vo.WalkedPairs(walking_frame_m)
+    out = []
+    for i, frame in enumerate(sequence):
+        img = evaluate._load_image(os.path.join(directory, config, frame["file"]), shape)
+        found = None if detector == "klt" else features.detect(img, detector, settings)
+        where = tracking.segment(frame["position_m"], run["pipe_length_m"])
+        for (img_a, found_a, where_a, frame_a), pose_a, lag in walked.add((img, found, where, frame),
+                                                                           frame["pose"]):
+            if where_a != segment:
+                continue
+            a, b = features.matched_points(img_a, img, detector, settings, found_a, found)
+            verdict = vo.evaluate_pair(a, b, k, vo.relative_pose(pose_a, frame["pose"]), seed=i)
+            out.append({"seed": run["seed"], "config": config, "seq_a": frame_a["seq"], "seq_b": frame["seq"],
+                        "lag": lag, "class": pair_class(frame_a, frame),
+                        "led_a": frame_a["led_power"], "led_b": frame["led_power"],
+                        "grey_a": frame_a["mean_intensity"], "grey_b": frame["mean_intensity"],
+                        "exposure_a_us": frame_a["exposure_us"], "exposure_b_us": frame["exposure_us"],
+                        "matches": verdict["matches"], "inliers": verdict["inliers"],
+                        "failed": verdict["failed"]})
+    return out
+
+
+def seed_dirs(paths):
+    out = []
+    for path in paths:
+        if os.path.exists(os.path.join(path, "run.json")):
+            out.append(path)
+            continue
+        found = sorted(glob.glob(os.path.join(path, "seed-*")))
+        if not found:
+            raise evaluate.ExperimentError(f"{path}: neither a seed folder (run.json) nor one holding seed-*")
+        out.extend(found)
+    return out
+
+
+def summary(pairs):
+    if not pairs:
+        return {"pairs": 0, "failures": 0, "failure_rate": None, "median_matches": None, "median_inliers": None}
+    return {"pairs": len(pairs), "failures": sum(p["failed"] for p in pairs),
+            "failure_rate": sum(p["failed"] for p in pairs) / len(pairs),
+            "median_matches": float(np.median([p["matches"] for p in pairs])),
+            "median_inliers": float(np.median([p["inliers"] for p in pairs]))}
+
+
+def table(pairs, configs):
+    """Rows (seed, config, class, summary), every class and then all pairs, per seed and configuration."""
+    by = collections.defaultdict(list)
+    for p in pairs:
+        by[(p["seed"], p["config"])].append(p)
+    rows = []
+    for seed in sorted({p["seed"] for p in pairs}):
+        for config in configs:
+            mine = by[(seed, config)]
+            for name in CLASSES:
+                rows.append((seed, config, name, summary([p for p in mine if p["class"] == name])))
+            rows.append((seed, config, "all", summary(mine)))
+    return rows
+
+
+def report(pairs, configs, segment, detector, command):
+    lines = [f"# Walked-pair VO {segment}, {detector.upper()}, by what changed between the two frames", "",
+             f"`{command}`. Pairs and their verdicts as evaluate.py makes them; *steady*: the same LED power "
+             f"and mean grey within {100 * STEADY_GREY:.0f} %; *grey change*: the same LED power, the grey "
+             "changed by more; *LED step*: the LED power changed. Every row: the CSV beside this file.", "",
+             "| seed | configuration | pairs | failed | failure rate | median matches | median inliers |",
+             "|---|---|---|---|---|---|---|"]
+    for seed, config, name, s in table(pairs, configs):
+        rate = "–" if s["failure_rate"] is None else f"{100 * s['failure_rate']:.1f} %"
+        matches = "–" if s["median_matches"] is None else f"{s['median_matches']:.0f}"
+        inliers = "–" if s["median_inliers"] is None else f"{s['median_inliers']:.0f}"
+        lines.append(f"| {seed} | {config}: {name} | {s['pairs']} | {s['failures']} | {rate} | {matches} | "
+                     f"{inliers} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("dirs", nargs="+", help="seed folders, or experiment folders holding seed-* folders")
+    p.add_argument("--configs", required=True, help="configurations, comma-separated")
+    p.add_argument("--segment", default="outside", choices=tracking.SEGMENTS)
+    p.add_argument("--detector", default="orb", type=evaluate.detector_list)
+    p.add_argument("--out", default=None, help="FILE: writes FILE.md and FILE.csv (default: the first DIR's "
+                                               "pairs-SEGMENT-DETECTOR)")
+    args = p.parse_args(argv)
+    if len(args.detector) != 1:
+        p.error("--detector takes one detector")
+    detector = args.detector[0]
+    configs = [c for c in args.configs.split(",") if c]
+    try:
+        dirs = seed_dirs(args.dirs)
+        pairs = []
+        for directory in dirs:
+            for config in configs:
+                evaluate.progress(f"{directory}: {config}")
+                pairs.extend(mission_pairs(directory, config, args.segment, detector))
+    except evaluate.ExperimentError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    out = args.out or os.path.join(args.dirs[0], f"pairs-{args.segment}-{detector}")
+    command = "tools/experiment/pairs.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    with open(out + ".md", "w") as f:
+        f.write(report(pairs, configs, args.segment, detector, command))
+    with open(out + ".csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(pairs[0]) if pairs else ["seed"])
+        writer.writeheader()
+        writer.writerows(pairs)
+    print(f"wrote {out}.md and {out}.csv")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

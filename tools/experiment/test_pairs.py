@@ -1,0 +1,105 @@
+"""pairs.py against evaluate.py on a synthetic walk: the same pairs and verdicts, split by what changed."""
+
+import json
+import os
+import subprocess
+import sys
+import types
+
+import cv2
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import evaluate  # noqa: E402
+import features  # noqa: E402
+import pairs  # noqa: E402
+
+W, H = 160, 120
+FPS, SPEED_M_S = 10.0, 0.2
+CONFIG = "ae-p1"
+
+
+def texture(seed=3, size=(200, 600)):
+    rng = np.random.default_rng(seed)
+    img = cv2.GaussianBlur(rng.random(size).astype(np.float32), (0, 0), 2.0)
+    return cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX)
+
+
+def make_walk(root):
+    """16 frames from −2 m: frame 7 stands where frame 6 did (a lag-2 walked pair), frame 4 is brighter (a grey
+    change), frame 10 at a lower LED power (an LED step), frame 12 is noise (a failure); from frame 14 the walk
+    is inside the pipe."""
+    world = texture()
+    run = {"commit": "abc1234", "seed": 5, "configs": [CONFIG], "fps": FPS, "led_watts": 50.0,
+           "pipe_length_m": 12.0, "start_m": -2.0, "width": W, "height": H, "command": "test",
+           "sim": {"speed_m_s": str(SPEED_M_S)}, "hfov_deg": 63.7}
+    with open(os.path.join(root, "run.json"), "w") as f:
+        json.dump(run, f)
+    folder = os.path.join(root, CONFIG)
+    os.makedirs(folder)
+    step_m = SPEED_M_S / FPS
+    frames, scores = [], []
+    for seq in range(16):
+        walked = seq - 1 if seq >= 7 else seq
+        position = -0.25 + walked * step_m if seq < 14 else 0.5 + seq * step_m
+        img = world[40:40 + H, 20 + 2 * walked:20 + 2 * walked + W] * (1.2 if seq == 4 else 1.0)
+        if seq == 12:
+            img = np.random.default_rng(seq).integers(0, 256, (H, W))
+        img = np.clip(np.round(img), 0, 255).astype(np.uint8)
+        name = f"frame_{seq:06d}.png"
+        assert cv2.imwrite(os.path.join(folder, name), img)
+        led = 0.85 if seq == 10 else 1.0
+        frames.append(f"{seq},{seq / FPS:.4f},{position:.4f},{led:.4f},1500.0,0.0,{img.mean():.2f},50,false,true,"
+                      f"{name},0,0,1,0,0,0")
+        scores.append(f"{seq},5000,0.3,0.9,NORMAL,")
+    with open(os.path.join(folder, "frames.csv"), "w") as f:
+        f.write(",".join(evaluate.FRAME_COLUMNS + evaluate.POSE_COLUMNS) + "\n" + "\n".join(frames) + "\n")
+    with open(os.path.join(folder, "scores.csv"), "w") as f:
+        f.write(",".join(evaluate.SCORE_COLUMNS) + "\n" + "\n".join(scores) + "\n")
+    return run
+
+
+def test_the_pairs_are_evaluate_pys_walked_pairs_split_by_what_changed(tmp_path):
+    run = make_walk(str(tmp_path))
+    found = pairs.mission_pairs(str(tmp_path), CONFIG, "outside", "orb")
+    # Frames 0–13 lie outside; their walked pairs: each with the next frame, but 6 (and 7) with 8.
+    assert [(p["seq_a"], p["seq_b"]) for p in found] == [(i, i + 1) for i in range(6)] + [(6, 8), (7, 8)] + [
+        (i, i + 1) for i in range(8, 14)]
+    assert [p["lag"] for p in found if p["seq_a"] == 6] == [2]
+    classes = {(p["seq_a"], p["seq_b"]): p["class"] for p in found}
+    assert {k for k, c in classes.items() if c == "LED step"} == {(9, 10), (10, 11)}
+    assert {k for k, c in classes.items() if c == "grey change"} >= {(3, 4), (4, 5)}
+    assert classes[(0, 1)] == "steady"
+    assert all(found[i]["failed"] for i in range(len(found)) if 12 in (found[i]["seq_a"], found[i]["seq_b"]))
+    assert not all(p["failed"] for p in found), "every pair failed: the fixture tests nothing"
+
+    # The same verdicts as evaluate.py's walked pairs of the segment.
+    options = types.SimpleNamespace(detectors=["orb"], settings=features.DEFAULT, include_paused=False)
+    mission = evaluate.load_mission(str(tmp_path), CONFIG, None)
+    summary = evaluate.evaluate_mission(str(tmp_path), CONFIG, mission, run, options)
+    walked = summary["detectors"]["orb"]["vo"]["walked"]["segments"]["outside"]
+    assert walked["pairs"] == len(found)
+    assert walked["failure_rate"] == sum(p["failed"] for p in found) / len(found)
+
+
+def test_the_cli_writes_the_table_and_every_pair(tmp_path):
+    seed = tmp_path / "seed-5"
+    seed.mkdir()
+    make_walk(str(seed))
+    out = tmp_path / "split"
+    done = subprocess.run([sys.executable, os.path.join(HERE, "pairs.py"), str(tmp_path), "--configs", CONFIG,
+                           "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    md = (tmp_path / "split.md").read_text()
+    assert f"| 5 | {CONFIG}: LED step | 2 |" in md
+    assert f"| 5 | {CONFIG}: all | 14 |" in md
+    rows = (tmp_path / "split.csv").read_text().splitlines()
+    assert len(rows) == 1 + 14 and rows[0].startswith("seed,config,seq_a,seq_b")
+
+
+def test_a_folder_without_missions_is_named():
+    done = subprocess.run([sys.executable, os.path.join(HERE, "pairs.py"), HERE, "--configs", CONFIG],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1
+    assert "neither a seed folder (run.json) nor one holding seed-*" in done.stderr
