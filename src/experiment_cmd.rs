@@ -132,6 +132,10 @@ pub struct ExperimentArgs {
     /// written (for choosing them on some seeds: `", apply_sigmas: 1, power_penalty: 300"`).
     #[arg(long, default_value = "")]
     single_shot_params: String,
+    /// The relight studies' light of a clipped pixel, a factor ≥ 1 of the clip's (an assumption
+    /// of the virtual-exposure model: vary it to see what it does). Default: the model's.
+    #[arg(long, default_value_t = nighthawk_relight::CLIPPED_OVERSHOOT)]
+    clipped_overshoot: f64,
     /// The recording to re-score (`experiment recording`).
     #[arg(long)]
     recording: Option<PathBuf>,
@@ -532,6 +536,7 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
             args.width,
             args.height,
             &args.model,
+            args.clipped_overshoot,
             &args.out,
         );
     }
@@ -543,7 +548,7 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
             pipe_length_m: args.pipe_length_m,
             speed_m_s: args.speed_m_s,
         };
-        return crate::relight_walking::run(&walk, &args.model, &args.out);
+        return crate::relight_walking::run(&walk, &args.model, args.clipped_overshoot, &args.out);
     }
     if args.which == Which::Portal {
         let dirs: Vec<PathBuf> = args

@@ -130,12 +130,28 @@ impl ThumbnailScorer {
     }
 }
 
-pub fn run(seeds: &[u64], width: u32, height: u32, model: &str, out: &Path) -> Result<()> {
+/// The command line's `--clipped-overshoot`, written only where it is not the model's default.
+pub(crate) fn overshoot_flag(clipped_overshoot: f64) -> String {
+    if clipped_overshoot == nighthawk_relight::CLIPPED_OVERSHOOT {
+        String::new()
+    } else {
+        format!(" --clipped-overshoot {clipped_overshoot}")
+    }
+}
+
+pub fn run(
+    seeds: &[u64],
+    width: u32,
+    height: u32,
+    model: &str,
+    clipped_overshoot: f64,
+    out: &Path,
+) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let (sw, sh) = THUMBNAIL;
     let mut scorer = ThumbnailScorer::new(model)?;
     let camera = Camera::blackfly_160x120();
-    let mut relighter = Relighter::new(camera)?;
+    let mut relighter = Relighter::new(camera)?.with_clipped_overshoot(clipped_overshoot)?;
     let mut score = |pixels: &[u8]| scorer.score(pixels);
     let mut rows = Vec::new();
     for &seed in seeds {
@@ -255,7 +271,7 @@ pub fn run(seeds: &[u64], width: u32, height: u32, model: &str, out: &Path) -> R
     }
     let path = out.join("relight.csv");
     std::fs::write(&path, csv).with_context(|| format!("cannot write {}", path.display()))?;
-    let report = report(&rows, seeds, width, height, model);
+    let report = report(&rows, seeds, width, height, model, clipped_overshoot);
     let path = out.join("report.md");
     std::fs::write(&path, report).with_context(|| format!("cannot write {}", path.display()))?;
     eprintln!("wrote {}", path.display());
@@ -270,7 +286,14 @@ fn relative_errors(rows: &[&Row], floor: f64, virtual_score: fn(&Row) -> f64) ->
         .collect()
 }
 
-fn report(rows: &[Row], seeds: &[u64], width: u32, height: u32, model: &str) -> String {
+fn report(
+    rows: &[Row],
+    seeds: &[u64],
+    width: u32,
+    height: u32,
+    model: &str,
+    clipped_overshoot: f64,
+) -> String {
     let floor = 0.1 * median(rows.iter().map(|r| r.score_true).collect());
     let mut md = String::new();
     let seeds_text: Vec<String> = seeds.iter().map(u64::to_string).collect();
@@ -280,11 +303,12 @@ fn report(rows: &[Row], seeds: &[u64], width: u32, height: u32, model: &str) -> 
     );
     let _ = writeln!(
         md,
-        "`nighthawk experiment relight --seeds {} --out docs/experiments/relight` (camera {width}x{height}, scored at 160x120 with {model}, guarded objective). \
+        "`nighthawk experiment relight --seeds {}{} --out docs/experiments/relight` (camera {width}x{height}, scored at 160x120 with {model}, guarded objective). \
          At {} positions per seed, standing still, a source frame at the auto-exposure's Δt and P₀ ∈ {{0.3, 1}}, one frame at P₀ ± {PROBE_STEP} to learn the LED's share, \
          then the true frame at each of 25 candidates (P ∈ {{0, ¼, ½, ¾, 1}} × Δt ∈ {{¼, ½, 1, 2, 4}} × the source's, within the frame rate's bound) beside the source frame re-exposed to it. \
-         The model sees only the frames, their headers' settings and the Blackfly's EMVA noise figures. Motion blur is not in this measurement (the camera stands).\n",
+         The model sees only the frames, their headers' settings and the Blackfly's EMVA noise figures, and takes a clipped pixel's light as {clipped_overshoot}× the clip's. Motion blur is not in this measurement (the camera stands).\n",
         seeds_text.join(","),
+        overshoot_flag(clipped_overshoot),
         POSITIONS.len()
     );
     let _ = writeln!(

@@ -7,8 +7,8 @@
 //! robot walks the approach, the portal and the exit with the camera's auto-exposure and the
 //! LED at P₀; every `EVERY_FRAMES` frames (the mode's decision period) one frame is the source:
 //! the simulator renders that same frame, same pose, motion and noise, at each candidate
-//! ([`Simulator::render_instead`]); the frame after it is the LED probe that teaches the share;
-//! the source is then re-exposed to each candidate with the blur the gyro predicts, and without.
+//! ([`Simulator::render_instead`]); the frame after it is the LED probe, and the pairs across it
+//! (down to the probe, back up from it) teach the share; the source is then re-exposed to each candidate with the blur the gyro predicts, and without.
 //! `LATER_FRAMES` on, the candidates are rendered again: a decision's gain must hold for the
 //! frames its setting is held for, not only for the frame it was judged on.
 //! The same positions are then visited standing, as a control. Each candidate is judged as a
@@ -85,6 +85,9 @@ struct Row {
     /// pixels that were clipped.
     share_effective: f64,
     clipped_source: f64,
+    /// The probe frame's LED power as its header has it: the mean over its exposure, which the
+    /// LED's rise time keeps short of the commanded step at short exposures.
+    probe_led_power: f64,
 }
 
 impl Row {
@@ -129,6 +132,15 @@ impl Gyro {
     }
 }
 
+/// The setting a rendered frame's header says it was exposed with.
+fn applied(info: &FrameInfo) -> Setting {
+    Setting {
+        led_power: info.header.led_power as f64,
+        exposure_us: info.header.exposure_us,
+        gain_db: info.header.gain_db as f64,
+    }
+}
+
 /// The next frame rendered at each of `settings`, scaled to the score's size into `out`.
 fn render_candidates(
     sim: &Simulator,
@@ -159,7 +171,7 @@ pub struct Walk<'a> {
     pub speed_m_s: f32,
 }
 
-pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
+pub fn run(walk: &Walk<'_>, model: &str, clipped_overshoot: f64, out: &Path) -> Result<()> {
     let Walk {
         seeds,
         width,
@@ -171,7 +183,7 @@ pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
     let (sw, sh) = THUMBNAIL;
     let mut scorer = ThumbnailScorer::new(model)?;
     let camera = Camera::blackfly_160x120();
-    let mut relighter = Relighter::new(camera)?;
+    let mut relighter = Relighter::new(camera)?.with_clipped_overshoot(clipped_overshoot)?;
     let mut score = |pixels: &[u8]| scorer.score(pixels);
     // (LED power, factor on the source's Δt) of each candidate.
     let grid: Vec<(f64, f64)> = CANDIDATE_POWERS
@@ -199,8 +211,8 @@ pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
             let mut frame = vec![0u8; sim.frame_bytes()];
             let mut truth = vec![vec![0u8; sw * sh]; candidates];
             let mut later = truth.clone();
-            let (mut source_px, mut probe_px, mut virtual_px) =
-                (vec![0u8; sw * sh], vec![0u8; sw * sh], vec![0u8; sw * sh]);
+            let [mut source_px, mut probe_px, mut back_px, mut virtual_px] =
+                std::array::from_fn(|_| vec![0u8; sw * sh]);
             let mut share = LedShare::new(sw, sh, 16, 0.5, 0.5)?;
             let mut gyro = Gyro {
                 window: GyroWindow::new(WINDOW_FRAMES),
@@ -255,34 +267,33 @@ pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
                     last = sim.render(&mut frame);
                     gyro.push(&last);
                     resizer.gray(&frame, width as usize, PixelFormat::Mono8, &mut source_px)?;
-                    let source = Setting {
-                        led_power: last.header.led_power as f64,
-                        exposure_us: last.header.exposure_us,
-                        gain_db: last.header.gain_db as f64,
-                    };
+                    let source = applied(&last);
                     let position = last.position_m as f64;
                     sim.set_led((SOURCE_POWER - PROBE_STEP) as f32, sim.next_frame_time_s());
-                    let probe_info = sim.render(&mut frame);
-                    gyro.push(&probe_info);
+                    let probe = sim.render(&mut frame);
+                    gyro.push(&probe);
                     resizer.gray(&frame, width as usize, PixelFormat::Mono8, &mut probe_px)?;
                     sim.set_led(SOURCE_POWER as f32, sim.next_frame_time_s());
                     sim.set_auto_exposure(true);
+                    let back = sim.render(&mut frame);
+                    gyro.push(&back);
+                    resizer.gray(&frame, width as usize, PixelFormat::Mono8, &mut back_px)?;
                     // The same candidates again later: does a gain hold for the frames a
                     // decision is applied to, or only for the frame it was judged on?
-                    for _ in 0..LATER_FRAMES - 2 {
+                    for _ in 0..LATER_FRAMES - 3 {
                         gyro.push(&sim.render(&mut frame));
                     }
                     render_candidates(&sim, &settings, &resizer, &mut frame, &mut later)?;
-                    let probe = Setting {
-                        led_power: probe_info.header.led_power as f64,
-                        exposure_us: probe_info.header.exposure_us,
-                        gain_db: probe_info.header.gain_db as f64,
-                    };
                     let source_frame = Frame::new(sw, sh, &source_px, source)?;
+                    let probe_frame = Frame::new(sw, sh, &probe_px, applied(&probe))?;
+                    // Both pairs across the probe, as the mode sees them: the LED steps down and
+                    // back up, so the brightness the walk changes between frames enters their
+                    // two estimates with opposite signs.
+                    share.observe(&camera, &source_frame, &probe_frame)?;
                     share.observe(
                         &camera,
-                        &source_frame,
-                        &Frame::new(sw, sh, &probe_px, probe)?,
+                        &probe_frame,
+                        &Frame::new(sw, sh, &back_px, applied(&back))?,
                     )?;
                     let share_effective = share.effective(&camera, &source_frame)?;
                     let blur = gyro
@@ -329,6 +340,7 @@ pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
                             score_later_source,
                             share_effective,
                             clipped_source: made.clipped_source,
+                            probe_led_power: probe_frame.setting.led_power,
                         });
                     }
                     source_index += 1;
@@ -338,11 +350,11 @@ pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
         }
     }
     eprintln!();
-    let mut csv = "seed,walking,source,position_m,place,source_led_power,source_exposure_us,source_grey,led_power,exposure_us,discount,grey_true,grey_virtual,score_source,score_true,score_virtual,score_virtual_no_blur,score_later_source,score_later,share_effective,clipped_source\n".to_owned();
+    let mut csv = "seed,walking,source,position_m,place,source_led_power,source_exposure_us,source_grey,led_power,exposure_us,discount,grey_true,grey_virtual,score_source,score_true,score_virtual,score_virtual_no_blur,score_later_source,score_later,share_effective,clipped_source,probe_led_power\n".to_owned();
     for r in &rows {
         let _ = writeln!(
             csv,
-            "{},{},{},{:.3},{},{:.4},{:.1},{:.1},{:.4},{:.1},{:.4},{:.1},{:.1},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.4},{:.4}",
+            "{},{},{},{:.3},{},{:.4},{:.1},{:.1},{:.4},{:.1},{:.4},{:.1},{:.1},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.4},{:.4},{:.4}",
             r.seed,
             r.walking,
             r.source_index,
@@ -363,14 +375,18 @@ pub fn run(walk: &Walk<'_>, model: &str, out: &Path) -> Result<()> {
             r.score_later_source,
             r.score_later,
             r.share_effective,
-            r.clipped_source
+            r.clipped_source,
+            r.probe_led_power
         );
     }
     let path = out.join("walking.csv");
     std::fs::write(&path, csv).with_context(|| format!("cannot write {}", path.display()))?;
     let path = out.join("walking.md");
-    std::fs::write(&path, report(&rows, walk, model, candidates))
-        .with_context(|| format!("cannot write {}", path.display()))?;
+    std::fs::write(
+        &path,
+        report(&rows, walk, model, clipped_overshoot, candidates),
+    )
+    .with_context(|| format!("cannot write {}", path.display()))?;
     eprintln!("wrote {}", path.display());
     Ok(())
 }
@@ -379,7 +395,13 @@ fn median(values: Vec<f64>) -> f64 {
     percentile(values, 0.5)
 }
 
-fn report(rows: &[Row], walk: &Walk<'_>, model: &str, candidates: usize) -> String {
+fn report(
+    rows: &[Row],
+    walk: &Walk<'_>,
+    model: &str,
+    clipped_overshoot: f64,
+    candidates: usize,
+) -> String {
     let (width, height) = (walk.width, walk.height);
     let mut md = String::new();
     let seeds_text: Vec<String> = walk.seeds.iter().map(u64::to_string).collect();
@@ -389,13 +411,14 @@ fn report(rows: &[Row], walk: &Walk<'_>, model: &str, candidates: usize) -> Stri
     );
     let _ = writeln!(
         md,
-        "`nighthawk experiment relight-walking --seeds {} --out docs/experiments/relight` (camera {width}x{height}, scored at 160x120 with {model}, guarded objective). \
+        "`nighthawk experiment relight-walking --seeds {}{} --out docs/experiments/relight` (camera {width}x{height}, scored at 160x120 with {model}, guarded objective). \
          The robot walks {:?} m of a {} m pipe at {} m/s with the camera's auto-exposure and the LED at P₀ = {SOURCE_POWER}; every {EVERY_FRAMES} frames the exposure is held for a source frame and the next one, \
-         the LED probe (P₀ − {PROBE_STEP}) that teaches the share, as `optimize/single-shot` learns it. The simulator renders the source frame itself (same pose, motion and noise) at {candidates} candidates \
-         (P ∈ {CANDIDATE_POWERS:?} × Δt ∈ {EXPOSURE_FACTORS:?} × the source's), and {LATER_FRAMES} frames on renders that frame at the same candidates again. The source is re-exposed to each with the blur the gyro's RMS rate over {WINDOW_FRAMES} frames predicts (*virtual*), and without it (*no blur*). \
+         the LED probe (P₀ − {PROBE_STEP}); the pairs across the probe, down and back up, teach the share, as `optimize/single-shot` learns it. The simulator renders the source frame itself (same pose, motion and noise) at {candidates} candidates \
+         (P ∈ {CANDIDATE_POWERS:?} × Δt ∈ {EXPOSURE_FACTORS:?} × the source's), and {LATER_FRAMES} frames on renders that frame at the same candidates again. The source is re-exposed to each (a clipped pixel's light taken as {clipped_overshoot}× the clip's) with the blur the gyro's RMS rate over {WINDOW_FRAMES} frames predicts (*virtual*), and without it (*no blur*). \
          The same positions are then visited standing (*standing*: the gait settled, the same procedure). \
          A candidate's gain is its objective over the source's: score × the motion-aware discount for its exposure's blur (1 px features, the mode's default), minus 1, as a decision compares them.\n",
         seeds_text.join(","),
+        crate::relight_study::overshoot_flag(clipped_overshoot),
         stretches(walk.pipe_length_m as f64),
         walk.pipe_length_m,
         walk.speed_m_s,
@@ -553,6 +576,40 @@ fn report(rows: &[Row], walk: &Walk<'_>, model: &str, candidates: usize) -> Stri
             );
         }
     }
-    let _ = writeln!(md, "\nEvery row: `walking.csv` (`grey_virtual` is the virtual frame's mean, `discount` the candidate's blur discount over the source's, `share_effective` the LED's share of the source's light by the learnt map, `clipped_source` the source's clipped fraction).");
+    let _ = writeln!(md, "\n## The LED's share as learnt\n");
+    let _ = writeln!(md, "Medians over sources. *Probe step*: the source's LED power minus the probe frame's, as the probe's header has it (the mean over its exposure: the LED's rise time shortens the step at short exposures); ρ = (1 − q)/step for the brightness ratio q of a block's two frames, so a short step turns the walk's frame-to-frame changes into a noisy share.\n");
+    let _ = writeln!(md, "| camera | place | sources | source Δt (µs) | probe step | learnt share | clipped pixels |");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|");
+    for walking in [true, false] {
+        for place_name in ["outside", "portal", "entrance", "exit"] {
+            let sources: Vec<&Row> = rows
+                .chunks(candidates)
+                .filter_map(|g| g.first())
+                .filter(|r| {
+                    r.walking == walking
+                        && place(r.position_m, walk.pipe_length_m as f64) == place_name
+                })
+                .collect();
+            if sources.is_empty() {
+                continue;
+            }
+            let _ = writeln!(
+                md,
+                "| {} | {place_name} | {} | {:.0} | {:.3} | {:.3} | {:.1} % |",
+                if walking { "walking" } else { "standing" },
+                sources.len(),
+                median(sources.iter().map(|r| r.source.exposure_us).collect()),
+                median(
+                    sources
+                        .iter()
+                        .map(|r| r.source.led_power - r.probe_led_power)
+                        .collect()
+                ),
+                median(sources.iter().map(|r| r.share_effective).collect()),
+                100.0 * median(sources.iter().map(|r| r.clipped_source).collect()),
+            );
+        }
+    }
+    let _ = writeln!(md, "\nEvery row: `walking.csv` (`grey_virtual` is the virtual frame's mean, `discount` the candidate's blur discount over the source's, `share_effective` the LED's share of the source's light by the learnt map, `clipped_source` the source's clipped fraction, `probe_led_power` the probe frame's LED power by its header).");
     md
 }

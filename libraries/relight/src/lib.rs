@@ -20,7 +20,7 @@
 mod relight;
 mod share;
 
-pub use relight::{Blur, GyroWindow, Relighter, Virtual};
+pub use relight::{Blur, GyroWindow, Relighter, Virtual, CLIPPED_OVERSHOOT};
 pub use share::LedShare;
 
 /// The camera settings a frame was exposed with, or a candidate's.

@@ -58,8 +58,8 @@ impl GyroWindow {
 /// What one virtual exposure came out as.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Virtual {
-    /// Fraction of the source frame's pixels that were clipped: their prediction is a lower
-    /// bound, so a shorter exposure shows them darker than it would.
+    /// Fraction of the source frame's pixels that were clipped: their light is the assumed
+    /// [`Relighter::with_clipped_overshoot`], not a measurement.
     pub clipped_source: f64,
     /// The virtual frame's metering statistic ([`Camera::metering`]).
     pub metering: f64,
@@ -67,9 +67,17 @@ pub struct Virtual {
     pub mean_dn: f64,
 }
 
+/// [`Relighter::with_clipped_overshoot`]'s default: the lower bound. Two stops above the clip (4)
+/// removes most of the false gains at the exit, where the clipped pixels are daylight, but makes
+/// the model worse inside the pipe, where they are the LED's glare and do dim
+/// (`docs/experiments/relight/clipped.md`): one factor is not right for both.
+pub const CLIPPED_OVERSHOOT: f64 = 1.0;
+
 /// Turns frames into virtual exposures; holds its scratch buffers between calls.
 pub struct Relighter {
     camera: Camera,
+    /// A clipped source pixel's assumed light, in units of the clip's.
+    clipped_overshoot: f64,
     table: [f32; 256],
     share: Vec<f32>,
     linear: Vec<f32>,
@@ -81,6 +89,7 @@ impl Relighter {
         camera.check()?;
         Ok(Self {
             camera,
+            clipped_overshoot: CLIPPED_OVERSHOOT,
             table: camera.linear_table(),
             share: Vec::new(),
             linear: Vec::new(),
@@ -90,6 +99,25 @@ impl Relighter {
 
     pub fn camera(&self) -> &Camera {
         &self.camera
+    }
+
+    /// The light a clipped source pixel is taken to have, as a factor (≥ 1) of the clip's: the
+    /// sensor says only that it is at least the clip (default [`CLIPPED_OVERSHOOT`]). 1 is that
+    /// lower bound, which
+    /// a darker target shows as a flat grey where the scene may still clip (the daylight beyond
+    /// a portal is stops above a frame metered on the pipe); larger factors keep such pixels
+    /// clipped under moderate darkening. An assumption about the scene, not a measurement: its
+    /// effect is reported by the relight studies' `--clipped-overshoot`.
+    pub fn with_clipped_overshoot(mut self, factor: f64) -> Result<Self, RelightError> {
+        if !(factor.is_finite() && factor >= 1.0) {
+            return Err(RelightError::BadParam {
+                name: "clipped_overshoot",
+                value: factor,
+                expected: "a factor ≥ 1 of the clip's light (1: the lower bound)",
+            });
+        }
+        self.clipped_overshoot = factor;
+        Ok(self)
     }
 
     /// Writes `frame` as it would look at `target` into `out` (width × height bytes). `blur`:
@@ -137,13 +165,20 @@ impl Relighter {
         self.linear.clear();
         self.linear.reserve(width * height);
         for (index, (&dn, &rho)) in frame.pixels.iter().zip(&self.share).enumerate() {
-            clipped += usize::from(dn >= clip);
+            let is_clipped = dn >= clip;
+            clipped += usize::from(is_clipped);
             let rho = rho as f64;
             let m = light(rho, target.led_power) / light(rho, source.led_power) * exposure_ratio;
-            let linear = self.table[dn as usize] as f64 * m;
+            let (source_linear, source_variance) = if is_clipped {
+                // A clipped pixel carries no noise of its own.
+                (self.table[dn as usize] as f64 * self.clipped_overshoot, 0.0)
+            } else {
+                let linear = self.table[dn as usize] as f64;
+                (linear, variance(linear, gain_source))
+            };
+            let linear = source_linear * m;
             // The source's own noise, scaled by m, is already there: add what is missing.
-            let missing = variance(linear, gain_target)
-                - m * m * variance(self.table[dn as usize] as f64, gain_source);
+            let missing = variance(linear, gain_target) - m * m * source_variance;
             let noise = if missing > 0.0 {
                 missing.sqrt() * standard_normal(seed, index as u64)
             } else {

@@ -3,6 +3,13 @@
 
 use crate::{Camera, Frame, RelightError};
 
+/// Estimates of ρ outside this did not see the same thing in both frames (an occlusion, a scene
+/// change). Wide, because a gate that cuts a noisy estimate's tail on one side biases the blend
+/// towards the middle: with a probe from P = 1 to 0.85, ρ = (1 − q) / 0.15 for the ratio q of a
+/// block's two brightnesses, so the 3 % a walking camera's motion moves q is ±0.2 in ρ, and a
+/// gate of [−0.25, 1.25] kept that noise above a true ρ of 0 and cut it below.
+const ESTIMATE_GATE: std::ops::RangeInclusive<f64> = -1.0..=2.0;
+
 /// The LED's share of the light at full power, ρ = L / (A + L), on a grid of blocks.
 ///
 /// Two frames at (P₁, Δt₁, g₁) and (P₂, Δt₂, g₂) of the same scene give, per block, the ratio q of
@@ -18,6 +25,7 @@ pub struct LedShare {
     block_px: usize,
     columns: usize,
     rows: usize,
+    /// Blended estimates, unclamped: [`LedShare::rho`] is the share.
     share: Vec<f32>,
     measured: Vec<bool>,
     /// ρ of a block that was never measured, before any block was.
@@ -173,11 +181,12 @@ impl LedShare {
                     continue;
                 }
                 let rho = (q - 1.0) / denominator;
-                // Far outside [0, 1], the two frames did not see the same thing.
-                if !(-0.25..=1.25).contains(&rho) {
+                if !ESTIMATE_GATE.contains(&rho) {
                     continue;
                 }
-                let rho = rho.clamp(0.0, 1.0) as f32;
+                // Blended unclamped, clamped where used: clamping each estimate would make a
+                // share near 0 or 1 the mean of one-sided noise.
+                let rho = rho as f32;
                 let index = row * self.columns + column;
                 self.share[index] = if self.measured[index] {
                     self.share[index] + self.blend * (rho - self.share[index])
@@ -203,6 +212,11 @@ impl LedShare {
         Ok(Some(updated))
     }
 
+    /// Block `index`'s share.
+    fn rho(&self, index: usize) -> f32 {
+        self.share[index].clamp(0.0, 1.0)
+    }
+
     /// The mean ρ over the blocks (the prior before any pair).
     pub fn mean(&self) -> f64 {
         let (sum, count) = self
@@ -211,7 +225,7 @@ impl LedShare {
             .zip(&self.measured)
             .filter(|(_, &measured)| measured)
             .fold((0.0, 0usize), |(sum, count), (&s, _)| {
-                (sum + s as f64, count + 1)
+                (sum + s.clamp(0.0, 1.0) as f64, count + 1)
             });
         if count == 0 {
             return self.prior as f64;
@@ -244,7 +258,7 @@ impl LedShare {
                 if n == 0 {
                     continue;
                 }
-                let rho = self.share[row * self.columns + column] as f64;
+                let rho = self.rho(row * self.columns + column) as f64;
                 let full_power = sum / n as f64 / light(rho, frame.setting.led_power);
                 weighted += full_power * rho;
                 total += full_power;
@@ -272,7 +286,7 @@ impl LedShare {
             let (r0, r1, fy) = coordinate(y, self.rows);
             for x in 0..self.width {
                 let (c0, c1, fx) = coordinate(x, self.columns);
-                let at = |r: usize, c: usize| self.share[r * self.columns + c];
+                let at = |r: usize, c: usize| self.rho(r * self.columns + c);
                 let top = at(r0, c0) + (at(r0, c1) - at(r0, c0)) * fx;
                 let bottom = at(r1, c0) + (at(r1, c1) - at(r1, c0)) * fx;
                 out.push(top + (bottom - top) * fy);

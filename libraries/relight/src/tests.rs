@@ -380,3 +380,73 @@ fn the_gyro_window_keeps_its_last_samples_and_turns_their_rms_into_image_motion(
             && (blur.vertical_px_s - 40.0 * 0.2).abs() < 1e-9
     );
 }
+
+#[test]
+fn a_clipped_pixel_is_taken_at_the_overshoot() {
+    let camera = Camera {
+        clip_dn: 250,
+        ..noiseless()
+    };
+    let mut pixels = vec![100u8; W * H];
+    pixels[..W].fill(255);
+    let frame = Frame::new(W, H, &pixels, setting(0.0, 1000.0)).unwrap();
+    let share = LedShare::new(W, H, 8, 0.0, 1.0).unwrap();
+    let mut out = vec![0u8; W * H];
+    let mut at = |overshoot: f64, exposure_us: f64| {
+        let mut relighter = Relighter::new(camera)
+            .unwrap()
+            .with_clipped_overshoot(overshoot)
+            .unwrap();
+        relighter
+            .relight(
+                &frame,
+                &share,
+                &setting(0.0, exposure_us),
+                None,
+                1,
+                &mut out,
+            )
+            .unwrap();
+        (out[0], out[W])
+    };
+    // The lower bound darkens a clipped pixel with the exposure; 4× the clip's light stays
+    // clipped at half the exposure and shows at a fifth; unclipped pixels follow the exposure.
+    assert_eq!(at(1.0, 400.0), (102, 40));
+    assert_eq!(at(4.0, 500.0), (255, 50));
+    assert_eq!(at(4.0, 200.0), (204, 20));
+    for bad in [0.5, f64::NAN, f64::INFINITY] {
+        assert!(Relighter::new(camera)
+            .unwrap()
+            .with_clipped_overshoot(bad)
+            .is_err());
+    }
+}
+
+#[test]
+fn noisy_estimates_of_a_share_of_zero_average_to_zero() {
+    // No LED light at all, and the probe frame's blocks a few per cent brighter or darker than
+    // they should be, as a walking camera's are: each estimate is ±0.2, their mean 0.
+    let camera = noiseless();
+    let before_setting = setting(1.0, 1000.0);
+    let after_setting = setting(0.85, 1000.0);
+    let texture: Vec<u8> = (0..W * H).map(|i| 80 + (i * 37 % 41) as u8).collect();
+    let mut share = LedShare::new(W, H, 8, 0.5, 0.125).unwrap();
+    for pair in 0..64 {
+        let q = if pair % 2 == 0 { 1.03 } else { 0.97 };
+        let after: Vec<u8> = texture
+            .iter()
+            .map(|&v| (v as f64 * q).round() as u8)
+            .collect();
+        share
+            .observe(
+                &camera,
+                &Frame::new(W, H, &texture, before_setting).unwrap(),
+                &Frame::new(W, H, &after, after_setting).unwrap(),
+            )
+            .unwrap();
+    }
+    assert!(share.mean() < 0.03, "share {}", share.mean());
+    let mut per_pixel = Vec::new();
+    share.per_pixel(&mut per_pixel);
+    assert!(per_pixel.iter().all(|&rho| (0.0..=1.0).contains(&rho)));
+}

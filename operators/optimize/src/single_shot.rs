@@ -59,6 +59,9 @@ pub struct CameraModelParams {
     pub read_noise_e: f64,
     /// DN from which a pixel counts as clipped.
     pub clip_dn: u8,
+    /// The light a clipped pixel is taken to have, a factor ≥ 1 of the clip's (see
+    /// `nighthawk_relight::Relighter::with_clipped_overshoot`).
+    pub clipped_overshoot: f64,
 }
 
 impl Default for CameraModelParams {
@@ -69,6 +72,7 @@ impl Default for CameraModelParams {
             electrons_per_dn: camera.electrons_per_dn,
             read_noise_e: camera.read_noise_e,
             clip_dn: camera.clip_dn,
+            clipped_overshoot: nighthawk_relight::CLIPPED_OVERSHOOT,
         }
     }
 }
@@ -728,7 +732,9 @@ impl Operator for SingleShot {
             read_noise_e: params.camera.read_noise_e,
             clip_dn: params.camera.clip_dn,
         };
-        let relighter = Relighter::new(camera).map_err(|e| config_error(e.to_string()))?;
+        let relighter = Relighter::new(camera)
+            .and_then(|r| r.with_clipped_overshoot(params.camera.clipped_overshoot))
+            .map_err(|e| config_error(e.to_string()))?;
         let motion = match &params.motion_blur {
             None => None,
             Some(_) if !ctx.is_wired("motion") => {
