@@ -20,7 +20,7 @@ use nighthawk_relight::{Camera, Frame, LedShare, Relighter, Setting};
 use nighthawk_score::baseline::GrayImage;
 use nighthawk_score::r2d2::{R2d2, R2d2Config};
 use nighthawk_score::Scorer as _;
-use nighthawk_sim::{SimConfig, Simulator};
+use nighthawk_sim::{FrameInfo, SimConfig, Simulator};
 
 /// Where along the pipe (m, 0 = the entrance), and what the place is called in the report.
 const POSITIONS: &[(f64, &str)] = &[
@@ -67,11 +67,16 @@ pub(crate) fn take(
     let info = sim.render(frame);
     let width = sim.config().width as usize;
     resizer.gray(frame, width, PixelFormat::Mono8, small)?;
-    Ok(Setting {
+    Ok(applied(&info))
+}
+
+/// The setting a rendered frame's header says it was exposed with.
+pub(crate) fn applied(info: &FrameInfo) -> Setting {
+    Setting {
         led_power: info.header.led_power as f64,
         exposure_us: info.header.exposure_us,
         gain_db: info.header.gain_db as f64,
-    })
+    }
 }
 
 /// The exposure the camera's auto-exposure settles on at this LED power.

@@ -22,10 +22,11 @@ use anyhow::{Context as _, Result};
 use nighthawk_bayesopt::{BlurModel, MotionEstimate};
 use nighthawk_downsample::resize::Resizer;
 use nighthawk_messages::PixelFormat;
-use nighthawk_relight::{Camera, Frame, GyroWindow, LedShare, Relighter, Setting};
+use nighthawk_optimize::SingleShotParams;
+use nighthawk_relight::{Camera, Frame, GyroWindow, Relighter, Setting};
 use nighthawk_sim::{FrameInfo, SimConfig, Simulator};
 
-use crate::relight_study::{percentile, ThumbnailScorer, THUMBNAIL};
+use crate::relight_study::{applied, percentile, ThumbnailScorer, THUMBNAIL};
 
 /// The stretches walked (m, 0 = the entrance): the approach through the portal, and from 4 m
 /// before the exit to 2 m beyond it.
@@ -132,15 +133,6 @@ impl Gyro {
     }
 }
 
-/// The setting a rendered frame's header says it was exposed with.
-fn applied(info: &FrameInfo) -> Setting {
-    Setting {
-        led_power: info.header.led_power as f64,
-        exposure_us: info.header.exposure_us,
-        gain_db: info.header.gain_db as f64,
-    }
-}
-
 /// The next frame rendered at each of `settings`, scaled to the score's size into `out`.
 fn render_candidates(
     sim: &Simulator,
@@ -213,7 +205,7 @@ pub fn run(walk: &Walk<'_>, model: &str, clipped_overshoot: f64, out: &Path) -> 
             let mut later = truth.clone();
             let [mut source_px, mut probe_px, mut back_px, mut virtual_px] =
                 std::array::from_fn(|_| vec![0u8; sw * sh]);
-            let mut share = LedShare::new(sw, sh, 16, 0.5, 0.5)?;
+            let mut share = SingleShotParams::default().share.new_share(sw, sh)?;
             let mut gyro = Gyro {
                 window: GyroWindow::new(WINDOW_FRAMES),
                 estimate: MotionEstimate::new(WINDOW_FRAMES),

@@ -8,7 +8,7 @@ use nighthawk_bayesopt::{BlurModel, Bounds, OptimizerConfig, SearchSpace};
 use nighthawk_downsample::resize::Resizer;
 use nighthawk_messages::PixelFormat;
 use nighthawk_optimize::{Choice, Job, Search, SingleShotParams};
-use nighthawk_relight::{Blur, Camera, LedShare, Relighter, Setting};
+use nighthawk_relight::{Blur, Camera, Relighter, Setting};
 use nighthawk_score::r2d2::R2d2Config;
 use nighthawk_sim::{SimConfig, Simulator};
 
@@ -57,7 +57,7 @@ pub fn bench_single_shot(decisions: usize, evaluations: &[usize], threads: &[usi
     println!("|---|---|---|---|---|---|---|");
     for (place, position_m) in [("entrance (2 m)", 2.0), ("inside (30 m)", 30.0)] {
         let walk = frames(position_m, decisions + 1)?;
-        let mut share = LedShare::new(160, 120, 16, 0.5, 0.5)?;
+        let mut share = defaults.share.new_share(160, 120)?;
         for pair in walk.windows(2) {
             let before = nighthawk_relight::Frame::new(160, 120, &pair[0].0, pair[0].1)?;
             let after = nighthawk_relight::Frame::new(160, 120, &pair[1].0, pair[1].1)?;

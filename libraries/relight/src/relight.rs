@@ -103,11 +103,10 @@ impl Relighter {
 
     /// The light a clipped source pixel is taken to have, as a factor (≥ 1) of the clip's: the
     /// sensor says only that it is at least the clip (default [`CLIPPED_OVERSHOOT`]). 1 is that
-    /// lower bound, which
-    /// a darker target shows as a flat grey where the scene may still clip (the daylight beyond
-    /// a portal is stops above a frame metered on the pipe); larger factors keep such pixels
-    /// clipped under moderate darkening. An assumption about the scene, not a measurement: its
-    /// effect is reported by the relight studies' `--clipped-overshoot`.
+    /// lower bound, which a darker target shows as a flat grey where the scene may still clip
+    /// (the daylight beyond a portal is stops above a frame metered on the pipe); larger factors
+    /// keep such pixels clipped under moderate darkening. An assumption about the scene, not a
+    /// measurement: its effect is reported by the relight studies' `--clipped-overshoot`.
     pub fn with_clipped_overshoot(mut self, factor: f64) -> Result<Self, RelightError> {
         if !(factor.is_finite() && factor >= 1.0) {
             return Err(RelightError::BadParam {

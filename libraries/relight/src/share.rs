@@ -219,13 +219,10 @@ impl LedShare {
 
     /// The mean ρ over the blocks (the prior before any pair).
     pub fn mean(&self) -> f64 {
-        let (sum, count) = self
-            .share
-            .iter()
-            .zip(&self.measured)
-            .filter(|(_, &measured)| measured)
-            .fold((0.0, 0usize), |(sum, count), (&s, _)| {
-                (sum + s.clamp(0.0, 1.0) as f64, count + 1)
+        let (sum, count) = (0..self.share.len())
+            .filter(|&index| self.measured[index])
+            .fold((0.0, 0usize), |(sum, count), index| {
+                (sum + self.rho(index) as f64, count + 1)
             });
         if count == 0 {
             return self.prior as f64;

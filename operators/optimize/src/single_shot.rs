@@ -33,7 +33,7 @@ use nighthawk_bayesopt::{
 use nighthawk_messages::{
     MessageKind, Motion, OptimizerState, OptimizerStatus, PixelFormat, Score, Setpoint,
 };
-use nighthawk_relight::{Camera, GyroWindow, LedShare, Relighter, Setting};
+use nighthawk_relight::{Camera, GyroWindow, LedShare, RelightError, Relighter, Setting};
 use nighthawk_runtime::{
     expect_message, Context, Event, InputData, Operator, OperatorError, Output, PortDecl,
 };
@@ -89,6 +89,16 @@ pub struct ShareParams {
     pub blend: f64,
     /// Pairs of frames whose LED powers differ by less are not used.
     pub min_step: f64,
+}
+
+impl ShareParams {
+    /// An empty share map for `width` × `height` frames, learnt with these params.
+    pub fn new_share(&self, width: usize, height: usize) -> Result<LedShare, RelightError> {
+        Ok(
+            LedShare::new(width, height, self.block_px, self.prior, self.blend)?
+                .with_min_step(self.min_step),
+        )
+    }
 }
 
 impl Default for ShareParams {
@@ -539,11 +549,11 @@ impl SingleShot {
             return self.send(&commanded, header.seq);
         }
         if self.share.as_ref().map(LedShare::size) != Some((width, height)) {
-            let share = &self.params.share;
             self.share = Some(
-                LedShare::new(width, height, share.block_px, share.prior, share.blend)
-                    .map_err(|e| OperatorError::Config(e.to_string()))?
-                    .with_min_step(share.min_step),
+                self.params
+                    .share
+                    .new_share(width, height)
+                    .map_err(|e| OperatorError::Config(e.to_string()))?,
             );
             self.previous = None;
         }
