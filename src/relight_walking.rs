@@ -86,8 +86,9 @@ struct Row {
     /// pixels that were clipped.
     share_effective: f64,
     clipped_source: f64,
-    /// The probe frame's LED power as its header has it: the mean over its exposure, which the
-    /// LED's rise time keeps short of the commanded step at short exposures.
+    /// The probe frame's LED power as its header has it: the mean over its exposure. The probe
+    /// is commanded as the mission's camera takes a command, between frames, so the LED's ramp
+    /// is over before the exposure starts.
     probe_led_power: f64,
 }
 
@@ -261,11 +262,14 @@ pub fn run(walk: &Walk<'_>, model: &str, clipped_overshoot: f64, out: &Path) -> 
                     resizer.gray(&frame, width as usize, PixelFormat::Mono8, &mut source_px)?;
                     let source = applied(&last);
                     let position = last.position_m as f64;
-                    sim.set_led((SOURCE_POWER - PROBE_STEP) as f32, sim.next_frame_time_s());
+                    sim.set_led(
+                        (SOURCE_POWER - PROBE_STEP) as f32,
+                        sim.lockstep_command_time_s(),
+                    );
                     let probe = sim.render(&mut frame);
                     gyro.push(&probe);
                     resizer.gray(&frame, width as usize, PixelFormat::Mono8, &mut probe_px)?;
-                    sim.set_led(SOURCE_POWER as f32, sim.next_frame_time_s());
+                    sim.set_led(SOURCE_POWER as f32, sim.lockstep_command_time_s());
                     sim.set_auto_exposure(true);
                     let back = sim.render(&mut frame);
                     gyro.push(&back);
@@ -569,7 +573,7 @@ fn report(
         }
     }
     let _ = writeln!(md, "\n## The LED's share as learnt\n");
-    let _ = writeln!(md, "Medians over sources. *Probe step*: the source's LED power minus the probe frame's, as the probe's header has it (the mean over its exposure: the LED's rise time shortens the step at short exposures); ρ = (1 − q)/step for the brightness ratio q of a block's two frames, so a short step turns the walk's frame-to-frame changes into a noisy share.\n");
+    let _ = writeln!(md, "Medians over sources. *Probe step*: the source's LED power minus the probe frame's, as the probe's header has it (the mean over its exposure; commanded between frames, as the mission's camera takes a command, so the LED's ramp ends before it); ρ = (1 − q)/step for the brightness ratio q of a block's two frames, so a short step would turn the walk's frame-to-frame changes into a noisy share.\n");
     let _ = writeln!(md, "| camera | place | sources | source Δt (µs) | probe step | learnt share | clipped pixels |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|");
     for walking in [true, false] {

@@ -92,27 +92,16 @@ fn a_walking_source_is_judged_against_itself_rendered_at_each_candidate() {
         w < 0.99 && s > 0.999,
         "discount at 4× Δt: walking {w:.3}, standing {s:.3}"
     );
-    // The probe's header has the LED power over its exposure: a step down from the source's, by
-    // at most the commanded 0.15, and by less at the short exposures of daylight (the LED's ramp).
-    let steps: Vec<(f64, f64)> = own
+    // The probe is commanded as the mission's camera takes a command, between frames: its
+    // header has the full step at every exposure (with the LED ramping during the exposure, the
+    // exit's sub-millisecond ones saw 0.06 of it).
+    let steps: Vec<f64> = own
         .iter()
-        .map(|r| {
-            (
-                number(r, "source_led_power") - number(r, "probe_led_power"),
-                number(r, "source_exposure_us"),
-            )
-        })
+        .map(|r| number(r, "source_led_power") - number(r, "probe_led_power"))
         .collect();
     assert!(
-        steps
-            .iter()
-            .all(|&(step, _)| step > 0.0 && step <= 0.15 + 1e-4),
+        steps.iter().all(|step| (step - 0.15).abs() < 1e-4),
         "{steps:?}"
-    );
-    let short = |(step, exposure_us): &(f64, f64)| (*exposure_us < 1000.0).then_some(*step);
-    assert!(
-        steps.iter().filter_map(short).all(|step| step < 0.12),
-        "a probe at a sub-millisecond exposure saw the full step: {steps:?}"
     );
     let report = std::fs::read_to_string(out.join("walking.md")).expect("walking.md");
     assert!(report.contains("| walking | outside |") && report.contains("| standing | exit |"));

@@ -102,6 +102,8 @@ pub struct Derived {
     pub max_exposure_us: f64,
 }
 
+/// Cloning forks the world, bit for bit: the clone renders what the original would.
+#[derive(Clone)]
 pub struct Simulator {
     config: SimConfig,
     wall: Wall,
@@ -263,6 +265,19 @@ impl Simulator {
 
     pub fn frames_rendered(&self) -> u64 {
         self.frame
+    }
+
+    /// Sim time at which a command sent `delay_s` after the last frame's start reaches the
+    /// hardware: never later than the next frame's start, the frame it answers for.
+    pub fn command_time_s(&self, delay_s: f64) -> f64 {
+        let previous_start = self.frame_time_s(self.frame.saturating_sub(1));
+        (previous_start + delay_s).min(self.next_frame_time_s())
+    }
+
+    /// [`Simulator::command_time_s`] in lockstep, where a command takes `control_delay_ms`: the
+    /// moment the graph's answer to the last frame reaches the LED.
+    pub fn lockstep_command_time_s(&self) -> f64 {
+        self.command_time_s(self.config.control_delay_ms as f64 / 1000.0)
     }
 
     /// Camera position along the axis at the start of the next exposure.

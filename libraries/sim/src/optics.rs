@@ -87,7 +87,7 @@ pub(super) struct Ray {
 }
 
 /// Every pixel's [`Ray`], one array per field, like [`WallRays`].
-#[derive(Default)]
+#[derive(Clone, Default)]
 pub(super) struct Rays {
     pub(super) dir: [Vec<f32>; 3],
     pub(super) ground_x_m: Vec<f32>,
@@ -121,7 +121,7 @@ impl Rays {
 
 /// Every pixel's [`WallRay`], one array per field: eight neighbouring pixels load with one
 /// eight-lane load per field (see [`super::simd`]).
-#[derive(Default)]
+#[derive(Clone, Default)]
 pub(super) struct WallRays {
     pub(super) column0: Vec<u32>,
     pub(super) column1: Vec<u32>,
@@ -214,11 +214,13 @@ impl Kernel {
 }
 
 /// Rays cast once for a camera that only slides along the axis.
+#[derive(Clone)]
 pub(super) struct FixedRays {
     pub(super) wall: WallRays,
     pub(super) rays: Rays,
 }
 
+#[derive(Clone)]
 pub struct Optics {
     pub(super) geometry: Geometry,
     /// Per-frame constants of the ray cast (see [`Optics::cast`]).

@@ -433,6 +433,32 @@ fn the_led_ramps_and_frames_report_the_power_in_effect() {
 }
 
 #[test]
+fn a_lockstep_command_ramps_the_led_between_frames_not_during_the_next_one() {
+    // A short exposure, so that a ramp during it would show in its header (as one commanded at
+    // the exposure's start does above).
+    let mut sim = Simulator::new(SimConfig {
+        exposure_us: 600.0,
+        ..small()
+    })
+    .expect("valid");
+    render(&mut sim);
+    let at = sim.lockstep_command_time_s();
+    assert!(at < sim.next_frame_time_s(), "{at} s");
+    assert_eq!(
+        sim.command_time_s(1.0),
+        sim.next_frame_time_s(),
+        "never later than the frame"
+    );
+    sim.set_led(0.85, at);
+    let (_, next) = render(&mut sim);
+    assert!(
+        (next.header.led_power - 0.85).abs() < 1e-5,
+        "{}",
+        next.header.led_power
+    );
+}
+
+#[test]
 fn invalid_configs_name_the_field_and_the_range() {
     let error = Simulator::new(SimConfig {
         fps: 0.0,
@@ -628,28 +654,32 @@ fn every_kernel_renders_the_same_frames_bit_for_bit() {
     for walking in [true, false] {
         for (blur_samples, speed_m_s, position_m, pixel_format, gamma, light) in cases {
             let (exposure_us, led_power, daylight_scale) = light;
+            let config = small();
+            // One world for both kernels, built on two threads: building it is most of this
+            // test's time (under qemu, where it runs alone, minutes), rendering two frames little.
+            let world = Simulator::new(SimConfig {
+                threads: 2,
+                width: 165,
+                height: 120,
+                speed_m_s,
+                exposure_us,
+                outdoor_lx: config.outdoor_lx * daylight_scale,
+                led_power,
+                blur_samples,
+                pixel_format,
+                gamma,
+                gait: GaitConfig {
+                    enabled: walking,
+                    ..GaitConfig::default()
+                },
+                // Coarser texels: the world builds four times faster, and the kernels still
+                // sample every mip level.
+                texture_mm: 10.0,
+                ..config
+            })
+            .expect("valid config");
             let frames = kernels.map(|kernel| {
-                let config = small();
-                let mut sim = Simulator::new(SimConfig {
-                    width: 165,
-                    height: 120,
-                    speed_m_s,
-                    exposure_us,
-                    outdoor_lx: config.outdoor_lx * daylight_scale,
-                    led_power,
-                    blur_samples,
-                    pixel_format,
-                    gamma,
-                    gait: GaitConfig {
-                        enabled: walking,
-                        ..GaitConfig::default()
-                    },
-                    // Coarser texels: the world builds four times faster, and the kernels still
-                    // sample every mip level.
-                    texture_mm: 10.0,
-                    ..config
-                })
-                .expect("valid config");
+                let mut sim = world.clone();
                 assert_eq!(sim.set_kernel(kernel), Some(kernel));
                 sim.set_position_m(position_m);
                 (0..2).map(|_| render(&mut sim).0).collect::<Vec<_>>()

@@ -132,6 +132,7 @@ pub struct WallTap {
 
 /// The pipe wall unrolled: column = angle around the axis, row = distance along it, with a
 /// mip-map so that a distant pixel averages the wall it covers instead of aliasing one texel.
+#[derive(Clone)]
 pub struct Wall {
     pub texel_m: f32,
     /// Fine-grain rows per metre along the axis.
@@ -459,6 +460,7 @@ fn wall_texel(spec: &WallSpec, column: usize, columns: usize, row: usize) -> (u8
 }
 
 /// A square tile repeated over a plane (ground, headwall).
+#[derive(Clone)]
 pub struct Tile {
     pub size: usize,
     pub texel_m: f32,

@@ -125,14 +125,12 @@ impl SimCamera {
 
     /// Sim time at which a command arriving now takes effect.
     fn command_time_s(&self) -> f64 {
-        let previous_start = self
-            .sim
-            .frame_time_s(self.sim.frames_rendered().saturating_sub(1));
-        let delay_s = match self.sim.config().mode {
-            SimMode::Lockstep => self.sim.config().control_delay_ms as f64 / 1000.0,
-            SimMode::Realtime => self.last_frame_wall.elapsed().as_secs_f64(),
-        };
-        (previous_start + delay_s).min(self.sim.next_frame_time_s())
+        match self.sim.config().mode {
+            SimMode::Lockstep => self.sim.lockstep_command_time_s(),
+            SimMode::Realtime => self
+                .sim
+                .command_time_s(self.last_frame_wall.elapsed().as_secs_f64()),
+        }
     }
 
     fn answered(&mut self, frame_seq: u64, ctx: &mut Context) -> Result<(), OperatorError> {
