@@ -4,6 +4,7 @@
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicUsize, Ordering};
 
 use anyhow::{bail, Context as _, Result};
 use clap::ValueEnum as _;
@@ -139,6 +140,10 @@ pub struct ExperimentArgs {
     /// The recording to re-score (`experiment recording`).
     #[arg(long)]
     recording: Option<PathBuf>,
+    /// Missions recorded at once. Each frame passes a mission's nodes in turn, so one mission
+    /// keeps about one core busy; a lockstep mission records the same frames at any load.
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u16).range(1..))]
+    jobs: u16,
     /// Record and sweep only; do not run the Python evaluation.
     #[arg(long)]
     no_evaluate: bool,
@@ -204,7 +209,13 @@ fn graph(args: &ExperimentArgs, world: World, config: Config, dir: &Path) -> Res
     );
     let (w, h) = SCORE_SIZE;
     let mut edits = vec![
-        format!("name=experiment-{}", config.name()),
+        // One name per mission: missions recorded at once must not share their services.
+        format!(
+            "name={}-s{}-g{:.0}",
+            config.name(),
+            world.seed,
+            world.gait_scale * 100.0
+        ),
         format!("small.params={{ width: {w}, height: {h} }}"),
         format!(
             "score.params={{ model: {}, objective: {}, threads: 1 }}",
@@ -617,40 +628,65 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
     // Taken once: commits made while the run goes on do not change the binary recording it.
     let source = source_stamp();
     let started = std::time::Instant::now();
-    let mut recorded = 0u32;
-    for (index, (world, config, dir)) in missions.iter().enumerate() {
-        let eta = if recorded == 0 {
-            "ETA after the first recording".to_owned()
-        } else {
-            let per_mission = started.elapsed().as_secs_f64() / recorded as f64;
-            format!(
-                "ETA {:.0} min",
-                per_mission * (missions.len() - index) as f64 / 60.0
+    let recorded = AtomicU32::new(0);
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let record = || -> Result<()> {
+        loop {
+            let index = next.fetch_add(1, Ordering::SeqCst);
+            let Some((world, config, dir)) = missions.get(index) else {
+                return Ok(());
+            };
+            if failed.load(Ordering::SeqCst) {
+                return Ok(());
+            }
+            let done = recorded.load(Ordering::SeqCst);
+            let eta = if done == 0 {
+                "ETA after the first recording".to_owned()
+            } else {
+                let per_mission = started.elapsed().as_secs_f64() / done as f64;
+                format!(
+                    "ETA {:.0} min",
+                    per_mission * (missions.len() - index) as f64 / 60.0 / args.jobs as f64
+                )
+            };
+            eprintln!(
+                "[{}/{}] seed {}, gait ×{}, {}: recording the mission ({eta})",
+                index + 1,
+                missions.len(),
+                world.seed,
+                world.gait_scale,
+                config.name()
+            );
+            let reused = run_config(
+                &args,
+                *world,
+                *config,
+                registry,
+                &dir.join(config.name()),
+                &source,
             )
-        };
-        eprintln!(
-            "[{}/{}] seed {}, gait ×{}, {}: recording the mission ({eta})",
-            index + 1,
-            missions.len(),
-            world.seed,
-            world.gait_scale,
-            config.name()
-        );
-        let reused = run_config(
-            &args,
-            *world,
-            *config,
-            registry,
-            &dir.join(config.name()),
-            &source,
-        )
-        .with_context(|| format!("seed {}, configuration {}", world.seed, config.name()))?;
-        if reused {
-            eprintln!("  reused the recording made from the same graph");
-        } else {
-            recorded += 1;
+            .with_context(|| format!("seed {}, configuration {}", world.seed, config.name()))
+            .inspect_err(|_| failed.store(true, Ordering::SeqCst))?;
+            if reused {
+                eprintln!("  reused the recording made from the same graph");
+            } else {
+                recorded.fetch_add(1, Ordering::SeqCst);
+            }
         }
-    }
+    };
+    let workers = (args.jobs as usize).min(missions.len());
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..workers).map(|_| scope.spawn(record)).collect();
+        handles
+            .into_iter()
+            .map(|handle| {
+                handle
+                    .join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("a mission's recorder panicked")))
+            })
+            .collect::<Result<Vec<()>>>()
+    })?;
     let first = experiments[0].2.clone();
     if args.sweep_positions > 0 {
         eprintln!(
