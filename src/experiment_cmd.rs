@@ -133,8 +133,9 @@ pub struct ExperimentArgs {
     /// written (for choosing them on some seeds: `", apply_sigmas: 1, power_penalty: 300"`).
     #[arg(long, default_value = "")]
     single_shot_params: String,
-    /// The relight studies' light of a clipped pixel, a factor ≥ 1 of the clip's (an assumption
-    /// of the virtual-exposure model: vary it to see what it does). Default: the model's.
+    /// The relight studies' ambient light of a clipped pixel, a factor ≥ 1 of the clip's (its LED
+    /// light is taken at the clip; an assumption of the virtual-exposure model: vary it to see
+    /// what it does). Default: the model's.
     #[arg(long, default_value_t = nighthawk_relight::CLIPPED_OVERSHOOT)]
     clipped_overshoot: f64,
     /// The recording to re-score (`experiment recording`).

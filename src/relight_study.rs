@@ -311,7 +311,7 @@ fn report(
         "`nighthawk experiment relight --seeds {}{} --out docs/experiments/relight` (camera {width}x{height}, scored at 160x120 with {model}, guarded objective). \
          At {} positions per seed, standing still, a source frame at the auto-exposure's Δt and P₀ ∈ {{0.3, 1}}, one frame at P₀ ± {PROBE_STEP} to learn the LED's share, \
          then the true frame at each of 25 candidates (P ∈ {{0, ¼, ½, ¾, 1}} × Δt ∈ {{¼, ½, 1, 2, 4}} × the source's, within the frame rate's bound) beside the source frame re-exposed to it. \
-         The model sees only the frames, their headers' settings and the Blackfly's EMVA noise figures, and takes a clipped pixel's light as {clipped_overshoot}× the clip's. Motion blur is not in this measurement (the camera stands).\n",
+         The model sees only the frames, their headers' settings and the Blackfly's EMVA noise figures, and takes a clipped pixel's ambient light as {clipped_overshoot}× the clip's, its LED light at the clip. Motion blur is not in this measurement (the camera stands).\n",
         seeds_text.join(","),
         overshoot_flag(clipped_overshoot),
         POSITIONS.len()

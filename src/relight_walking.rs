@@ -410,7 +410,7 @@ fn report(
         "`nighthawk experiment relight-walking --seeds {}{} --out docs/experiments/relight` (camera {width}x{height}, scored at 160x120 with {model}, guarded objective). \
          The robot walks {:?} m of a {} m pipe at {} m/s with the camera's auto-exposure and the LED at P₀ = {SOURCE_POWER}; every {EVERY_FRAMES} frames the exposure is held for a source frame and the next one, \
          the LED probe (P₀ − {PROBE_STEP}); the pairs across the probe, down and back up, teach the share, as `optimize/single-shot` learns it. The simulator renders the source frame itself (same pose, motion and noise) at {candidates} candidates \
-         (P ∈ {CANDIDATE_POWERS:?} × Δt ∈ {EXPOSURE_FACTORS:?} × the source's), and {LATER_FRAMES} frames on renders that frame at the same candidates again. The source is re-exposed to each (a clipped pixel's light taken as {clipped_overshoot}× the clip's) with the blur the gyro's RMS rate over {WINDOW_FRAMES} frames predicts (*virtual*), and without it (*no blur*). \
+         (P ∈ {CANDIDATE_POWERS:?} × Δt ∈ {EXPOSURE_FACTORS:?} × the source's), and {LATER_FRAMES} frames on renders that frame at the same candidates again. The source is re-exposed to each (a clipped pixel's ambient light taken as {clipped_overshoot}× the clip's, its LED light at the clip) with the blur the gyro's RMS rate over {WINDOW_FRAMES} frames predicts (*virtual*), and without it (*no blur*). \
          The same positions are then visited standing (*standing*: the gait settled, the same procedure). \
          A candidate's gain is its objective over the source's: score × the motion-aware discount for its exposure's blur (1 px features, the mode's default), minus 1, as a decision compares them.\n",
         seeds_text.join(","),

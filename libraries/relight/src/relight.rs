@@ -68,15 +68,15 @@ pub struct Virtual {
 }
 
 /// [`Relighter::with_clipped_overshoot`]'s default: the lower bound. Two stops above the clip (4)
-/// removes most of the false gains at the exit, where the clipped pixels are daylight, but makes
-/// the model worse inside the pipe, where they are the LED's glare and do dim
-/// (`docs/experiments/relight/clipped.md`): one factor is not right for both.
+/// for every clipped pixel removed most of the false gains at the exit, where the clipped pixels
+/// are daylight, but made the model worse inside the pipe, where they are the LED's glare and do
+/// dim (`docs/experiments/relight/clipped.md`): hence the factor for the ambient part only.
 pub const CLIPPED_OVERSHOOT: f64 = 1.0;
 
 /// Turns frames into virtual exposures; holds its scratch buffers between calls.
 pub struct Relighter {
     camera: Camera,
-    /// A clipped source pixel's assumed light, in units of the clip's.
+    /// A clipped source pixel's assumed ambient light, in units of the clip's.
     clipped_overshoot: f64,
     table: [f32; 256],
     share: Vec<f32>,
@@ -101,12 +101,14 @@ impl Relighter {
         &self.camera
     }
 
-    /// The light a clipped source pixel is taken to have, as a factor (≥ 1) of the clip's: the
-    /// sensor says only that it is at least the clip (default [`CLIPPED_OVERSHOOT`]). 1 is that
-    /// lower bound, which a darker target shows as a flat grey where the scene may still clip
-    /// (the daylight beyond a portal is stops above a frame metered on the pipe); larger factors
-    /// keep such pixels clipped under moderate darkening. An assumption about the scene, not a
-    /// measurement: its effect is reported by the relight studies' `--clipped-overshoot`.
+    /// The light a clipped source pixel's ambient part is taken to have, as a factor `k` (≥ 1) of
+    /// the clip's (default [`CLIPPED_OVERSHOOT`]); its LED part is taken at the clip. So a pixel
+    /// of LED share ρ is taken at (1 + (k − 1)·(1 − ρ)) × the clip's light. The sensor says only
+    /// that the light is at least the clip. Daylight beyond a portal is stops above a frame
+    /// metered on the pipe, and at the lower bound (k = 1) a darker target shows it as a flat
+    /// grey where the scene still clips; the LED's glare off a wet wall is what the exposure was
+    /// set for, and dims with the LED. An assumption about the scene, not a measurement: its
+    /// effect is reported by the relight studies' `--clipped-overshoot`.
     pub fn with_clipped_overshoot(mut self, factor: f64) -> Result<Self, RelightError> {
         if !(factor.is_finite() && factor >= 1.0) {
             return Err(RelightError::BadParam {
@@ -170,7 +172,8 @@ impl Relighter {
             let m = light(rho, target.led_power) / light(rho, source.led_power) * exposure_ratio;
             let (source_linear, source_variance) = if is_clipped {
                 // A clipped pixel carries no noise of its own.
-                (self.table[dn as usize] as f64 * self.clipped_overshoot, 0.0)
+                let overshoot = 1.0 + (self.clipped_overshoot - 1.0) * (1.0 - rho);
+                (self.table[dn as usize] as f64 * overshoot, 0.0)
             } else {
                 let linear = self.table[dn as usize] as f64;
                 (linear, variance(linear, gain_source))

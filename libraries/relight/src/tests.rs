@@ -391,29 +391,33 @@ fn a_clipped_pixel_is_taken_at_the_overshoot() {
     pixels[..W].fill(255);
     let frame = Frame::new(W, H, &pixels, setting(0.0, 1000.0)).unwrap();
     let share = LedShare::new(W, H, 8, 0.0, 1.0).unwrap();
-    let mut out = vec![0u8; W * H];
-    let mut at = |overshoot: f64, exposure_us: f64| {
+    let at = |frame: &Frame<'_>, share: &LedShare, overshoot: f64, target: Setting| {
         let mut relighter = Relighter::new(camera)
             .unwrap()
             .with_clipped_overshoot(overshoot)
             .unwrap();
+        let mut out = vec![0u8; W * H];
         relighter
-            .relight(
-                &frame,
-                &share,
-                &setting(0.0, exposure_us),
-                None,
-                1,
-                &mut out,
-            )
+            .relight(frame, share, &target, None, 1, &mut out)
             .unwrap();
         (out[0], out[W])
     };
-    // The lower bound darkens a clipped pixel with the exposure; 4× the clip's light stays
-    // clipped at half the exposure and shows at a fifth; unclipped pixels follow the exposure.
-    assert_eq!(at(1.0, 400.0), (102, 40));
-    assert_eq!(at(4.0, 500.0), (255, 50));
-    assert_eq!(at(4.0, 200.0), (204, 20));
+    // No LED light (ρ = 0): the lower bound darkens a clipped pixel with the exposure; 4× the
+    // clip's light stays clipped at half the exposure and shows at a fifth; unclipped pixels
+    // follow the exposure.
+    assert_eq!(at(&frame, &share, 1.0, setting(0.0, 400.0)), (102, 40));
+    assert_eq!(at(&frame, &share, 4.0, setting(0.0, 500.0)), (255, 50));
+    assert_eq!(at(&frame, &share, 4.0, setting(0.0, 200.0)), (204, 20));
+    // All LED light (ρ = 1): the factor is for the ambient part, so the clipped pixel is taken
+    // at the clip whatever it is, and half the LED's light shows it at half the clip.
+    let lit = Frame::new(W, H, &pixels, setting(1.0, 1000.0)).unwrap();
+    let led_only = LedShare::new(W, H, 8, 1.0, 1.0).unwrap();
+    for overshoot in [1.0, 4.0] {
+        assert_eq!(
+            at(&lit, &led_only, overshoot, setting(0.5, 1000.0)),
+            (127, 50)
+        );
+    }
     for bad in [0.5, f64::NAN, f64::INFINITY] {
         assert!(Relighter::new(camera)
             .unwrap()

@@ -59,8 +59,8 @@ pub struct CameraModelParams {
     pub read_noise_e: f64,
     /// DN from which a pixel counts as clipped.
     pub clip_dn: u8,
-    /// The light a clipped pixel is taken to have, a factor ≥ 1 of the clip's (see
-    /// `nighthawk_relight::Relighter::with_clipped_overshoot`).
+    /// The ambient light a clipped pixel is taken to have, a factor ≥ 1 of the clip's; its LED
+    /// light is taken at the clip (see `nighthawk_relight::Relighter::with_clipped_overshoot`).
     pub clipped_overshoot: f64,
 }
 
