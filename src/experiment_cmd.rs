@@ -645,10 +645,11 @@ pub fn run(args: ExperimentArgs, registry: &Registry) -> Result<()> {
             let eta = if done == 0 {
                 "ETA after the first recording".to_owned()
             } else {
+                // Wall time per mission at the pace of all the jobs together.
                 let per_mission = started.elapsed().as_secs_f64() / done as f64;
                 format!(
                     "ETA {:.0} min",
-                    per_mission * (missions.len() - index) as f64 / 60.0 / args.jobs as f64
+                    per_mission * (missions.len() - index) as f64 / 60.0
                 )
             };
             eprintln!(
