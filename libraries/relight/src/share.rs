@@ -36,6 +36,8 @@ pub struct LedShare {
     min_signal: f32,
     /// Pairs whose LED powers differ by less are not informative.
     min_step: f64,
+    /// Pairs whose LED powers differ by at least this carry the full `blend`.
+    full_weight_step: f64,
     pairs: u64,
 }
 
@@ -81,6 +83,7 @@ impl LedShare {
             blend: blend as f32,
             min_signal: 2.0,
             min_step: 0.02,
+            full_weight_step: 0.15,
             pairs: 0,
         })
     }
@@ -93,6 +96,22 @@ impl LedShare {
 
     pub fn min_step(&self) -> f64 {
         self.min_step
+    }
+
+    /// Pairs whose LED powers differ by at least `step` carry the full blend (default 0.15, the
+    /// single-shot probe's step); a smaller step's estimate, ρ = (1 − q)/step, is noisier by
+    /// 1/step and carries blend × (step / `step`)², its precision. Without this, the 0.05 steps
+    /// of an LED ramp turn a walking camera's 2 % frame-to-frame change into ±0.4 of share.
+    pub fn with_full_weight_step(mut self, step: f64) -> Result<Self, RelightError> {
+        if !(step.is_finite() && step > 0.0) {
+            return Err(RelightError::BadParam {
+                name: "full_weight_step",
+                value: step,
+                expected: "an LED power step > 0",
+            });
+        }
+        self.full_weight_step = step;
+        Ok(self)
     }
 
     /// The frame size the map is for, (width, height).
@@ -143,9 +162,11 @@ impl LedShare {
         self.check_size(before)?;
         self.check_size(after)?;
         let (p1, p2) = (before.setting.led_power, after.setting.led_power);
-        if (p2 - p1).abs() < self.min_step {
+        let step = (p2 - p1).abs();
+        if step < self.min_step {
             return Ok(None);
         }
+        let blend = self.blend * ((step / self.full_weight_step).powi(2).min(1.0) as f32);
         let table = camera.linear_table();
         let clip = camera.clip_dn;
         let scale1 = 1.0 / before.setting.exposure_gain();
@@ -189,7 +210,7 @@ impl LedShare {
                 let rho = rho as f32;
                 let index = row * self.columns + column;
                 self.share[index] = if self.measured[index] {
-                    self.share[index] + self.blend * (rho - self.share[index])
+                    self.share[index] + blend * (rho - self.share[index])
                 } else {
                     rho
                 };

@@ -454,3 +454,48 @@ fn noisy_estimates_of_a_share_of_zero_average_to_zero() {
     share.per_pixel(&mut per_pixel);
     assert!(per_pixel.iter().all(|&rho| (0.0..=1.0).contains(&rho)));
 }
+
+#[test]
+fn a_small_led_step_teaches_the_share_in_proportion_to_its_precision() {
+    // No LED light at all. One probe-sized pair measures that; then an LED ramp's 0.05 steps,
+    // each with the walk's ±2 % change between frames: ρ = (q − 1)/(q − 1 + P₂ − q·P₁) makes
+    // each ±0.4.
+    let camera = noiseless();
+    let texture: Vec<u8> = (0..W * H).map(|i| 80 + (i * 37 % 41) as u8).collect();
+    let learnt = |full_weight_step: f64| {
+        let mut share = LedShare::new(W, H, 8, 0.5, 0.5)
+            .unwrap()
+            .with_full_weight_step(full_weight_step)
+            .unwrap();
+        let observe = |share: &mut LedShare, after: &[u8], led_power: f64| {
+            share
+                .observe(
+                    &camera,
+                    &Frame::new(W, H, &texture, setting(1.0, 1000.0)).unwrap(),
+                    &Frame::new(W, H, after, setting(led_power, 1000.0)).unwrap(),
+                )
+                .unwrap();
+        };
+        observe(&mut share, &texture, 0.85);
+        assert!(share.mean() < 1e-6, "share {}", share.mean());
+        for pair in 0..20 {
+            let q = if pair % 2 == 0 { 1.02 } else { 0.98 };
+            let after: Vec<u8> = texture
+                .iter()
+                .map(|&v| (v as f64 * q).round() as u8)
+                .collect();
+            observe(&mut share, &after, 0.95);
+        }
+        share.mean()
+    };
+    // The default (full weight from the probe's 0.15) against every step at the full weight.
+    let (weighted, full) = (learnt(0.15), learnt(0.05));
+    assert!(
+        weighted < 0.03 && full > 0.1,
+        "weighted {weighted}, full {full}"
+    );
+    assert!(LedShare::new(W, H, 8, 0.5, 0.5)
+        .unwrap()
+        .with_full_weight_step(0.0)
+        .is_err());
+}

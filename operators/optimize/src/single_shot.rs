@@ -89,15 +89,17 @@ pub struct ShareParams {
     pub blend: f64,
     /// Pairs of frames whose LED powers differ by less are not used.
     pub min_step: f64,
+    /// Pairs whose LED powers differ by at least this carry the full `blend`; a smaller step's
+    /// estimate, noisier by 1/step, carries blend × (step / this)² (the probe's step, 0.15).
+    pub full_weight_step: f64,
 }
 
 impl ShareParams {
     /// An empty share map for `width` × `height` frames, learnt with these params.
     pub fn new_share(&self, width: usize, height: usize) -> Result<LedShare, RelightError> {
-        Ok(
-            LedShare::new(width, height, self.block_px, self.prior, self.blend)?
-                .with_min_step(self.min_step),
-        )
+        LedShare::new(width, height, self.block_px, self.prior, self.blend)?
+            .with_min_step(self.min_step)
+            .with_full_weight_step(self.full_weight_step)
     }
 }
 
@@ -108,6 +110,7 @@ impl Default for ShareParams {
             prior: 0.5,
             blend: 0.5,
             min_step: 0.02,
+            full_weight_step: 0.15,
         }
     }
 }
@@ -722,6 +725,12 @@ impl Operator for SingleShot {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(config_error(format!("{name} {value} must be a number ≥ 0")));
             }
+        }
+        let full_weight_step = params.share.full_weight_step;
+        if !(full_weight_step.is_finite() && full_weight_step > 0.0) {
+            return Err(config_error(format!(
+                "share.full_weight_step {full_weight_step} must be an LED power step > 0 (0.15: the probe's)"
+            )));
         }
         if !(params.tie_hysteresis.is_finite() && params.tie_hysteresis >= 1.0) {
             return Err(config_error(format!(
