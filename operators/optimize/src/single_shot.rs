@@ -726,12 +726,13 @@ impl Operator for SingleShot {
                 return Err(config_error(format!("{name} {value} must be a number ≥ 0")));
             }
         }
-        let full_weight_step = params.share.full_weight_step;
-        if !(full_weight_step.is_finite() && full_weight_step > 0.0) {
-            return Err(config_error(format!(
-                "share.full_weight_step {full_weight_step} must be an LED power step > 0 (0.15: the probe's)"
-            )));
-        }
+        // The share map is built at the first frame, for its size; its params are checked now,
+        // by the map's own checks, on a map of one block.
+        let block_px = params.share.block_px.max(1);
+        params
+            .share
+            .new_share(block_px, block_px)
+            .map_err(|e| config_error(format!("share: {e}")))?;
         if !(params.tie_hysteresis.is_finite() && params.tie_hysteresis >= 1.0) {
             return Err(config_error(format!(
                 "tie_hysteresis {} must be a factor ≥ 1 (1.03: 3 % nearer)",
