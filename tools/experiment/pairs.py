@@ -15,13 +15,16 @@ one class:
 
 Writes FILE.md (failure rate, median matches and inliers per seed, configuration and class) and FILE.csv
 (one row per pair). A configuration's frames failing more often even in steady pairs points at the frames
-themselves, not at the controller's moves.
+themselves, not at the controller's moves. With two or more configurations, each after the first is also set
+beside the first pair by pair: the pairs both fail, and those only one fails (McNemar's test), which tells the
+same pairs failing more often from verdicts that flip between near-equal frames.
 """
 
 import argparse
 import collections
 import csv
 import glob
+import math
 import os
 import sys
 
@@ -122,6 +125,42 @@ def table(pairs, configs):
     return rows
 
 
+def mcnemar_p(only_a, only_b):
+    """McNemar's exact two-sided p: the chance, if each discordant pair were a fair coin between the two
+    configurations, of a split at least this uneven."""
+    n = only_a + only_b
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(min(only_a, only_b) + 1)) / 2 ** n
+    return min(1.0, 2 * tail)
+
+
+def agreement(pairs, configs):
+    """Rows (seed, candidate, class, counts): each configuration after the first against the first on the
+    same pairs (the same two frame numbers; a lockstep mission walks every configuration through the same
+    poses), split by the candidate's class. Whether the two fail on the same pairs tells a difference of the
+    frames (the same pairs fail more) from verdicts that flip at random between near-equal frames."""
+    reference, *candidates = configs
+    verdicts = collections.defaultdict(dict)
+    for p in pairs:
+        verdicts[(p["seed"], p["config"])][(p["seq_a"], p["seq_b"])] = p
+    rows = []
+    for seed in sorted({p["seed"] for p in pairs}):
+        ref = verdicts[(seed, reference)]
+        for candidate in candidates:
+            mine = verdicts[(seed, candidate)]
+            both = [(ref[k], mine[k]) for k in mine if k in ref]
+            for name in CLASSES + ("all",):
+                chosen = [(r, c) for r, c in both if name == "all" or c["class"] == name]
+                counts = collections.Counter((r["failed"], c["failed"]) for r, c in chosen)
+                row = {"paired": len(chosen), "both_ok": counts[(False, False)],
+                       "only_reference": counts[(True, False)], "only_candidate": counts[(False, True)],
+                       "both_failed": counts[(True, True)]}
+                row["p"] = mcnemar_p(row["only_reference"], row["only_candidate"])
+                rows.append((seed, candidate, name, row))
+    return rows
+
+
 def report(pairs, configs, segment, detector, command):
     lines = [f"# Walked-pair VO {segment}, {detector.upper()}, by what changed between the two frames", "",
              f"`{command}`. Pairs and their verdicts as evaluate.py makes them; *steady*: the same LED power "
@@ -135,6 +174,18 @@ def report(pairs, configs, segment, detector, command):
         inliers = "–" if s["median_inliers"] is None else f"{s['median_inliers']:.0f}"
         lines.append(f"| {seed} | {config}: {name} | {s['pairs']} | {s['failures']} | {rate} | {matches} | "
                      f"{inliers} |")
+    if len(configs) > 1:
+        lines += ["", f"## The same pairs against {configs[0]}", "",
+                  "Each pair of a configuration beside the same pair (the same two frame numbers) of "
+                  f"{configs[0]}, by the configuration's class. *p*: McNemar's exact two-sided test of the "
+                  "pairs only one of the two failed, each taken as a fair coin. Neighbouring pairs share a "
+                  "frame, so they are not independent and the true p is larger.", "",
+                  f"| seed | configuration: class | paired | both ok | only {configs[0]} failed | "
+                  "only it failed | both failed | p |", "|---|---|---|---|---|---|---|---|"]
+        for seed, candidate, name, row in agreement(pairs, configs):
+            lines.append(f"| {seed} | {candidate}: {name} | {row['paired']} | {row['both_ok']} | "
+                         f"{row['only_reference']} | {row['only_candidate']} | {row['both_failed']} | "
+                         f"{row['p']:.2g} |")
     return "\n".join(lines) + "\n"
 
 

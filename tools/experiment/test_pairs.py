@@ -1,7 +1,10 @@
 """pairs.py against evaluate.py on a synthetic walk: the same pairs and verdicts, split by what changed."""
 
+import collections
+import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 import types
@@ -103,3 +106,49 @@ def test_a_folder_without_missions_is_named():
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 1
     assert "neither a seed folder (run.json) nor one holding seed-*" in done.stderr
+
+
+def test_mcnemar_counts_only_the_pairs_one_configuration_failed():
+    # 9 against 1: 2 · (C(10,0) + C(10,1)) / 2^10.
+    assert abs(pairs.mcnemar_p(9, 1) - 2 * 11 / 1024) < 1e-12
+    assert pairs.mcnemar_p(1, 9) == pairs.mcnemar_p(9, 1)
+    assert pairs.mcnemar_p(5, 5) == 1.0 and pairs.mcnemar_p(0, 0) == 1.0
+    made = []
+    for seq, (ref_failed, cand_failed) in enumerate([(True, True), (True, False), (False, True), (False, True),
+                                                      (False, False)]):
+        for config, failed in (("a", ref_failed), ("b", cand_failed)):
+            made.append({"seed": 1, "config": config, "seq_a": seq, "seq_b": seq + 1, "failed": failed,
+                         "class": "LED step" if seq == 0 else "steady"})
+    # A pair the reference lacks is not paired.
+    made.append({"seed": 1, "config": "b", "seq_a": 9, "seq_b": 10, "failed": True, "class": "steady"})
+    rows = {name: row for _, candidate, name, row in pairs.agreement(made, ["a", "b"])}
+    assert rows["all"] == {"paired": 5, "both_ok": 1, "only_reference": 1, "only_candidate": 2, "both_failed": 1,
+                           "p": 1.0}
+    assert rows["steady"]["paired"] == 4 and rows["steady"]["both_failed"] == 0
+    assert rows["LED step"] == {"paired": 1, "both_ok": 0, "only_reference": 0, "only_candidate": 0,
+                                "both_failed": 1, "p": 1.0}
+
+
+def test_two_configurations_are_set_side_by_side_pair_by_pair(tmp_path):
+    """A second configuration whose frame 2 is noise fails the pair (1, 2) that the first passes."""
+    seed = tmp_path / "seed-5"
+    seed.mkdir()
+    make_walk(str(seed))
+    other = seed / "other"
+    shutil.copytree(seed / CONFIG, other)
+    noise = np.random.default_rng(3).integers(0, 256, (H, W)).astype(np.uint8)
+    assert cv2.imwrite(str(other / "frame_000002.png"), noise)
+    out = tmp_path / "split"
+    done = subprocess.run([sys.executable, os.path.join(HERE, "pairs.py"), str(seed), "--configs",
+                           f"{CONFIG},other", "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader(open(tmp_path / "split.csv")))
+    failed = {(r["config"], int(r["seq_a"])): r["failed"] == "True" for r in rows}
+    assert not failed[(CONFIG, 1)] and failed[("other", 1)], "the fixture's pair (1, 2) does not flip"
+    seqs = [s for c, s in failed if c == CONFIG]
+    count = collections.Counter((failed[(CONFIG, s)], failed[("other", s)]) for s in seqs)
+    assert count[(True, False)] == 0 and count[(False, True)] >= 1
+    md = (tmp_path / "split.md").read_text()
+    p = pairs.mcnemar_p(0, count[(False, True)])
+    assert (f"| 5 | other: all | 14 | {count[(False, False)]} | 0 | {count[(False, True)]} | "
+            f"{count[(True, True)]} | {p:.2g} |") in md
