@@ -7,7 +7,7 @@ use anyhow::{Context as _, Result};
 use nighthawk_bayesopt::{BlurModel, Bounds, OptimizerConfig, SearchSpace};
 use nighthawk_downsample::resize::Resizer;
 use nighthawk_messages::PixelFormat;
-use nighthawk_optimize::{Choice, Job, Search, SingleShotParams};
+use nighthawk_optimize::{Job, Search, SingleShotParams};
 use nighthawk_relight::{Blur, Camera, Relighter, Setting};
 use nighthawk_score::r2d2::R2d2Config;
 use nighthawk_sim::{SimConfig, Simulator};
@@ -95,13 +95,7 @@ pub fn bench_single_shot(decisions: usize, evaluations: &[usize], threads: &[usi
                     &score,
                     Relighter::new(camera)?,
                     config,
-                    Choice {
-                        warm_start_noise: defaults.warm_start_noise,
-                        power_penalty_rel: defaults.power_penalty_rel,
-                        tie_grey: defaults.tie_grey,
-                        margin_rel: defaults.apply_min_rel,
-                        seed: defaults.seed,
-                    },
+                    defaults.choice(),
                     Some(blur_model.clone()),
                 )
                 .map_err(anyhow::Error::msg)?;

@@ -188,6 +188,11 @@ pub struct SingleShotParams {
     /// How much nearer `tie_grey` (a factor of the mean grey) a tie must be to replace the
     /// target without a gain.
     pub tie_hysteresis: f64,
+    /// Every decision also evaluates the frame's LED power at the exposure whose virtual frame's
+    /// mean grey is `tie_grey` (what an auto-exposure metering this frame would set), so that a
+    /// tie can go to that brightness itself and not only to the nearest setting the search
+    /// happened to try. Needs `tie_grey`.
+    pub ae_candidate: bool,
     /// The LED's price: a decision maximises value − λ·P with λ this fraction of the frame's own
     /// score, so full power must buy that much more score (in daylight, where the LED adds
     /// nothing, it goes off).
@@ -206,6 +211,20 @@ pub struct SingleShotParams {
     /// The motion-aware discount (and the virtual frames' blur), from the `motion` input.
     /// Omitted: no blur is predicted.
     pub motion_blur: Option<MotionBlurParams>,
+}
+
+impl SingleShotParams {
+    /// How each decision searches and chooses.
+    pub fn choice(&self) -> Choice {
+        Choice {
+            warm_start_noise: self.warm_start_noise,
+            power_penalty_rel: self.power_penalty_rel,
+            tie_grey: self.tie_grey,
+            ae_candidate: self.ae_candidate,
+            margin_rel: self.apply_min_rel,
+            seed: self.seed,
+        }
+    }
 }
 
 impl Default for SingleShotParams {
@@ -228,6 +247,7 @@ impl Default for SingleShotParams {
             noise_lag_frames: 8,
             tie_grey: Some(127.5),
             tie_hysteresis: 1.03,
+            ae_candidate: false,
             power_penalty_rel: 0.05,
             wait_for_decision: false,
             seed: 1,
@@ -745,6 +765,10 @@ impl Operator for SingleShot {
                     "tie_grey {grey} must be a mean grey between 0 and 255 DN (127.5: mid-grey), or omitted"
                 )));
             }
+        } else if params.ae_candidate {
+            return Err(config_error(
+                "ae_candidate: true needs a tie_grey (the mean grey it meters for; 127.5: an auto-exposure's): set one, or ae_candidate: false".to_owned(),
+            ));
         }
         let camera = Camera {
             gamma: params.camera.gamma,
@@ -783,13 +807,7 @@ impl Operator for SingleShot {
             &params.score,
             relighter,
             config,
-            Choice {
-                warm_start_noise: params.warm_start_noise,
-                power_penalty_rel: params.power_penalty_rel,
-                tie_grey: params.tie_grey,
-                margin_rel: params.apply_min_rel,
-                seed: params.seed,
-            },
+            params.choice(),
             motion.as_ref().map(|m| m.model.clone()),
         )
         .map_err(|e| config_error(format!("the virtual frames' scorer: {e}")))?;

@@ -60,6 +60,11 @@ pub struct Choice {
     pub warm_start_noise: f64,
     pub power_penalty_rel: f64,
     pub tie_grey: Option<f64>,
+    /// Evaluate, in every decision, the frame's LED power at the exposure whose virtual frame's
+    /// mean grey is `tie_grey` ([`exposure_for_grey`]): what an auto-exposure metering this frame
+    /// would set. Without it a tie can only go to a setting the search happened to try, and the
+    /// brightness the fast loop holds stays where the last applied decision left it.
+    pub ae_candidate: bool,
     /// The smallest margin as a fraction of the frame's own virtual score: a gain within the
     /// virtual score's own error is no evidence.
     pub margin_rel: f64,
@@ -109,6 +114,70 @@ pub fn tie_break(
     Some(nearest.map_or(top, |(i, _)| i))
 }
 
+/// The virtual noise's salt of the renders that look for [`Choice::ae_candidate`]'s exposure.
+const METERING_SALT: u64 = 1 << 32;
+/// A secant step's stop: the virtual mean grey within 0.5 % of the aim.
+const GREY_TOLERANCE_LN: f64 = 0.005;
+/// A frame already within 1 % of the aim needs no candidate of its own.
+const GREY_CLOSE_LN: f64 = 0.01;
+/// Virtual frames rendered (not scored) to find the exposure: a secant converges in 2–3 steps
+/// on a response curve.
+const MAX_METERING_RENDERS: usize = 4;
+
+/// The exposure (µs) within `bounds_us` at which `grey_at(exposure_us)`, a virtual frame's mean
+/// grey, is `grey`: a secant on log exposure against log grey from the frame's own
+/// (`current_us`, `current_grey`), starting from grey ∝ exposure (the linear part of the
+/// sensor). `None` when the frame is already within 1 % of `grey`, or no exposure within the
+/// bounds comes nearer than the frame's own (a bound reached, a frame that is all clipped).
+pub fn exposure_for_grey(
+    current_us: f64,
+    current_grey: f64,
+    grey: f64,
+    bounds_us: [f64; 2],
+    mut grey_at: impl FnMut(f64) -> Result<f64, String>,
+) -> Result<Option<f64>, String> {
+    let usable = |g: f64| g.is_finite() && g > 0.0;
+    if !(usable(current_grey) && usable(grey) && current_us > 0.0 && bounds_us[0] > 0.0) {
+        return Ok(None);
+    }
+    let aim = grey.ln();
+    let (low, high) = (bounds_us[0].ln(), bounds_us[1].ln());
+    let (mut x0, mut y0) = (current_us.ln(), current_grey.ln());
+    let current_error = (y0 - aim).abs();
+    if current_error < GREY_CLOSE_LN {
+        return Ok(None);
+    }
+    let mut slope = 1.0;
+    let mut best: Option<(f64, f64)> = None;
+    for _ in 0..MAX_METERING_RENDERS {
+        let x1 = (x0 + (aim - y0) / slope).clamp(low, high);
+        if (x1 - x0).abs() < 1e-9 {
+            break;
+        }
+        let g = grey_at(x1.exp())?;
+        if !usable(g) {
+            break;
+        }
+        let y1 = g.ln();
+        let error = (y1 - aim).abs();
+        if best.is_none_or(|(e, _)| error < e) {
+            best = Some((error, x1));
+        }
+        if error < GREY_TOLERANCE_LN {
+            break;
+        }
+        // A clipped or black stretch is flat: keep the last slope rather than leap off it.
+        let measured = (y1 - y0) / (x1 - x0);
+        if measured > 0.05 {
+            slope = measured;
+        }
+        (x0, y0) = (x1, y1);
+    }
+    Ok(best
+        .filter(|&(error, _)| error < current_error)
+        .map(|(_, x)| x.exp().clamp(bounds_us[0], bounds_us[1])))
+}
+
 /// The index of the largest posterior mean.
 fn largest(means: &[f64]) -> Option<usize> {
     (0..means.len()).max_by(|&a, &b| means[a].total_cmp(&means[b]))
@@ -137,8 +206,8 @@ impl Search {
         &self.config.space
     }
 
-    /// Scores the virtual frame at `point`; returns the value and how the frame came out.
-    fn evaluate(&mut self, job: &Job, point: &Point, salt: u64) -> Result<(f64, Virtual), String> {
+    /// Renders the virtual frame at `point` into `self.virtual_frame`; returns how it came out.
+    fn render(&mut self, job: &Job, point: &Point, salt: u64) -> Result<Virtual, String> {
         let frame = Frame::new(job.width, job.height, &job.pixels, job.setting)
             .map_err(|e| e.to_string())?;
         let target = Setting {
@@ -159,6 +228,12 @@ impl Search {
                 &mut self.virtual_frame,
             )
             .map_err(|e| e.to_string())?;
+        Ok(made)
+    }
+
+    /// Scores the virtual frame at `point`; returns the value and how the frame came out.
+    fn evaluate(&mut self, job: &Job, point: &Point, salt: u64) -> Result<(f64, Virtual), String> {
+        let made = self.render(job, point, salt)?;
         let image = GrayImage::new(job.width, job.height, job.width, &self.virtual_frame)
             .map_err(|e| e.to_string())?;
         let value = self.scorer.score(&image).map_err(|e| e.to_string())?.value;
@@ -167,6 +242,41 @@ impl Search {
             _ => 1.0,
         };
         Ok((value * retained, made))
+    }
+
+    /// [`Choice::ae_candidate`]'s setting: the frame's LED power at the exposure whose virtual
+    /// frame is `tie_grey`.
+    fn ae_point(
+        &mut self,
+        job: &Job,
+        current: &Point,
+        current_grey: f64,
+    ) -> Result<Option<Point>, String> {
+        let (true, Some(grey)) = (self.choice.ae_candidate, self.choice.tie_grey) else {
+            return Ok(None);
+        };
+        let bounds = self.config.space.exposure_us();
+        let mut renders = 0u64;
+        let exposure_us = exposure_for_grey(
+            current.exposure_us,
+            current_grey,
+            grey,
+            [bounds.min, bounds.max],
+            |exposure_us| {
+                renders += 1;
+                let point = Point {
+                    exposure_us,
+                    ..*current
+                };
+                // Salts apart from the scored evaluations' (their count, from 0).
+                self.render(job, &point, METERING_SALT + renders)
+                    .map(|made| made.mean_dn)
+            },
+        )?;
+        Ok(exposure_us.map(|exposure_us| Point {
+            exposure_us,
+            ..*current
+        }))
     }
 
     pub fn decide(&mut self, job: &Job) -> Result<Decision, String> {
@@ -200,6 +310,14 @@ impl Search {
         // In the order of the optimiser's observations: one per tell.
         let mut looks = vec![current_look];
         let mut evaluations = 1;
+        if let Some(point) = self.ae_point(job, &current, current_look.mean_dn)? {
+            if evaluations < self.config.max_evaluations {
+                let (value, look) = self.evaluate(job, &point, evaluations as u64)?;
+                optimizer.tell(point, value).map_err(|e| e.to_string())?;
+                looks.push(look);
+                evaluations += 1;
+            }
+        }
         while optimizer.should_stop().is_none() {
             let point = optimizer.ask().map_err(|e| e.to_string())?;
             let (value, look) = self.evaluate(job, &point, evaluations as u64)?;
@@ -247,7 +365,85 @@ impl Search {
 
 #[cfg(test)]
 mod tests {
-    use super::{margin, tie_break};
+    use super::{exposure_for_grey, margin, tie_break};
+
+    /// A sensor with a response curve: mean grey 255·(exposure/20 ms)^(1/2.2), clipped.
+    fn gamma_grey(exposure_us: f64) -> f64 {
+        255.0 * (exposure_us / 20_000.0).min(1.0).powf(1.0 / 2.2)
+    }
+
+    #[test]
+    fn the_ae_exposure_is_found_through_a_response_curve_in_a_few_renders() {
+        let mut renders = 0;
+        let current_us = 5000.0;
+        let found = exposure_for_grey(
+            current_us,
+            gamma_grey(current_us),
+            100.0,
+            [100.0, 30_000.0],
+            |e| {
+                renders += 1;
+                Ok(gamma_grey(e))
+            },
+        )
+        .expect("renders")
+        .expect("a darker exposure");
+        assert!(
+            (gamma_grey(found) / 100.0).ln().abs() < 0.005,
+            "{found} µs gives grey {}",
+            gamma_grey(found)
+        );
+        assert!(renders <= 4, "{renders} renders");
+    }
+
+    #[test]
+    fn no_candidate_when_the_frame_is_there_or_nothing_comes_nearer() {
+        let renders = std::cell::Cell::new(0);
+        let mut count = |e: f64| {
+            renders.set(renders.get() + 1);
+            Ok(gamma_grey(e))
+        };
+        // Within 1 % already: nothing rendered.
+        let at = 5000.0;
+        let near = gamma_grey(at) * 1.005;
+        assert_eq!(
+            exposure_for_grey(at, gamma_grey(at), near, [100.0, 30_000.0], &mut count),
+            Ok(None)
+        );
+        assert_eq!(renders.get(), 0);
+        // The frame rate's bound stops a brighter frame: the bound, nearer than the frame's own.
+        let bound = exposure_for_grey(
+            1000.0,
+            gamma_grey(1000.0),
+            200.0,
+            [100.0, 6000.0],
+            &mut count,
+        );
+        let bound = bound.expect("renders").expect("the bound");
+        assert!((bound / 6000.0 - 1.0).abs() < 1e-9, "{bound}");
+        // At the bound already, or a frame that stays clipped at every exposure: none.
+        assert_eq!(
+            exposure_for_grey(
+                6000.0,
+                gamma_grey(6000.0),
+                200.0,
+                [100.0, 6000.0],
+                &mut count
+            ),
+            Ok(None)
+        );
+        assert_eq!(
+            exposure_for_grey(5000.0, 255.0, 127.5, [100.0, 30_000.0], |_| Ok(255.0)),
+            Ok(None)
+        );
+        // A render's error is the decision's.
+        assert!(
+            exposure_for_grey(5000.0, 60.0, 127.5, [100.0, 30_000.0], |_| Err(
+                "bad frame".to_owned()
+            ))
+            .is_err()
+        );
+    }
 
     #[test]
     fn the_margin_is_the_larger_of_the_noise_and_the_models_error() {
