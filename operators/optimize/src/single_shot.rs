@@ -214,6 +214,48 @@ pub struct SingleShotParams {
 }
 
 impl SingleShotParams {
+    /// The params' own checks (the search space's are its constructor's), at start-up.
+    pub fn check(&self) -> Result<(), String> {
+        self.fast_loop.check()?;
+        if self.decide_every_frames == 0 || self.max_evaluations == 0 {
+            return Err("decide_every_frames and max_evaluations must be ≥ 1".to_owned());
+        }
+        for (name, value) in [
+            ("apply_sigmas", self.apply_sigmas),
+            ("apply_min_rel", self.apply_min_rel),
+            ("power_penalty_rel", self.power_penalty_rel),
+            ("warm_start_noise", self.warm_start_noise),
+            ("probe.step", self.probe.step),
+            ("probe.on_light_change", self.probe.on_light_change),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(format!("{name} {value} must be a number ≥ 0"));
+            }
+        }
+        // The share map is built at the first frame, for its size; its params are checked now,
+        // by the map's own checks, on a map of one block.
+        let block_px = self.share.block_px.max(1);
+        self.share
+            .new_share(block_px, block_px)
+            .map_err(|e| format!("share: {e}"))?;
+        if !(self.tie_hysteresis.is_finite() && self.tie_hysteresis >= 1.0) {
+            return Err(format!(
+                "tie_hysteresis {} must be a factor ≥ 1 (1.03: 3 % nearer)",
+                self.tie_hysteresis
+            ));
+        }
+        if let Some(grey) = self.tie_grey {
+            if !(grey.is_finite() && grey > 0.0 && grey < 255.0) {
+                return Err(format!(
+                    "tie_grey {grey} must be a mean grey between 0 and 255 DN (127.5: mid-grey), or omitted"
+                ));
+            }
+        } else if self.ae_candidate {
+            return Err("ae_candidate: true needs a tie_grey (the mean grey it meters for; 127.5: an auto-exposure's): set one, or ae_candidate: false".to_owned());
+        }
+        Ok(())
+    }
+
     /// How each decision searches and chooses.
     pub fn choice(&self) -> Choice {
         Choice {
@@ -728,48 +770,7 @@ impl Operator for SingleShot {
         )
         .map_err(|e| config_error(e.to_string()))?
         .with_log_exposure(true);
-        params.fast_loop.check().map_err(config_error)?;
-        if params.decide_every_frames == 0 || params.max_evaluations == 0 {
-            return Err(config_error(
-                "decide_every_frames and max_evaluations must be ≥ 1".to_owned(),
-            ));
-        }
-        for (name, value) in [
-            ("apply_sigmas", params.apply_sigmas),
-            ("apply_min_rel", params.apply_min_rel),
-            ("power_penalty_rel", params.power_penalty_rel),
-            ("warm_start_noise", params.warm_start_noise),
-            ("probe.step", params.probe.step),
-            ("probe.on_light_change", params.probe.on_light_change),
-        ] {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(config_error(format!("{name} {value} must be a number ≥ 0")));
-            }
-        }
-        // The share map is built at the first frame, for its size; its params are checked now,
-        // by the map's own checks, on a map of one block.
-        let block_px = params.share.block_px.max(1);
-        params
-            .share
-            .new_share(block_px, block_px)
-            .map_err(|e| config_error(format!("share: {e}")))?;
-        if !(params.tie_hysteresis.is_finite() && params.tie_hysteresis >= 1.0) {
-            return Err(config_error(format!(
-                "tie_hysteresis {} must be a factor ≥ 1 (1.03: 3 % nearer)",
-                params.tie_hysteresis
-            )));
-        }
-        if let Some(grey) = params.tie_grey {
-            if !(grey.is_finite() && grey > 0.0 && grey < 255.0) {
-                return Err(config_error(format!(
-                    "tie_grey {grey} must be a mean grey between 0 and 255 DN (127.5: mid-grey), or omitted"
-                )));
-            }
-        } else if params.ae_candidate {
-            return Err(config_error(
-                "ae_candidate: true needs a tie_grey (the mean grey it meters for; 127.5: an auto-exposure's): set one, or ae_candidate: false".to_owned(),
-            ));
-        }
+        params.check().map_err(config_error)?;
         let camera = Camera {
             gamma: params.camera.gamma,
             electrons_per_dn: params.camera.electrons_per_dn,
@@ -962,7 +963,56 @@ impl Operator for SingleShot {
 
 #[cfg(test)]
 mod tests {
-    use super::nearer_grey;
+    use super::{nearer_grey, SingleShotParams};
+
+    #[test]
+    fn bad_params_are_named_at_start_up() {
+        assert_eq!(SingleShotParams::default().check(), Ok(()));
+        let refused = |params: SingleShotParams, needle: &str| {
+            let error = params.check().expect_err(needle);
+            assert!(error.contains(needle), "{error}");
+        };
+        refused(
+            SingleShotParams {
+                tie_grey: None,
+                ae_candidate: true,
+                ..SingleShotParams::default()
+            },
+            "ae_candidate: true needs a tie_grey",
+        );
+        refused(
+            SingleShotParams {
+                tie_grey: Some(300.0),
+                ..SingleShotParams::default()
+            },
+            "tie_grey 300",
+        );
+        refused(
+            SingleShotParams {
+                apply_min_rel: f64::NAN,
+                ..SingleShotParams::default()
+            },
+            "apply_min_rel NaN",
+        );
+        refused(
+            SingleShotParams {
+                tie_hysteresis: 0.9,
+                ..SingleShotParams::default()
+            },
+            "tie_hysteresis 0.9",
+        );
+        let mut share = SingleShotParams::default();
+        share.share.full_weight_step = 0.0;
+        refused(share, "share: ");
+        assert_eq!(
+            SingleShotParams {
+                tie_grey: None,
+                ..SingleShotParams::default()
+            }
+            .check(),
+            Ok(())
+        );
+    }
 
     #[test]
     fn a_tie_replaces_the_target_only_when_clearly_nearer_mid_grey() {
