@@ -191,7 +191,8 @@ pub struct SingleShotParams {
     /// Every decision also evaluates the frame's LED power at the exposure whose virtual frame's
     /// mean grey is `tie_grey` (what an auto-exposure metering this frame would set), so that a
     /// tie can go to that brightness itself and not only to the nearest setting the search
-    /// happened to try. Needs `tie_grey`.
+    /// happened to try; and a tie is judged against the frame's own brightness, not the one the
+    /// target had when it was chosen. Needs `tie_grey`.
     pub ae_candidate: bool,
     /// The LED's price: a decision maximises value − λ·P with λ this fraction of the frame's own
     /// score, so full power must buy that much more score (in daylight, where the LED adds
@@ -375,6 +376,18 @@ fn nearer_grey(grey: f64, hysteresis: f64, tie: f64, target: f64) -> bool {
     tie.is_finite() && tie > 0.0 && distance(tie) + hysteresis.ln() < distance(target.max(1e-9))
 }
 
+/// The brightness a tie is judged against: with `ae_candidate`, the frame's own, since the fast
+/// loop holds the chosen metering statistic (a median), which keeps the mean grey only while the
+/// scene's histogram keeps its shape (a 12 m seed-2 mission inside the pipe: the target's own
+/// virtual grey 127.5, the frames' 135–151); otherwise the target's virtual grey, as before.
+fn held_grey(ae_candidate: bool, target: f64, current: f64) -> f64 {
+    if ae_candidate && current.is_finite() && current > 0.0 {
+        current
+    } else {
+        target
+    }
+}
+
 impl SingleShot {
     fn send(&mut self, point: &Point, frame_seq: u64) -> Result<(), OperatorError> {
         self.seq += 1;
@@ -401,7 +414,11 @@ impl SingleShot {
                 grey,
                 self.params.tie_hysteresis,
                 decision.best_mean_grey,
-                chosen.mean_grey,
+                held_grey(
+                    self.params.ae_candidate,
+                    chosen.mean_grey,
+                    decision.current_mean_grey,
+                ),
             ),
             _ => false,
         };
@@ -963,7 +980,28 @@ impl Operator for SingleShot {
 
 #[cfg(test)]
 mod tests {
-    use super::{nearer_grey, SingleShotParams};
+    use super::{held_grey, nearer_grey, SingleShotParams};
+
+    #[test]
+    fn with_the_ae_candidate_a_tie_is_judged_against_the_frames_own_brightness() {
+        // The target was chosen at 127.5; the frames have drifted to 140.
+        let (target, current, tie) = (127.5, 140.0, 127.6);
+        assert!(nearer_grey(
+            127.5,
+            1.03,
+            tie,
+            held_grey(true, target, current)
+        ));
+        assert!(!nearer_grey(
+            127.5,
+            1.03,
+            tie,
+            held_grey(false, target, current)
+        ));
+        // A frame without a usable grey leaves the target's.
+        assert_eq!(held_grey(true, target, f64::NAN), target);
+        assert_eq!(held_grey(true, target, 0.0), target);
+    }
 
     #[test]
     fn bad_params_are_named_at_start_up() {

@@ -49,6 +49,8 @@ pub struct Decision {
     pub best_metering: f64,
     /// The best virtual frame's mean grey (DN), what an auto-exposure meters.
     pub best_mean_grey: f64,
+    /// The frame's own virtual frame's mean grey (DN): the brightness the camera has now.
+    pub current_mean_grey: f64,
     pub observations: Vec<Observation>,
     pub evaluations: usize,
     pub elapsed_ms: f64,
@@ -356,6 +358,7 @@ impl Search {
             threshold,
             best_metering: best_look.metering,
             best_mean_grey: best_look.mean_dn,
+            current_mean_grey: looks[current_index].mean_dn,
             observations,
             evaluations,
             elapsed_ms: started.elapsed().as_secs_f64() * 1e3,

@@ -84,6 +84,13 @@ fn a_tie_lands_on_the_ae_brightness_at_the_frames_led_power() {
     assert_eq!(candidate.led_power, 0.8, "the frame's LED power");
     assert!(candidate.exposure_us < 8000.0, "darker: {candidate:?}");
     assert_eq!(decision.evaluations, 6, "within the decision's budget");
+    // The frame's own brightness, against which a tie is judged: the frame's mean (~185).
+    let frame_mean = bright_frame().iter().map(|&v| v as f64).sum::<f64>() / (160.0 * 120.0);
+    assert!(
+        (decision.current_mean_grey / frame_mean).ln().abs() < 0.02,
+        "{} against the frame's {frame_mean}",
+        decision.current_mean_grey
+    );
     // Without it the second evaluation is the search's own.
     let plain = decide(false);
     assert_ne!(plain.observations[1].point, candidate);
