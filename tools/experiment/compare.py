@@ -1,12 +1,16 @@
 """One configuration in two experiment folders, paired per seed: a candidate against the version it would
 replace, on the seeds both folders have (the same seed is the same pipe, gait and noise).
 
-    python tools/experiment/compare.py NEW OLD [--config nighthawk-single-shot] [--names new,old] [--out FILE]
+    python tools/experiment/compare.py NEW OLD [--config nighthawk-single-shot] [--old-config C] [--names new,old] [--out FILE]
 
 NEW and OLD are folders that aggregate.py reads (seed-*/results.json). Writes FILE.md and FILE.json (default
 NEW/against-OLDNAME): the paired differences NEW − OLD of walked-pair VO failure and surface l̄ for every
 detector, whole mission and per segment, and of the mission's costs, each with its 95 % t interval and
 better or worse where the interval excludes 0.
+
+--old-config pairs NEW's configuration with another one of OLD's: a candidate recorded alone against a
+baseline already evaluated in OLD. That is only a pairing when the baseline's missions replay exactly (AE &
+P=1's do: its frames depend on the seed and its own metering, not on the scores), so the report names both.
 """
 
 import argparse
@@ -27,31 +31,33 @@ SHOWN = {key: (title, scale, digits) for key, title, scale, digits in aggregate.
 COSTS = tuple((key, *SHOWN[key], higher_is_better) for key, higher_is_better in DIRECTIONS.items())
 
 
-def paired_seeds(new_seeds, old_seeds, config, names):
+def paired_seeds(new_seeds, old_seeds, config, old_config, names):
     """Seeds present in both, as aggregate.paired reads them: {"configs": {new name: …, old name: …}}."""
     old_by_seed = {s["run"]["seed"]: s for s in old_seeds}
     out = []
     for s in new_seeds:
         old = old_by_seed.get(s["run"]["seed"])
-        if old is not None and config in s["configs"] and config in old["configs"]:
+        if old is not None and config in s["configs"] and old_config in old["configs"]:
             out.append({"seed": s["run"]["seed"], "configs": {names[0]: s["configs"][config],
-                                                               names[1]: old["configs"][config]}})
+                                                               names[1]: old["configs"][old_config]}})
     return out
 
 
-def compare(new_dir, old_dir, config, names):
+def compare(new_dir, old_dir, config, names, old_config=None):
+    old_config = old_config or config
     new_seeds, _ = aggregate.load(new_dir)
     old_seeds, _ = aggregate.load(old_dir)
-    seeds = paired_seeds(new_seeds, old_seeds, config, names)
+    seeds = paired_seeds(new_seeds, old_seeds, config, old_config, names)
     if not seeds:
-        raise evaluate.ExperimentError(f"{new_dir} and {old_dir} share no seed with {config} evaluated in both")
+        raise evaluate.ExperimentError(f"{new_dir} ({config}) and {old_dir} ({old_config}) share no seed "
+                                       "evaluated in both")
     detectors = [d for d in new_seeds[0]["options"]["detectors"] if d in old_seeds[0]["options"]["detectors"]]
     cells = aggregate.paired_cells(seeds, names[0], names[1], detectors)
     costs = {}
     for key, _, _, _, higher_is_better in COSTS:
         difference = aggregate.paired(seeds, names[0], names[1], lambda r: r.get(key))
         costs[key] = aggregate.judged(difference, higher_is_better)
-    return {"config": config, "new": new_dir, "old": old_dir, "names": list(names),
+    return {"config": config, "old_config": old_config, "new": new_dir, "old": old_dir, "names": list(names),
             "seeds": [s["seed"] for s in seeds], "paired": cells, "costs": costs}, detectors
 
 
@@ -63,10 +69,14 @@ def report(result, detectors):
         mark = {"better": " **better**", "worse": " **worse**"}.get(cell["verdict"], "")
         rows.append([title, aggregate.show(cell, scale, digits) + mark])
     section = aggregate.paired_section({f"{new} vs {old}": result["paired"]}, detectors)
-    return (f"# {result['config']}: {new} − {old}, paired per seed\n\n"
-            f"{new}: `{result['new']}`; {old}: `{result['old']}`; seeds {', '.join(map(str, result['seeds']))}. "
+    config, old_config = result["config"], result["old_config"]
+    title = config if config == old_config else f"{config} against {old_config}"
+    flag = "" if config == old_config else f" --old-config {old_config}"
+    return (f"# {title}: {new} − {old}, paired per seed\n\n"
+            f"{new}: `{result['new']}` ({config}); {old}: `{result['old']}` ({old_config}); "
+            f"seeds {', '.join(map(str, result['seeds']))}. "
             f"Regenerate: `python tools/experiment/compare.py {result['new']} {result['old']} "
-            f"--config {result['config']} --names {new},{old}`.\n\n"
+            f"--config {config}{flag} --names {new},{old}`.\n\n"
             "## Costs\n\n" + evaluate.table(["measure", f"{new} − {old}"], rows) + "\n\n" + section + "\n")
 
 
@@ -75,6 +85,8 @@ def main(argv=None):
     p.add_argument("new")
     p.add_argument("old")
     p.add_argument("--config", default="nighthawk-single-shot")
+    p.add_argument("--old-config", default=None,
+                   help="OLD's configuration to pair with (default: --config); for a baseline that replays exactly")
     p.add_argument("--names", default="new,old", help="what to call NEW and OLD in the report (default new,old)")
     p.add_argument("--out", default=None, help="FILE: writes FILE.md and FILE.json (default NEW/against-OLDNAME)")
     args = p.parse_args(argv)
@@ -82,7 +94,7 @@ def main(argv=None):
     if len(names) != 2 or names[0] == names[1] or not all(names):
         p.error(f"--names {args.names!r}: two different names, comma-separated (e.g. v4,v3)")
     try:
-        result, detectors = compare(args.new, args.old, args.config, names)
+        result, detectors = compare(args.new, args.old, args.config, names, args.old_config)
     except evaluate.ExperimentError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

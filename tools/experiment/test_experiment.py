@@ -433,12 +433,12 @@ def test_compare_pairs_one_config_across_two_folders_on_the_seeds_both_have(tmp_
                 "detectors": {"orb": {"mean_surface_track_length": 3.0, "segments": lengths,
                                       "vo": {"walked": {"all": {"failure_rate": rate}, "segments": per_segment}}}}}
 
-    def folder(name, values):
+    def folder(name, values, config="nighthawk-single-shot"):
         for seed, (rate, jumps) in values.items():
             (tmp_path / name / f"seed-{seed}").mkdir(parents=True)
             (tmp_path / name / f"seed-{seed}" / "results.json").write_text(json.dumps(
                 {"run": {"seed": seed}, "options": {"detectors": ["orb"]},
-                 "configs": {"nighthawk-single-shot": result(rate, jumps)}}))
+                 "configs": {config: result(rate, jumps)}}))
         return str(tmp_path / name)
 
     # The candidate fails VO 2–3 points less on seeds 1–3 and jumps more; seed 4 is only in the new folder.
@@ -453,6 +453,16 @@ def test_compare_pairs_one_config_across_two_folders_on_the_seeds_both_have(tmp_
     assert found["costs"]["led_energy_wh"]["n"] == 0
     text = (tmp_path / "v4" / "against-v3.md").read_text()
     assert "v4 − v3, paired per seed" in text and "-2.5 ± " in text and "**worse**" in text
+    # A candidate recorded alone, against a baseline configuration that only the other folder evaluated.
+    baseline = folder("ae", {1: (0.15, 0.0), 2: (0.35, 0.0), 3: (0.25, 0.0)}, config="ae-p1")
+    assert compare.main([new, baseline, "--names", "v4,ae", "--old-config", "ae-p1"]) == 0
+    found = json.loads((tmp_path / "v4" / "against-ae.json").read_text())
+    assert found["old_config"] == "ae-p1" and found["seeds"] == [1, 2, 3]
+    assert found["paired"]["vo_failure_walked/orb/mission"]["mean"] == pytest.approx(-0.05)
+    text = (tmp_path / "v4" / "against-ae.md").read_text()
+    assert "nighthawk-single-shot against ae-p1" in text and "--old-config ae-p1" in text
+    # Without --old-config the baseline folder has no nighthawk-single-shot to pair with.
+    assert compare.main([new, baseline, "--names", "v4,ae"]) == 2
     # Nothing shared: a clear error, not an empty report.
     lone = folder("v5", {9: (0.1, 0.1)})
     assert compare.main([lone, old]) == 2
