@@ -17,7 +17,9 @@ Writes FILE.md (failure rate, median matches and inliers per seed, configuration
 (one row per pair). A configuration's frames failing more often even in steady pairs points at the frames
 themselves, not at the controller's moves. With two or more configurations, each after the first is also set
 beside the first pair by pair: the pairs both fail, and those only one fails (McNemar's test), which tells the
-same pairs failing more often from verdicts that flip between near-equal frames.
+same pairs failing more often from verdicts that flip between near-equal frames. That comparison is made
+twice: by the candidate's class, and by the LED power of the candidate's first frame (off below 0.2, full from
+0.8), which tells whether the candidate's frames fail more where it dimmed the LED.
 """
 
 import argparse
@@ -42,6 +44,14 @@ CLASSES = ("steady", "grey change", "LED step")
 LED_STEP = 5e-4
 # Mean greys within this ratio of each other are the same brightness.
 STEADY_GREY = 0.02
+# The LED bands of a pair's first frame: off below the first power, full from the second.
+LED_OFF_BELOW, LED_FULL_FROM = 0.2, 0.8
+LED_BANDS = (f"LED < {LED_OFF_BELOW}", f"LED {LED_OFF_BELOW}–{LED_FULL_FROM}", f"LED ≥ {LED_FULL_FROM}")
+
+
+def led_band(pair):
+    power = pair["led_a"]
+    return LED_BANDS[0] if power < LED_OFF_BELOW else LED_BANDS[2] if power >= LED_FULL_FROM else LED_BANDS[1]
 
 
 def pair_class(a, b):
@@ -135,11 +145,12 @@ def mcnemar_p(only_a, only_b):
     return min(1.0, 2 * tail)
 
 
-def agreement(pairs, configs):
-    """Rows (seed, candidate, class, counts): each configuration after the first against the first on the
+def agreement(pairs, configs, split=lambda p: p["class"], names=CLASSES):
+    """Rows (seed, candidate, name, counts): each configuration after the first against the first on the
     same pairs (the same two frame numbers; a lockstep mission walks every configuration through the same
-    poses), split by the candidate's class. Whether the two fail on the same pairs tells a difference of the
-    frames (the same pairs fail more) from verdicts that flip at random between near-equal frames."""
+    poses), split by the candidate's pair: ``split`` names its part, one of ``names`` (default its class).
+    Whether the two fail on the same pairs tells a difference of the frames (the same pairs fail more) from
+    verdicts that flip at random between near-equal frames."""
     reference, *candidates = configs
     verdicts = collections.defaultdict(dict)
     for p in pairs:
@@ -150,8 +161,8 @@ def agreement(pairs, configs):
         for candidate in candidates:
             mine = verdicts[(seed, candidate)]
             both = [(ref[k], mine[k]) for k in mine if k in ref]
-            for name in CLASSES + ("all",):
-                chosen = [(r, c) for r, c in both if name == "all" or c["class"] == name]
+            for name in tuple(names) + ("all",):
+                chosen = [(r, c) for r, c in both if name == "all" or split(c) == name]
                 counts = collections.Counter((r["failed"], c["failed"]) for r, c in chosen)
                 row = {"paired": len(chosen), "both_ok": counts[(False, False)],
                        "only_reference": counts[(True, False)], "only_candidate": counts[(False, True)],
@@ -182,11 +193,19 @@ def report(pairs, configs, segment, detector, command):
                   "frame, so they are not independent and the true p is larger.", "",
                   f"| seed | configuration: class | paired | both ok | only {configs[0]} failed | "
                   "only it failed | both failed | p |", "|---|---|---|---|---|---|---|---|"]
-        for seed, candidate, name, row in agreement(pairs, configs):
-            lines.append(f"| {seed} | {candidate}: {name} | {row['paired']} | {row['both_ok']} | "
-                         f"{row['only_reference']} | {row['only_candidate']} | {row['both_failed']} | "
-                         f"{row['p']:.2g} |")
+        lines += agreement_rows(agreement(pairs, configs))
+        lines += ["", f"## The same pairs against {configs[0]}, by the LED power of the candidate's first frame",
+                  "", f"As above, split by the LED power the candidate had on the pair's first frame (the "
+                  f"reference's own power may differ): below {LED_OFF_BELOW}, between, from {LED_FULL_FROM}.", "",
+                  f"| seed | configuration: LED | paired | both ok | only {configs[0]} failed | "
+                  "only it failed | both failed | p |", "|---|---|---|---|---|---|---|---|"]
+        lines += agreement_rows(agreement(pairs, configs, led_band, LED_BANDS))
     return "\n".join(lines) + "\n"
+
+
+def agreement_rows(rows):
+    return [f"| {seed} | {candidate}: {name} | {row['paired']} | {row['both_ok']} | {row['only_reference']} | "
+            f"{row['only_candidate']} | {row['both_failed']} | {row['p']:.2g} |" for seed, candidate, name, row in rows]
 
 
 def main(argv=None):

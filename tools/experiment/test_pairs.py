@@ -127,6 +127,14 @@ def test_mcnemar_counts_only_the_pairs_one_configuration_failed():
     assert rows["steady"]["paired"] == 4 and rows["steady"]["both_failed"] == 0
     assert rows["LED step"] == {"paired": 1, "both_ok": 0, "only_reference": 0, "only_candidate": 0,
                                 "both_failed": 1, "p": 1.0}
+    # The same pairs by the candidate's LED power on the first frame: pairs 1 and 2 with the LED off.
+    for p in made:
+        p["led_a"] = 0.0 if p["seq_a"] in (1, 2) else 1.0
+    by_led = {name: row for _, _, name, row in pairs.agreement(made, ["a", "b"], pairs.led_band, pairs.LED_BANDS)}
+    assert by_led["LED < 0.2"] == {"paired": 2, "both_ok": 0, "only_reference": 1, "only_candidate": 1,
+                                   "both_failed": 0, "p": 1.0}
+    assert by_led["LED ≥ 0.8"]["paired"] == 3 and by_led["LED 0.2–0.8"]["paired"] == 0
+    assert by_led["all"] == rows["all"]
 
 
 def test_two_configurations_are_set_side_by_side_pair_by_pair(tmp_path):
@@ -152,3 +160,4 @@ def test_two_configurations_are_set_side_by_side_pair_by_pair(tmp_path):
     p = pairs.mcnemar_p(0, count[(False, True)])
     assert (f"| 5 | other: all | 14 | {count[(False, False)]} | 0 | {count[(False, True)]} | "
             f"{count[(True, True)]} | {p:.2g} |") in md
+    assert "by the LED power of the candidate's first frame" in md and "| 5 | other: LED ≥ 0.8 |" in md
