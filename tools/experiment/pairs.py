@@ -121,7 +121,8 @@ def summary(pairs):
 
 
 def table(pairs, configs):
-    """Rows (seed, config, class, summary), every class and then all pairs, per seed and configuration."""
+    """Rows (seed, config, part, summary) per seed and configuration: every class, every LED band of the
+    pairs' first frames, and then all pairs."""
     by = collections.defaultdict(list)
     for p in pairs:
         by[(p["seed"], p["config"])].append(p)
@@ -131,6 +132,8 @@ def table(pairs, configs):
             mine = by[(seed, config)]
             for name in CLASSES:
                 rows.append((seed, config, name, summary([p for p in mine if p["class"] == name])))
+            for name in LED_BANDS:
+                rows.append((seed, config, name, summary([p for p in mine if led_band(p) == name])))
             rows.append((seed, config, "all", summary(mine)))
     return rows
 
@@ -176,7 +179,8 @@ def report(pairs, configs, segment, detector, command):
     lines = [f"# Walked-pair VO {segment}, {detector.upper()}, by what changed between the two frames", "",
              f"`{command}`. Pairs and their verdicts as evaluate.py makes them; *steady*: the same LED power "
              f"and mean grey within {100 * STEADY_GREY:.0f} %; *grey change*: the same LED power, the grey "
-             "changed by more; *LED step*: the LED power changed. Every row: the CSV beside this file.", "",
+             "changed by more; *LED step*: the LED power changed; *LED < 0.2* …: the LED power of the pair's first frame. "
+             "Every row: the CSV beside this file.", "",
              "| seed | configuration | pairs | failed | failure rate | median matches | median inliers |",
              "|---|---|---|---|---|---|---|"]
     for seed, config, name, s in table(pairs, configs):

@@ -97,6 +97,8 @@ def test_the_cli_writes_the_table_and_every_pair(tmp_path):
     md = (tmp_path / "split.md").read_text()
     assert f"| 5 | {CONFIG}: LED step | 2 |" in md
     assert f"| 5 | {CONFIG}: all | 14 |" in md
+    # Every first frame has the LED at 0.85 or 1: all 14 pairs in the full band, none off.
+    assert f"| 5 | {CONFIG}: LED ≥ 0.8 | 14 |" in md and f"| 5 | {CONFIG}: LED < 0.2 | 0 |" in md
     rows = (tmp_path / "split.csv").read_text().splitlines()
     assert len(rows) == 1 + 14 and rows[0].startswith("seed,config,seq_a,seq_b")
 
