@@ -2,6 +2,7 @@
 
     python tools/experiment/pairs.py DIR [DIR ...] --configs ae-p1,nighthawk-single-shot
         [--segment outside] [--detector orb] [--out FILE]
+    python tools/experiment/pairs.py --from-csv FILE.csv --configs … [--segment …] [--detector …] [--out FILE]
 
 DIR is a seed folder of `nighthawk experiment culvert` (run.json and one folder per configuration) or an
 experiment folder holding seed-* folders. Every walked pair whose first frame lies in the segment is made and
@@ -13,7 +14,8 @@ one class:
 - *steady*: the same LED power and mean grey within 2 % (what the controller holds between its moves);
 - *grey change*: the same LED power, the mean grey changed by more.
 
-Writes FILE.md (failure rate, median matches and inliers per seed, configuration and class) and FILE.csv
+--from-csv remakes the tables from the pairs of an earlier run's CSV, without its recordings (which are not
+kept): a new split of old pairs, FILE.md alone. Writes FILE.md (failure rate, median matches and inliers per seed, configuration and class) and FILE.csv
 (one row per pair). A configuration's frames failing more often even in steady pairs points at the frames
 themselves, not at the controller's moves. With two or more configurations, each after the first is also set
 beside the first pair by pair: the pairs both fail, and those only one fails (McNemar's test), which tells the
@@ -96,6 +98,20 @@ def mission_pairs(directory, config, segment, detector, settings=features.DEFAUL
                         "matches": verdict["matches"], "inliers": verdict["inliers"],
                         "failed": verdict["failed"]})
     return out
+
+
+def read_pairs(path):
+    """The pairs of a CSV this tool wrote, with their types back."""
+    numbers = {"seed": int, "seq_a": int, "seq_b": int, "lag": int, "matches": int, "inliers": int,
+               "led_a": float, "led_b": float, "grey_a": float, "grey_b": float,
+               "exposure_a_us": float, "exposure_b_us": float}
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+        return [{**r, **{k: cast(r[k]) for k, cast in numbers.items()}, "failed": r["failed"] == "True"}
+                for r in rows]
+    except (OSError, KeyError, ValueError) as e:
+        raise evaluate.ExperimentError(f"{path}: not a pairs CSV of this tool ({e})") from e
 
 
 def seed_dirs(paths):
@@ -214,7 +230,8 @@ def agreement_rows(rows):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("dirs", nargs="+", help="seed folders, or experiment folders holding seed-* folders")
+    p.add_argument("dirs", nargs="*", help="seed folders, or experiment folders holding seed-* folders")
+    p.add_argument("--from-csv", default=None, help="remake the tables from this CSV of an earlier run")
     p.add_argument("--configs", required=True, help="configurations, comma-separated")
     p.add_argument("--segment", default="outside", choices=tracking.SEGMENTS)
     p.add_argument("--detector", default="orb", type=evaluate.detector_list)
@@ -224,21 +241,33 @@ def main(argv=None):
     if len(args.detector) != 1:
         p.error("--detector takes one detector")
     detector = args.detector[0]
+    if bool(args.dirs) == bool(args.from_csv):
+        p.error("give seed folders, or --from-csv FILE, not both")
     configs = [c for c in args.configs.split(",") if c]
     try:
-        dirs = seed_dirs(args.dirs)
-        pairs = []
-        for directory in dirs:
-            for config in configs:
-                evaluate.progress(f"{directory}: {config}")
-                pairs.extend(mission_pairs(directory, config, args.segment, detector))
+        if args.from_csv:
+            pairs = [q for q in read_pairs(args.from_csv) if q["config"] in configs]
+            if not pairs:
+                raise evaluate.ExperimentError(f"{args.from_csv}: no pairs of {', '.join(configs)}")
+        else:
+            pairs = []
+            for directory in seed_dirs(args.dirs):
+                for config in configs:
+                    evaluate.progress(f"{directory}: {config}")
+                    pairs.extend(mission_pairs(directory, config, args.segment, detector))
     except evaluate.ExperimentError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
-    out = args.out or os.path.join(args.dirs[0], f"pairs-{args.segment}-{detector}")
+    default = os.path.splitext(args.from_csv)[0] + "-split" if args.from_csv else \
+        os.path.join(args.dirs[0], f"pairs-{args.segment}-{detector}")
+    out = args.out or default
     command = "tools/experiment/pairs.py " + " ".join(argv if argv is not None else sys.argv[1:])
     with open(out + ".md", "w") as f:
         f.write(report(pairs, configs, args.segment, detector, command))
+    if args.from_csv:
+        # Its pairs are the CSV's: one copy of them.
+        print(f"wrote {out}.md (the pairs: {args.from_csv})")
+        return 0
     with open(out + ".csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(pairs[0]) if pairs else ["seed"])
         writer.writeheader()

@@ -101,6 +101,20 @@ def test_the_cli_writes_the_table_and_every_pair(tmp_path):
     assert f"| 5 | {CONFIG}: LED ≥ 0.8 | 14 |" in md and f"| 5 | {CONFIG}: LED < 0.2 | 0 |" in md
     rows = (tmp_path / "split.csv").read_text().splitlines()
     assert len(rows) == 1 + 14 and rows[0].startswith("seed,config,seq_a,seq_b")
+    # The tables again from the CSV alone, the recordings gone: the same report but its command line.
+    shutil.rmtree(seed)
+    again = tmp_path / "again"
+    done = subprocess.run([sys.executable, os.path.join(HERE, "pairs.py"), "--from-csv", str(tmp_path / "split.csv"),
+                           "--configs", CONFIG, "--out", str(again)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "again.md").read_text().split("\n")[3:] == md.split("\n")[3:]
+    assert not (tmp_path / "again.csv").exists()
+    # A configuration the CSV lacks, or a file that is not such a CSV, is named.
+    for args in (["--from-csv", str(tmp_path / "split.csv"), "--configs", "other"],
+                 ["--from-csv", str(tmp_path / "split.md"), "--configs", CONFIG]):
+        done = subprocess.run([sys.executable, os.path.join(HERE, "pairs.py"), *args], capture_output=True,
+                              text=True, timeout=120)
+        assert done.returncode == 1 and "split." in done.stderr, done.stderr
 
 
 def test_a_folder_without_missions_is_named():
