@@ -15,7 +15,10 @@ one class:
 - *grey change*: the same LED power, the mean grey changed by more.
 
 --from-csv remakes the tables from the pairs of an earlier run's CSV, without its recordings (which are not
-kept): a new split of old pairs, FILE.md alone. Writes FILE.md (failure rate, median matches and inliers per seed, configuration and class) and FILE.csv
+kept): a new split of old pairs, FILE.md alone. The CSV does not say its segment and detector, so --segment
+and --detector must name the run's for the title to be right.
+
+Writes FILE.md (failure rate, median matches and inliers per seed, configuration and part) and FILE.csv
 (one row per pair). A configuration's frames failing more often even in steady pairs points at the frames
 themselves, not at the controller's moves. With two or more configurations, each after the first is also set
 beside the first pair by pair: the pairs both fail, and those only one fails (McNemar's test), which tells the
@@ -54,6 +57,14 @@ LED_BANDS = (f"LED < {LED_OFF_BELOW}", f"LED {LED_OFF_BELOW}–{LED_FULL_FROM}",
 def led_band(pair):
     power = pair["led_a"]
     return LED_BANDS[0] if power < LED_OFF_BELOW else LED_BANDS[2] if power >= LED_FULL_FROM else LED_BANDS[1]
+
+
+def pair_class_of(pair):
+    return pair["class"]
+
+
+# The ways a segment's pairs are split: what names a pair's part, and the parts in order.
+SPLITS = ((pair_class_of, CLASSES), (led_band, LED_BANDS))
 
 
 def pair_class(a, b):
@@ -146,10 +157,9 @@ def table(pairs, configs):
     for seed in sorted({p["seed"] for p in pairs}):
         for config in configs:
             mine = by[(seed, config)]
-            for name in CLASSES:
-                rows.append((seed, config, name, summary([p for p in mine if p["class"] == name])))
-            for name in LED_BANDS:
-                rows.append((seed, config, name, summary([p for p in mine if led_band(p) == name])))
+            for part, names in SPLITS:
+                for name in names:
+                    rows.append((seed, config, name, summary([p for p in mine if part(p) == name])))
             rows.append((seed, config, "all", summary(mine)))
     return rows
 
@@ -164,7 +174,7 @@ def mcnemar_p(only_a, only_b):
     return min(1.0, 2 * tail)
 
 
-def agreement(pairs, configs, split=lambda p: p["class"], names=CLASSES):
+def agreement(pairs, configs, split=pair_class_of, names=CLASSES):
     """Rows (seed, candidate, name, counts): each configuration after the first against the first on the
     same pairs (the same two frame numbers; a lockstep mission walks every configuration through the same
     poses), split by the candidate's pair: ``split`` names its part, one of ``names`` (default its class).
@@ -195,8 +205,8 @@ def report(pairs, configs, segment, detector, command):
     lines = [f"# Walked-pair VO {segment}, {detector.upper()}, by what changed between the two frames", "",
              f"`{command}`. Pairs and their verdicts as evaluate.py makes them; *steady*: the same LED power "
              f"and mean grey within {100 * STEADY_GREY:.0f} %; *grey change*: the same LED power, the grey "
-             "changed by more; *LED step*: the LED power changed; *LED < 0.2* …: the LED power of the pair's first frame. "
-             "Every row: the CSV beside this file.", "",
+             f"changed by more; *LED step*: the LED power changed; *{LED_BANDS[0]}* …: the LED power of the "
+             "pair's first frame. Every row: the CSV beside this file.", "",
              "| seed | configuration | pairs | failed | failure rate | median matches | median inliers |",
              "|---|---|---|---|---|---|---|"]
     for seed, config, name, s in table(pairs, configs):
@@ -231,7 +241,8 @@ def agreement_rows(rows):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("dirs", nargs="*", help="seed folders, or experiment folders holding seed-* folders")
-    p.add_argument("--from-csv", default=None, help="remake the tables from this CSV of an earlier run")
+    p.add_argument("--from-csv", default=None, help="remake the tables from this CSV of an earlier run (give "
+                                                    "its --segment and --detector: the CSV does not say them)")
     p.add_argument("--configs", required=True, help="configurations, comma-separated")
     p.add_argument("--segment", default="outside", choices=tracking.SEGMENTS)
     p.add_argument("--detector", default="orb", type=evaluate.detector_list)
