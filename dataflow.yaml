@@ -65,8 +65,8 @@ nodes:
     # ties broken towards AE's mean grey) is nowhere worse than v3 on the held-out seeds, but still
     # loses ORB's VO outside (+10.1 ± 3.9 points) and uses 89 % of AE & P=1's LED energy. v10
     # (single-shot/v10-held-out: ae_candidate, the LED unpriced) comes closest, but is still worse than
-    # AE & P=1 for KLT's VO at the entrance (+0.9 ± 0.7) and better nowhere, where this mode is better
-    # for KLT at the entrance and inside.
+    # AE & P=1 for KLT's VO at the entrance (+0.9 ± 0.7) and better nowhere; this mode's KLT VO is
+    # better than AE & P=1's at the entrance and inside.
     params: { max_evaluations: 15, n_initial: 5, settle_frames: 1, fps: 30, led_power: [0, 1], exposure_us: [100, 30000], initial_exposure_us: 2000, motion_blur: { image_width_px: 640 } }
     inputs: { events: trigger/events, scores: trigger/scores, params: bridge/params, motion: camera/motion }
     outputs: [setpoints, optimum, status, robot]
